@@ -1,0 +1,281 @@
+"""``formclosure-plan``: plan a form-closure grasp on a mesh from the command line.
+
+Examples
+--------
+::
+
+    formclosure-plan meshes/example1_cube.obj --faces 0 1 2 3 --mu 0.1
+    formclosure-plan meshes/example1_cube.obj --faces 0 1 2 3 --method paper \\
+        --initial=2,1.9,-1.8 --initial=-1.9,2,-1.8 --initial=1.5,1.8,2 --initial=1.9,-2,1.9
+    formclosure-plan meshes/example1_cube.obj --list-faces --json
+
+Exit codes: 0 form closure found, 1 the plan ran but found none (``not_found``
+or ``infeasible``), 2 bad input (one line on stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import sys
+
+import numpy as np
+
+from .exceptions import InvalidInputError
+from .mesh import GraspObject, load_object
+from .planner import METHODS, PlanOptions, plan_grasp
+from .qp import SearchStepQP
+from .result import PlanResult
+
+PROG = "formclosure-plan"
+
+EXIT_FORM_CLOSURE = 0
+EXIT_NO_FORM_CLOSURE = 1
+EXIT_BAD_INPUT = 2
+
+
+class _UsageError(Exception):
+    """A command-line error found by argparse (reported like InvalidInputError)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line (no usage) and do not exit."""
+
+    def error(self, message):
+        raise _UsageError(message)
+
+
+# -- argument types: argparse turns ArgumentTypeError into "argument --x: <message>" ----------------------
+def _point(text: str) -> tuple[float, float, float]:
+    parts = text.split(",")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 3 or len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"expected X,Y,Z (three numbers separated by commas), got {text!r}")
+    return values
+
+
+def _torque_scale(text: str) -> float | str:
+    if text == "auto":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be 'auto' or a number > 0, got {text!r}") from None
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``formclosure-plan``."""
+    defaults = PlanOptions()
+    p = _Parser(prog=PROG, description=(
+        "Fingertip positions for a form-closure grasp on chosen faces of a polyhedral mesh "
+        "(Ding, Liu and Wang, ICRA 2001). Exit status: 0 form closure found, 1 none found "
+        "(not_found or infeasible), 2 bad input."))
+    p.add_argument("mesh", metavar="MESH", help="mesh file (STL, OBJ, PLY, OFF, ...)")
+    what = p.add_mutually_exclusive_group()
+    what.add_argument("--faces", metavar="I", type=int, nargs="+",
+                      help="one face index per finger, at least 3 (see --list-faces)")
+    what.add_argument("--list-faces", action="store_true", help="list the mesh's planar faces and exit")
+    p.add_argument("--mu", type=float, default=defaults.friction_coefficient,
+                   help="friction coefficient (default %(default)s)")
+    p.add_argument("--cone-edges", type=int, default=defaults.cone_edges,
+                   help="edges of the linearized friction cone, >= 3 (default %(default)s)")
+    p.add_argument("--step-size", type=float, default=defaults.step_size,
+                   help="search step alpha, mesh length units (default %(default)s)")
+    p.add_argument("--max-iterations", type=int, default=defaults.max_iterations,
+                   help="search steps per start (default %(default)s)")
+    p.add_argument("--initial", metavar="X,Y,Z", type=_point, action="append",
+                   help="initial contact point, once per finger in face order; write --initial=X,Y,Z "
+                        "(default: the 'good' initial grasp of eq. (14))")
+    p.add_argument("--torque-scale", type=_torque_scale, default=defaults.torque_scale,
+                   help="torque scale lambda: a number > 0 or 'auto' for 1/characteristic length "
+                        "(default %(default)s)")
+    p.add_argument("--method", choices=METHODS, default=defaults.method,
+                   help="search method (default %(default)s)")
+    p.add_argument("--constraint11", choices=SearchStepQP.READINGS, default=defaults.constraint11,
+                   help="reading of constraint (11) (default %(default)s)")
+    p.add_argument("--max-time", type=float, default=defaults.max_time,
+                   help="wall-clock limit of the plan, seconds (default %(default)s)")
+    p.add_argument("--restarts", type=_non_negative_int, default=defaults.max_restarts,
+                   help="further starts after a failed one (default %(default)s)")
+    p.add_argument("--seed", type=_non_negative_int, default=defaults.seed,
+                   help="seed of the restarts' random initial grasps (default %(default)s)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    p.add_argument("--plot", metavar="FILE.png",
+                   help="write a figure: |PO| - |PQ| per iteration and a 3D view of the grasp")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``formclosure-plan``.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command-line arguments without the program name; ``sys.argv[1:]``
+        by default.
+
+    Returns
+    -------
+    int
+        Exit status: 0 when a form-closure grasp was found (or the faces were
+        listed), 1 when the plan ran but found none (status ``not_found`` or
+        ``infeasible``), 2 for bad input, reported as one line on stderr
+        prefixed ``formclosure-plan: error:``.
+    """
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if args.list_faces:
+            return list_faces(args)
+        return plan(args)
+    except (_UsageError, InvalidInputError) as exc:
+        print(f"{PROG}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except SystemExit as exc:  # --help
+        return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
+
+
+# -- subcommands --------------------------------------------------------------------------------------
+def list_faces(args: argparse.Namespace) -> int:
+    """``--list-faces``: print the planar faces of the mesh as a table or JSON."""
+    obj = load_object(args.mesh)
+    faces = [face_to_dict(f) for f in obj.faces]
+    if args.json:
+        print(json.dumps(faces))
+        return EXIT_FORM_CLOSURE
+    print(f"{args.mesh}: {len(faces)} faces, centre of mass {_vec(obj.center_of_mass)} "
+          f"({obj.center_of_mass_source}), characteristic length {obj.characteristic_length:.6g}")
+    print(f"{'index':>5}  {'outward normal':<26}  {'offset':>10}  {'area':>10}  {'centroid':<32}  "
+          f"{'vertices':>8}  convex")
+    for f in faces:
+        print(f"{f['index']:>5}  {_vec(f['normal'], 3):<26}  {f['offset']:>10.4g}  {f['area']:>10.4g}  "
+              f"{_vec(f['centroid']):<32}  {len(f['vertices']):>8}  {'yes' if f['convex'] else 'no'}")
+    return EXIT_FORM_CLOSURE
+
+
+def plan(args: argparse.Namespace) -> int:
+    """Plan a grasp: load, choose faces, solve, print (and plot)."""
+    if args.plot is not None:
+        _check_plot_path(args.plot)
+    obj = load_object(args.mesh)
+    faces = choose_faces(obj, args)
+    options = PlanOptions(
+        friction_coefficient=args.mu, cone_edges=args.cone_edges, step_size=args.step_size,
+        max_iterations=args.max_iterations, max_time=args.max_time, torque_scale=args.torque_scale,
+        method=args.method, constraint11=args.constraint11, max_restarts=args.restarts, seed=args.seed)
+    result = plan_grasp(obj, faces, options, initial_points=args.initial)
+    if args.plot is not None:
+        from .plotting import plot_plan  # imports matplotlib: only when asked for
+        try:
+            plot_plan(obj, result, options, args.plot)
+        except OSError as exc:
+            raise InvalidInputError(f"cannot write plot file {args.plot}: {exc.strerror or exc}") from None
+    if args.json:
+        out = result.to_dict()
+        out["mesh"] = args.mesh
+        out["options"] = dict(dataclasses.asdict(options), initial_points=args.initial and
+                              [list(p) for p in args.initial])
+        print(json.dumps(_finite(out), allow_nan=False))
+    else:
+        print_result(args.mesh, result)
+    return EXIT_FORM_CLOSURE if result.success else EXIT_NO_FORM_CLOSURE
+
+
+def choose_faces(obj: GraspObject, args: argparse.Namespace) -> list[int]:
+    """The faces to grasp: ``--faces``; automatic selection would be a branch here."""
+    if args.faces is None:
+        raise InvalidInputError("no --faces given: automatic face selection is not available yet; "
+                                "give at least 3 face indices with --faces (see --list-faces)")
+    return list(args.faces)
+
+
+# -- output -----------------------------------------------------------------------------------------
+def face_to_dict(face) -> dict:
+    """A face as a JSON-ready dict (the ``--list-faces --json`` schema)."""
+    return {
+        "index": int(face.index),
+        "normal": np.asarray(face.normal, dtype=float).tolist(),
+        "offset": float(face.offset),
+        "centroid": np.asarray(face.centroid, dtype=float).tolist(),
+        "area": float(face.area),
+        "convex": bool(face.convex),
+        "vertices": np.asarray(face.vertices, dtype=float).tolist(),
+        "region_vertices": np.asarray(face.region_vertices, dtype=float).tolist(),
+    }
+
+
+def print_result(mesh: str, result: PlanResult) -> None:
+    """The human-readable report of a plan."""
+    print(f"status: {result.status.value}")
+    print(f"message: {result.message}")
+    print(f"mesh: {mesh}, faces {' '.join(map(str, result.face_indices))}")
+    if result.fingertip_poses:
+        print("contact points and fingertip poses (mesh frame; quaternion x y z w, z axis along the "
+              "inward normal):")
+        for j, (face, pose) in enumerate(zip(result.face_indices, result.fingertip_poses)):
+            print(f"  finger {j} on face {face}: position {_vec(pose.position)}  "
+                  f"orientation {_vec(pose.orientation)}")
+    print(f"iterations: {result.iterations} (starts {result.starts_used}, QP solves {result.qp_solves}, "
+          f"termination {result.termination})")
+    starts = sorted({r.start for r in result.history})
+    for s in starts:
+        values = " ".join(f"{r.distance_difference:.4g}" for r in result.history if r.start == s)
+        label = "|PO| - |PQ|" if len(starts) == 1 else f"|PO| - |PQ| (start {s})"
+        print(f"{label}: {values}")
+    if not starts:
+        print("|PO| - |PQ|: (no grasp tested)")
+    print(f"epsilon: {result.epsilon:.4g}")
+    print(f"torque scale: {result.torque_scale:.6g}")
+    print(f"centre of mass: {_vec(result.center_of_mass)} ({result.center_of_mass_source})")
+    print(f"solve time: {1000.0 * result.timings.get('solve', float('nan')):.1f} ms")
+
+
+def _vec(values, digits: int = 4) -> str:
+    """``(x, y, z)`` with fixed decimals and no negative zeros."""
+    texts = []
+    for v in values:
+        t = f"{float(v):.{digits}f}"
+        texts.append(t.lstrip("-") if float(t) == 0.0 else t)
+    return "(" + ", ".join(texts) + ")"
+
+
+def _finite(value):
+    """Replace non-finite floats by None, recursively (strict JSON)."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _check_plot_path(path: str) -> None:
+    """Fail before planning if the figure cannot be written there."""
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise InvalidInputError(f"cannot write plot file {path}: directory {folder} does not exist")
+    if os.path.isdir(path):
+        raise InvalidInputError(f"cannot write plot file {path}: it is a directory")
+    if not path.lower().endswith(".png"):
+        raise InvalidInputError(f"plot file must end in .png, got {path}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

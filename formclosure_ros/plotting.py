@@ -1,0 +1,126 @@
+"""Figure of a plan: ``|PO| - |PQ|`` per iteration and a 3D view of the grasp.
+
+Matplotlib is imported inside :func:`plot_plan` and drawn on a bare
+:class:`matplotlib.figure.Figure` with the Agg canvas, so importing this
+module is cheap and no GUI backend or global pyplot state is involved.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from .mesh import GraspObject
+from .planner import PlanOptions
+from .result import PlanResult
+from .wrenches import friction_cone_edges
+
+#: Length of the drawn friction-cone edges, relative to the object's characteristic length.
+CONE_LENGTH = 0.25
+
+
+def plot_plan(obj: GraspObject, result: PlanResult, options: PlanOptions, path: str | os.PathLike) -> None:
+    """Write a two-panel figure of a plan to ``path`` (PNG).
+
+    Left: ``|PO| - |PQ|`` against the iteration, one line per start, with
+    the zero line and the form-closure point marked (the paper's Figs. 5, 7
+    and 8).  Right: the mesh, the chosen faces, the contact points and their
+    linearized friction cones.  Each cone edge ``s_jl`` (the force the
+    finger can apply, pointing into the object) is drawn as a segment of
+    length ``CONE_LENGTH * characteristic_length`` that *ends* at the
+    contact point, so the cone opens outside the object, where the finger is.
+
+    Parameters
+    ----------
+    obj
+        The object planned on.
+    result
+        The plan's result.
+    options
+        The options of the plan (friction coefficient and cone edges).
+    path
+        Output file.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
+
+    fig = Figure(figsize=(12, 5.5), dpi=100)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 2, 1)
+    _plot_history(ax, result)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+
+    ax3 = fig.add_subplot(1, 2, 2, projection="3d")
+    mesh = obj.mesh
+    x, y, z = np.asarray(mesh.vertices, dtype=float).T
+    # plot_trisurf draws a Poly3DCollection (and spares an import of mpl_toolkits).
+    ax3.plot_trisurf(x, y, z, triangles=mesh.faces, color="tab:gray", alpha=0.12, edgecolor="0.55",
+                     linewidth=0.3)
+    chosen = [obj.faces[i] for i in result.face_indices]
+    for face in chosen:
+        ax3.plot_trisurf(x, y, z, triangles=mesh.faces[face.triangles], color="tab:blue", alpha=0.15,
+                         edgecolor="none")
+        ax3.plot(*np.vstack([face.vertices, face.vertices[:1]]).T, color="tab:blue", linewidth=0.8)
+    extent = [mesh.vertices]
+    points = np.asarray(result.contact_points, dtype=float).reshape(-1, 3)
+    length = CONE_LENGTH * obj.characteristic_length
+    for j, (face, p) in enumerate(zip(chosen, points)):
+        edges = friction_cone_edges(face, options.friction_coefficient, options.cone_edges)
+        tails = p - length * edges / np.linalg.norm(edges, axis=1, keepdims=True)
+        for i, t in enumerate(tails):
+            ax3.plot(*np.stack([t, p]).T, color="tab:orange", linewidth=1.0,
+                     label="friction cone edges (force on the object, ending at the contact)"
+                     if i == j == 0 else None)
+        ax3.plot(*np.vstack([tails, tails[:1]]).T, color="tab:orange", linewidth=0.6)
+        ax3.text(*(tails.mean(axis=0)), f" {j}", color="tab:red", fontsize=9)
+        extent.append(tails)
+    if len(points):
+        ax3.scatter(*points.T, color="tab:red", s=25, depthshade=False, label="contact points")
+        ax3.legend(loc="upper left", fontsize=8)
+    _equal_axes(ax3, np.vstack(extent))
+    ax3.set_xlabel("x")
+    ax3.set_ylabel("y")
+    ax3.set_zlabel("z")
+    ax3.set_title(f"faces {' '.join(map(str, result.face_indices))}, mu = {options.friction_coefficient:g}, "
+                  f"m = {options.cone_edges}" + ("" if len(points) else "\n(no contact points)"))
+
+    name = os.path.basename(obj.path) if obj.path else "mesh"
+    fig.suptitle(f"{name}: {result.status.value}, {result.iterations} iteration(s), "
+                 f"epsilon = {result.epsilon:.3g}")
+    fig.tight_layout()
+    fig.savefig(path, format="png")
+
+
+def _plot_history(ax, result: PlanResult) -> None:
+    """``|PO| - |PQ|`` against the iteration, one line per start."""
+    starts = sorted({r.start for r in result.history})
+    for s in starts:
+        records = [r for r in result.history if r.start == s]
+        ax.plot([r.k for r in records], [r.distance_difference for r in records], marker="o", markersize=3,
+                label=f"start {s}" if len(starts) > 1 else "|PO| - |PQ|")
+    closure = [r for r in result.history if r.form_closure]
+    if closure:
+        ax.plot([r.k for r in closure[:1]], [r.distance_difference for r in closure[:1]], linestyle="none",
+                marker="*", markersize=14, color="tab:green", label="form closure")
+    if not starts:
+        ax.text(0.5, 0.5, f"no grasp tested ({result.status.value})", transform=ax.transAxes,
+                ha="center", va="center")
+    ax.axhline(0.0, color="black", linewidth=0.8, linestyle="--")
+    ax.set_xlabel("iteration k")
+    ax.set_ylabel("|PO| - |PQ|")
+    ax.set_title("distance difference (negative: form closure)")
+    ax.grid(True, alpha=0.3)
+    if starts:
+        ax.legend(fontsize=8)
+
+
+def _equal_axes(ax, points: np.ndarray) -> None:
+    """Same scale on the three axes: a cube around the points."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    centre, half = (lo + hi) / 2.0, 1.05 * max((hi - lo).max() / 2.0, 1e-12)
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_box_aspect((1, 1, 1))

@@ -1,0 +1,165 @@
+"""Typed results of a grasp plan: status, fingertip poses, per-iteration history."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+class PlanStatus(str, enum.Enum):
+    """Outcome of a plan."""
+
+    FORM_CLOSURE = "form_closure"   #: a form-closure grasp was found
+    NOT_FOUND = "not_found"         #: the search stopped without one (see ``termination``)
+    INFEASIBLE = "infeasible"       #: no contact points on these faces can give form closure
+    INVALID_INPUT = "invalid_input"  #: the input was unusable (see ``message``)
+
+
+@dataclass(frozen=True)
+class FingertipPose:
+    """A fingertip pose in the mesh frame.
+
+    ``position`` is the contact point.  ``orientation`` is a unit quaternion
+    ``(x, y, z, w)`` (ROS order) of the frame whose z axis is the inward
+    surface normal (the direction the fingertip pushes), whose x axis is the
+    direction of the face's first boundary edge (``Face.vertices[0] ->
+    Face.vertices[1]``) and whose y axis is ``z x x``.
+    """
+
+    position: np.ndarray
+    orientation: np.ndarray
+
+    def to_dict(self) -> dict:
+        return {"position": self.position.tolist(), "orientation": self.orientation.tolist()}
+
+
+@dataclass(frozen=True)
+class IterationRecord:
+    """One iteration of the search: the grasp tested and the qualitative test's figures.
+
+    ``k`` counts accepted search steps (0 is the initial grasp) within start
+    ``start``; ``step_size`` is the ``alpha`` that produced this grasp (0 for an
+    initial grasp); ``qp_status`` is OSQP's status for it.
+    """
+
+    k: int
+    start: int
+    distance_difference: float
+    po: float
+    pq: float
+    lp_value: float
+    step_size: float
+    qp_status: str
+    closure_status: str
+    form_closure: bool
+    points: np.ndarray
+
+    def to_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in ("k", "start", "distance_difference", "po", "pq", "lp_value",
+                                           "step_size", "qp_status", "closure_status", "form_closure")}
+        d["points"] = self.points.tolist()
+        return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in d.items()}
+
+
+@dataclass
+class PlanResult:
+    """Result of :meth:`formclosure_ros.planner.GraspPlanner.plan`.
+
+    Attributes
+    ----------
+    status, message
+        Outcome and a one-line human-readable explanation.
+    termination
+        Why the search stopped: ``form_closure``, ``iteration_limit``,
+        ``time_limit``, ``stagnation``, ``oscillation``, ``qp_infeasible``,
+        ``infeasible`` or ``invalid_input``.
+    face_indices
+        The faces used, in finger order.
+    contact_points
+        ``(n, 3)`` points on their faces, in the mesh frame: exactly the
+        points whose wrenches were tested last.
+    fingertip_poses
+        One :class:`FingertipPose` per finger.
+    iterations
+        Accepted search steps over all starts (0 when the initial grasp is
+        already form closure).
+    history
+        One :class:`IterationRecord` per grasp tested and kept.
+    epsilon
+        Ferrari-Canny quality of the final grasp (0 unless form closure).
+    torque_scale
+        The torque scale used (1 / length unit).
+    starts_used
+        Initial grasps the search started from.
+    timings
+        Seconds: ``setup`` (wrench model, QP matrices), ``initial`` (eq. 14),
+        ``certificates``, ``search``, ``lp`` and ``qp`` (solver calls, inside
+        the others), ``solve`` (all of these: the plan after the mesh was
+        loaded) and ``quality`` (the epsilon of the result, after ``solve``).
+    """
+
+    status: PlanStatus
+    message: str
+    termination: str
+    face_indices: list[int] = field(default_factory=list)
+    contact_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    fingertip_poses: list[FingertipPose] = field(default_factory=list)
+    iterations: int = 0
+    history: list[IterationRecord] = field(default_factory=list)
+    epsilon: float = 0.0
+    torque_scale: float = float("nan")
+    center_of_mass: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    center_of_mass_source: str = ""
+    starts_used: int = 0
+    qp_solves: int = 0
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def success(self) -> bool:
+        """True exactly when a form-closure grasp was found."""
+        return self.status is PlanStatus.FORM_CLOSURE
+
+    @property
+    def form_closure(self) -> bool:
+        return self.success
+
+    @property
+    def distance_difference(self) -> float:
+        """Final ``|PO| - |PQ|`` (nan when nothing was tested)."""
+        return self.history[-1].distance_difference if self.history else float("nan")
+
+    @property
+    def distance_history(self) -> list[float]:
+        return [r.distance_difference for r in self.history]
+
+    @classmethod
+    def invalid(cls, message: str) -> "PlanResult":
+        """The result for an unusable input (what the node and CLI report)."""
+        return cls(PlanStatus.INVALID_INPUT, message, "invalid_input")
+
+    def to_dict(self) -> dict:
+        """A JSON-ready dict (the CLI's ``--json`` schema, see the README)."""
+        def finite(x):
+            return float(x) if np.isfinite(x) else None
+        return {
+            "form_closure": self.success,
+            "status": self.status.value,
+            "message": self.message,
+            "termination": self.termination,
+            "face_indices": list(map(int, self.face_indices)),
+            "iterations": int(self.iterations),
+            "qp_solves": int(self.qp_solves),
+            "starts_used": int(self.starts_used),
+            "contact_points": np.asarray(self.contact_points).tolist(),
+            "fingertip_poses": [p.to_dict() for p in self.fingertip_poses],
+            "distance_difference": finite(self.distance_difference),
+            "distance_history": [finite(d) for d in self.distance_history],
+            "epsilon": float(self.epsilon),
+            "torque_scale": finite(self.torque_scale),
+            "center_of_mass": np.asarray(self.center_of_mass).tolist(),
+            "center_of_mass_source": self.center_of_mass_source,
+            "history": [r.to_dict() for r in self.history],
+            "timings": {k: float(v) for k, v in self.timings.items()},
+        }

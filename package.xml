@@ -1,0 +1,36 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>formclosure_ros</name>
+  <version>0.1.0</version>
+  <description>
+    Fingertip positions for a form-closure grasp on a polyhedral object
+    (Ding, Liu and Wang, ICRA 2001), as a library, a CLI and a ROS 2 node.
+  </description>
+  <maintainer email="maintainers@formclosure-ros.dev">formclosure_ros maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>formclosure_interfaces</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-psutil</exec_depend>
+  <!-- pip-only rosdep keys: these come from PyPI (see requirements.txt), not from apt.
+       python3-trimesh-pip is in rosdistro's rosdep/python.yaml; python3-osqp-pip and
+       python3-highspy-pip are not (yet): rosdep users need a local rule mapping them to pip. -->
+  <exec_depend>python3-trimesh-pip</exec_depend>
+  <exec_depend>python3-osqp-pip</exec_depend>
+  <exec_depend>python3-highspy-pip</exec_depend>
+
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

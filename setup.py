@@ -1,0 +1,37 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'formclosure_ros'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    # Only the library: never the tests nor colcon's / the venv's output trees.
+    packages=find_packages(exclude=[
+        'test', 'test.*', 'tests', 'tests.*',
+        'build', 'build.*', 'install', 'install.*', 'log', 'log.*',
+        'srv_schema', 'srv_schema.*', 'tools', 'tools.*',
+    ]),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/meshes', glob('meshes/*')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='formclosure_ros maintainers',
+    maintainer_email='maintainers@formclosure-ros.dev',
+    description=('Fingertip positions for a form-closure grasp on a polyhedral object '
+                 '(Ding, Liu and Wang, ICRA 2001).'),
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'formclosure-plan = formclosure_ros.cli:main',
+            'grasp_planner_node = formclosure_ros.node:main',
+            'formclosure-demo-client = formclosure_ros.demo_client:main',
+        ],
+    },
+)

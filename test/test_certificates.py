@@ -1,0 +1,146 @@
+"""Infeasibility certificates (both sides of each threshold) and automatic faces."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from formclosure_ros.auto_faces import plan_automatic_faces, rank_face_sets
+from formclosure_ros.certificates import infeasibility_reason
+from formclosure_ros.closure import QualitativeTest, positive_combination_margin
+from formclosure_ros.exceptions import InvalidInputError
+from formclosure_ros.mesh import load_object, object_from_mesh
+from formclosure_ros.planner import GraspPlanner, PlanOptions, plan_grasp, random_points_on_faces
+from formclosure_ros.result import PlanStatus
+from formclosure_ros.wrenches import ContactWrenchModel
+
+CUBE = Path(__file__).resolve().parents[1] / "meshes" / "example1_cube.obj"
+
+
+@pytest.fixture(scope="module")
+def cube():
+    return load_object(CUBE)
+
+
+def pinwheel(r0=0.2, radius=1.0, length=1.0, thickness=0.02):
+    """Three thin blades around the x axis, 120 degrees apart, starting r0 from the axis."""
+    blades = []
+    for k in range(3):
+        blade = trimesh.creation.box(extents=(length, radius, thickness))
+        blade.apply_translation((0, r0 + radius / 2, 0))
+        blade.apply_transform(trimesh.transformations.rotation_matrix(2 * np.pi * k / 3, (1, 0, 0)))
+        blades.append(blade)
+    return object_from_mesh(trimesh.util.concatenate(blades))
+
+
+def _face_with_normal(obj, normal):
+    normal = np.asarray(normal, dtype=float)
+    return next(f.index for f in obj.faces if np.allclose(f.normal, normal, atol=1e-6))
+
+
+def _sampling_finds_form_closure(obj, faces, mu, samples=400, seed=0):
+    model = ContactWrenchModel([obj.face(i) for i in faces], mu, 8, obj.center_of_mass, 1.0)
+    rng = np.random.default_rng(seed)
+    test = QualitativeTest()
+    return any(test(model.primitive_wrenches(random_points_on_faces(model.faces, rng))).form_closure
+               for _ in range(samples))
+
+
+def test_force_certificate_on_both_sides_of_its_threshold(cube):
+    # Faces +x, +y, +z: the inward normals all point into the negative octant; the force
+    # parts can push along (1, 1, 1) only if a cone edge can, i.e. mu * sqrt(2) > 1 with
+    # 8 edges (an edge at 45 degrees): the threshold is mu = 0.7071.
+    below = plan_grasp(cube, [0, 1, 2], PlanOptions(friction_coefficient=0.70))
+    assert below.status is PlanStatus.INFEASIBLE and below.iterations == 0
+    assert "force" in below.message
+    assert not _sampling_finds_form_closure(cube, [0, 1, 2], 0.70)
+    above = plan_grasp(cube, [0, 1, 2], PlanOptions(friction_coefficient=0.72, max_restarts=4))
+    assert above.status is PlanStatus.FORM_CLOSURE  # a grasp exists, and it was not refused
+
+
+def test_torque_certificate_on_both_sides():
+    obj = pinwheel()
+    # The blade faces of one rotational sense: every contact's torque about the x axis has
+    # the same sign, for any point and any friction, so the pure torque -x is unresisted.
+    same_sense = [_face_with_normal(obj, n) for n in [(0, 0, 1), (0, -0.8660254, -0.5), (0, 0.8660254, -0.5)]]
+    model = ContactWrenchModel([obj.face(i) for i in same_sense], 1.0, 8, obj.center_of_mass, 1.0)
+    reason = infeasibility_reason(model)
+    assert reason is not None and "torque" in reason
+    assert not _sampling_finds_form_closure(obj, same_sense, 1.0)
+    result = plan_grasp(obj, same_sense, PlanOptions(friction_coefficient=1.0))
+    assert result.status is PlanStatus.INFEASIBLE and result.iterations == 0
+    # Turn one blade's face around: no certificate, and the search finds a grasp.
+    mixed = same_sense[:2] + [_face_with_normal(obj, (0, -0.8660254, 0.5))]
+    model = ContactWrenchModel([obj.face(i) for i in mixed], 1.0, 8, obj.center_of_mass, 1.0)
+    assert infeasibility_reason(model) is None
+    found = plan_grasp(obj, mixed, PlanOptions(friction_coefficient=1.0, max_restarts=10))
+    assert found.status is PlanStatus.FORM_CLOSURE
+
+
+def test_certificates_never_refuse_a_grasp_that_exists():
+    """Over random polyhedra: whenever sampling finds form closure, no certificate fired."""
+    rng = np.random.default_rng(3)
+    checked = 0
+    for trial in range(12):
+        obj = object_from_mesh(trimesh.convex.convex_hull(rng.normal(size=(10, 3))))
+        for _ in range(6):
+            faces = list(rng.choice(len(obj.faces), size=3, replace=False))
+            mu = float(rng.choice([0.3, 0.6, 1.0]))
+            model = ContactWrenchModel([obj.face(i) for i in faces], mu, 8, obj.center_of_mass, 1.0)
+            if infeasibility_reason(model) is not None:
+                assert not _sampling_finds_form_closure(obj, faces, mu, samples=150, seed=trial)
+                checked += 1
+    assert checked >= 5
+
+
+def test_automatic_faces_on_the_cube(cube):
+    result = plan_automatic_faces(cube, 4, PlanOptions())
+    assert result.success and len(result.face_indices) == 4
+    assert len(set(result.face_indices)) == 4
+    assert "chosen automatically" in result.message
+    # At least as good as the paper's faces.
+    paper = plan_grasp(cube, [0, 1, 2, 3])
+    assert result.epsilon >= paper.epsilon > 0
+    # Independent check of the returned grasp.
+    model = ContactWrenchModel([cube.face(i) for i in result.face_indices], 0.1, 8, cube.center_of_mass, 1.0)
+    assert positive_combination_margin(model.primitive_wrenches(result.contact_points)) > 0
+
+
+def test_automatic_faces_on_a_random_polyhedron():
+    rng = np.random.default_rng(8)
+    obj = object_from_mesh(trimesh.convex.convex_hull(rng.normal(size=(40, 3))))
+    options = PlanOptions(friction_coefficient=0.5, torque_scale="auto")
+    for fingers in (3, 4):
+        result = plan_automatic_faces(obj, fingers, options)
+        assert result.success and len(set(result.face_indices)) == fingers
+        again = plan_automatic_faces(obj, fingers, options)
+        assert again.face_indices == result.face_indices  # deterministic
+        np.testing.assert_array_equal(again.contact_points, result.contact_points)
+
+
+def test_automatic_faces_reports_infeasible_when_every_set_is_certified(cube):
+    # With only the three largest faces as candidates (ties by index: +x, +y, +z, a corner),
+    # the single face set is certified infeasible at low friction ...
+    result = plan_automatic_faces(cube, 3, PlanOptions(friction_coefficient=0.3), max_candidate_faces=3)
+    assert result.status is PlanStatus.INFEASIBLE and result.iterations == 0
+    assert "certified infeasible" in result.message
+    # ... and with all six faces, a set with opposed faces is found instead.
+    result = plan_automatic_faces(cube, 3, PlanOptions(friction_coefficient=0.3))
+    assert result.success
+    normals = np.array([cube.face(i).normal for i in result.face_indices])
+    assert np.min(normals @ normals.T) < -0.99  # two of the faces are opposite
+
+
+def test_rank_face_sets_refuses_too_few_fingers(cube):
+    with pytest.raises(InvalidInputError, match="fewer than 3"):
+        rank_face_sets(cube, 2)
+    with pytest.raises(InvalidInputError, match="faces"):
+        rank_face_sets(cube, 7)
+
+
+def test_planner_with_certificates_off_still_searches(cube):
+    options = PlanOptions(friction_coefficient=0.5, certificates=False, max_iterations=10)
+    planner = GraspPlanner(cube, [0, 1, 2], options)
+    result = planner.plan()
+    assert result.status is PlanStatus.NOT_FOUND and result.history
