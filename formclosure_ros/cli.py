@@ -24,8 +24,9 @@ import sys
 
 import numpy as np
 
+from .auto_faces import plan_automatic_faces
 from .exceptions import InvalidInputError
-from .mesh import GraspObject, load_object
+from .mesh import load_object
 from .planner import METHODS, PlanOptions, plan_grasp
 from .qp import SearchStepQP
 from .result import PlanResult
@@ -115,6 +116,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="further starts after a failed one (default %(default)s)")
     p.add_argument("--seed", type=_non_negative_int, default=defaults.seed,
                    help="seed of the restarts' random initial grasps (default %(default)s)")
+    p.add_argument("--fingers", type=_non_negative_int, default=4,
+                   help="without --faces: choose this many faces automatically (default 4)")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     p.add_argument("--plot", metavar="FILE.png",
                    help="write a figure: |PO| - |PQ| per iteration and a 3D view of the grasp")
@@ -174,12 +177,16 @@ def plan(args: argparse.Namespace) -> int:
     if args.plot is not None:
         _check_plot_path(args.plot)
     obj = load_object(args.mesh)
-    faces = choose_faces(obj, args)
     options = PlanOptions(
         friction_coefficient=args.mu, cone_edges=args.cone_edges, step_size=args.step_size,
         max_iterations=args.max_iterations, max_time=args.max_time, torque_scale=args.torque_scale,
         method=args.method, constraint11=args.constraint11, max_restarts=args.restarts, seed=args.seed)
-    result = plan_grasp(obj, faces, options, initial_points=args.initial)
+    if args.faces is None:
+        if args.initial:
+            raise InvalidInputError("--initial needs --faces: initial points are given in face order")
+        result = plan_automatic_faces(obj, args.fingers, options)
+    else:
+        result = plan_grasp(obj, list(args.faces), options, initial_points=args.initial)
     if args.plot is not None:
         from .plotting import plot_plan  # imports matplotlib: only when asked for
         try:
@@ -195,14 +202,6 @@ def plan(args: argparse.Namespace) -> int:
     else:
         print_result(args.mesh, result)
     return EXIT_FORM_CLOSURE if result.success else EXIT_NO_FORM_CLOSURE
-
-
-def choose_faces(obj: GraspObject, args: argparse.Namespace) -> list[int]:
-    """The faces to grasp: ``--faces``; automatic selection would be a branch here."""
-    if args.faces is None:
-        raise InvalidInputError("no --faces given: automatic face selection is not available yet; "
-                                "give at least 3 face indices with --faces (see --list-faces)")
-    return list(args.faces)
 
 
 # -- output -----------------------------------------------------------------------------------------

@@ -90,6 +90,13 @@ def test_list_faces_text(capsys):
     assert '6 faces' in out and len(out.splitlines()) == 8  # summary, header, one line per face
 
 
+def test_automatic_faces(capsys):
+    code, result, _ = _run_json(capsys, CUBE, '--fingers', 3, '--mu', 0.3)
+    assert code == 0 and result['form_closure']
+    assert len(set(result['face_indices'])) == 3 and len(result['contact_points']) == 3
+    assert 'chosen automatically' in result['message']
+
+
 def test_infeasible_faces_exit_1(capsys):
     code, result, err = _run_json(capsys, CUBE, '--faces', 0, 1, 2, '--mu', 0.1)
     assert code == 1 and err == ''
@@ -126,7 +133,8 @@ BAD_INPUTS = {
     'two faces': ([CUBE, '--faces', '0', '1'], 'fewer than 3'),
     'torque scale 0': ([CUBE, *PAPER_FACES, '--torque-scale', '0'], 'torque scale'),
     'torque scale abc': ([CUBE, *PAPER_FACES, '--torque-scale', 'abc'], '--torque-scale'),
-    'no faces': ([CUBE], '--faces'),
+    'initial without faces': ([CUBE, *ON_FACES], '--faces'),
+    'two fingers': ([CUBE, '--fingers', '2'], 'fewer than 3'),
     'negative seed': ([CUBE, *PAPER_FACES, '--seed', '-1'], '--seed'),
     'unknown method': ([CUBE, *PAPER_FACES, '--method', 'fast'], '--method'),
     'plot into missing dir': ([CUBE, *PAPER_FACES, '--plot', '{tmp}/no/x.png'], 'plot file'),
