@@ -78,6 +78,19 @@ def test_torque_certificate_on_both_sides():
     assert found.status is PlanStatus.FORM_CLOSURE
 
 
+def test_wrench_certificate_on_both_sides():
+    """Forces and torques each span, but the corner wrenches together do not, at mu 0.6."""
+    obj = object_from_mesh(trimesh.convex.convex_hull(np.random.default_rng(0).normal(size=(10, 3))))
+    faces = [0, 2, 7]
+    model = ContactWrenchModel([obj.face(i) for i in faces], 0.6, 8, obj.center_of_mass, 1.0)
+    reason = infeasibility_reason(model)
+    assert reason is not None and "R^6" in reason
+    assert not _sampling_finds_form_closure(obj, faces, 0.6)
+    assert plan_grasp(obj, faces, PlanOptions(friction_coefficient=0.6)).status is PlanStatus.INFEASIBLE
+    above = plan_grasp(obj, faces, PlanOptions(friction_coefficient=0.8, max_restarts=10))
+    assert above.status is PlanStatus.FORM_CLOSURE
+
+
 def test_certificates_never_refuse_a_grasp_that_exists():
     """Over random polyhedra: whenever sampling finds form closure, no certificate fired."""
     rng = np.random.default_rng(3)
