@@ -160,11 +160,14 @@ def test_result_points_lie_on_the_mesh_surface():
 def test_search_always_terminates_with_a_reason(cube):
     # Three faces meeting at a corner cannot give form closure at low friction; without
     # the certificate the search must still stop, and say why.
-    options = PlanOptions(friction_coefficient=0.1, certificates=False, max_iterations=500, method="paper")
+    options = PlanOptions(friction_coefficient=0.5, certificates=False, max_iterations=500, method="paper")
     result = plan_grasp(cube, [0, 1, 2], options)
     assert result.status is PlanStatus.NOT_FOUND
-    assert result.termination in ("stagnation", "oscillation", "iteration_limit")
-    assert result.iterations < 500 or result.termination == "iteration_limit"
+    # Like the paper's Fig. 8: the distance difference goes down, then up and down, never below 0.
+    assert result.termination == "oscillation" and result.iterations < 500
+    d = np.diff(result.distance_history[-options.stall_window:])
+    assert np.sum(d[1:] * d[:-1] < 0) >= options.stall_window // 3
+    assert min(result.distance_history) > 0
     adaptive = plan_grasp(cube, [0, 1, 2], PlanOptions(certificates=False))
     assert adaptive.status is PlanStatus.NOT_FOUND and adaptive.termination in ("stagnation", "oscillation")
 
