@@ -75,13 +75,15 @@ def plan_automatic_faces(obj: GraspObject, finger_count: int, options: PlanOptio
     -------
     PlanResult
         The grasp with the highest epsilon; ``face_indices`` says which faces
-        it uses.  ``INFEASIBLE`` when every ranked set failed a certificate.
+        it uses.  ``iterations``, ``starts_used`` and ``history`` cover every
+        face set tried (each record names its faces).  ``INFEASIBLE`` when
+        every ranked set examined failed a certificate.
     """
     options = options.validated()
     t_start = time.perf_counter()
     deadline = t_start + options.max_time
     ranked = rank_face_sets(obj, finger_count, max_candidate_faces)
-    best, tried, certified, iterations, starts = None, 0, 0, 0, 0
+    best, tried, certified, iterations, starts, history = None, 0, 0, 0, 0, []
     for face_set in ranked:
         if tried >= max_sets or time.perf_counter() >= deadline:
             break
@@ -94,6 +96,7 @@ def plan_automatic_faces(obj: GraspObject, finger_count: int, options: PlanOptio
         result = planner.plan(callback=callback)
         iterations += result.iterations
         starts += result.starts_used
+        history += result.history
         if best is None or _better(result, best):
             best = result
     elapsed = time.perf_counter() - t_start
@@ -103,8 +106,9 @@ def plan_automatic_faces(obj: GraspObject, finger_count: int, options: PlanOptio
                   "infeasible" if certified else "no face set could be planned within the time budget")
         return PlanResult(status, reason, "infeasible" if certified else "time_limit",
                           timings={"solve": elapsed})
-    best.iterations, best.starts_used = iterations, starts
-    best.timings = dict(best.timings, solve=elapsed)
+    # Totals over every face set tried; the grasp and its figures are the best set's.
+    best.iterations, best.starts_used, best.history = iterations, starts, history
+    best.timings = {"solve": elapsed, "quality": best.timings.get("quality", 0.0)}
     best.message = (f"faces {list(best.face_indices)} chosen automatically ({tried} set(s) planned, "
                     f"{certified} certified infeasible): {best.message}")
     return best

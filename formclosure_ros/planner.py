@@ -304,7 +304,8 @@ class GraspPlanner:
         clock["solve"] = time.perf_counter() - t_start + self._setup_time
         if termination == "infeasible":
             return PlanResult(PlanStatus.INFEASIBLE, f"infeasible: {self._infeasibility}", "infeasible",
-                              history=history, starts_used=starts, timings=clock, **base)
+                              history=history, distance_difference=history[-1].distance_difference,
+                              starts_used=starts, timings=clock, **base)
         if best is None:
             return PlanResult(PlanStatus.NOT_FOUND, "no initial grasp could be computed on these faces",
                               termination, history=history, starts_used=starts, timings=clock, **base)
@@ -328,7 +329,8 @@ class GraspPlanner:
                        f"{test.distance_difference:.4g}{near}")
         return PlanResult(status, message, termination if not test.form_closure else "form_closure",
                           contact_points=points, fingertip_poses=poses, iterations=iterations,
-                          history=history, epsilon=epsilon, starts_used=starts, qp_solves=qp_solves,
+                          history=history, distance_difference=float(test.distance_difference),
+                          epsilon=epsilon, starts_used=starts, qp_solves=qp_solves,
                           timings=clock, **base)
 
     def _start_points(self, start: int, user_start, rng) -> tuple[np.ndarray | None, str]:
@@ -429,9 +431,9 @@ class GraspPlanner:
             if moved <= 1e-12 * self._length and not test.form_closure:
                 return "stagnation", points, test, k, n_qp
 
-    @staticmethod
-    def _record(k, start, test: ClosureTest, step, qp_status, points) -> IterationRecord:
-        return IterationRecord(k=k, start=start, distance_difference=float(test.distance_difference),
+    def _record(self, k, start, test: ClosureTest, step, qp_status, points) -> IterationRecord:
+        return IterationRecord(k=k, start=start, face_indices=tuple(self.face_indices),
+                               distance_difference=float(test.distance_difference),
                                po=float(test.po), pq=float(test.pq), lp_value=float(test.lp_value),
                                step_size=float(step), qp_status=str(qp_status),
                                closure_status=test.status, form_closure=bool(test.form_closure),

@@ -41,11 +41,13 @@ class IterationRecord:
 
     ``k`` counts accepted search steps (0 is the initial grasp) within start
     ``start``; ``step_size`` is the ``alpha`` that produced this grasp (0 for an
-    initial grasp); ``qp_status`` is OSQP's status for it.
+    initial grasp); ``qp_status`` is OSQP's status for it; ``face_indices``
+    are the faces of ``points``, in finger order.
     """
 
     k: int
     start: int
+    face_indices: tuple[int, ...]
     distance_difference: float
     po: float
     pq: float
@@ -59,6 +61,7 @@ class IterationRecord:
     def to_dict(self) -> dict:
         d = {k: getattr(self, k) for k in ("k", "start", "distance_difference", "po", "pq", "lp_value",
                                            "step_size", "qp_status", "closure_status", "form_closure")}
+        d["face_indices"] = list(self.face_indices)
         d["points"] = self.points.tolist()
         return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in d.items()}
 
@@ -86,7 +89,10 @@ class PlanResult:
         Accepted search steps over all starts (0 when the initial grasp is
         already form closure).
     history
-        One :class:`IterationRecord` per grasp tested and kept.
+        One :class:`IterationRecord` per grasp tested and kept, over all starts
+        (and, with automatic faces, all face sets tried).
+    distance_difference
+        ``|PO| - |PQ|`` of the returned grasp (nan when nothing was tested).
     epsilon
         Ferrari-Canny quality of the final grasp (0 unless form closure).
     torque_scale
@@ -108,6 +114,7 @@ class PlanResult:
     fingertip_poses: list[FingertipPose] = field(default_factory=list)
     iterations: int = 0
     history: list[IterationRecord] = field(default_factory=list)
+    distance_difference: float = float("nan")
     epsilon: float = 0.0
     torque_scale: float = float("nan")
     center_of_mass: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
@@ -124,11 +131,6 @@ class PlanResult:
     @property
     def form_closure(self) -> bool:
         return self.success
-
-    @property
-    def distance_difference(self) -> float:
-        """Final ``|PO| - |PQ|`` (nan when nothing was tested)."""
-        return self.history[-1].distance_difference if self.history else float("nan")
 
     @property
     def distance_history(self) -> list[float]:

@@ -112,6 +112,11 @@ def test_automatic_faces_on_the_cube(cube):
     assert result.success and len(result.face_indices) == 4
     assert len(set(result.face_indices)) == 4
     assert "chosen automatically" in result.message
+    # The history covers every set tried; the result's figures are the chosen set's.
+    assert result.iterations == sum(1 for r in result.history if r.k > 0)
+    chosen = [r for r in result.history if r.face_indices == tuple(result.face_indices)]
+    assert chosen[-1].form_closure and chosen[-1].distance_difference == result.distance_difference
+    assert len({r.face_indices for r in result.history}) > 1
     # At least as good as the paper's faces.
     paper = plan_grasp(cube, [0, 1, 2, 3])
     assert result.epsilon >= paper.epsilon > 0
