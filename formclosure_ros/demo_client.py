@@ -1,0 +1,233 @@
+"""``formclosure-demo-client``: call a running ``grasp_planner`` node and print what it answers.
+
+It waits for ``<node>/plan_grasp``, subscribes to ``<node>/fingertip_poses`` and
+``<node>/iteration_diagnostics``, then plans twice:
+
+1. with an empty request (the node's parameters: with the shipped yaml, the paper's Example 1 from the
+   QP "good" initial grasp);
+2. from initial points (``--initial``, default the paper's random points
+   (2.0, 1.9, -1.8), (-1.9, 2.0, -1.8), (1.5, 1.8, 2.0), (1.9, -2.0, 1.9)).
+
+``--faces`` and ``--mu`` go into both requests.  For each plan it prints the outcome, the fingertip poses
+(mesh frame and units, ``header.frame_id`` = the node's ``frame_id``), the iteration diagnostics it
+received and the planning time.  Exit status: 0 if both plans were form closure, 1 if not, 2 if the
+service did not answer in time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from formclosure_interfaces.srv import PlanGrasp
+from geometry_msgs.msg import Point, PoseArray
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.utilities import remove_ros_args
+
+from formclosure_ros import ros_convert
+
+PROG = 'formclosure-demo-client'
+PAPER_RANDOM_START = ((2.0, 1.9, -1.8), (-1.9, 2.0, -1.8), (1.5, 1.8, 2.0), (1.9, -2.0, 1.9))
+STATUS_NAMES = {PlanGrasp.Response.FORM_CLOSURE: 'FORM_CLOSURE', PlanGrasp.Response.NOT_FOUND: 'NOT_FOUND',
+                PlanGrasp.Response.INVALID_REQUEST: 'INVALID_REQUEST',
+                PlanGrasp.Response.INFEASIBLE: 'INFEASIBLE'}
+# Deeper than the node's depth 1 so that a burst of per-iteration PoseArrays is kept; transient local
+# to also receive the node's last grasp.
+POSES_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+DIAGNOSTICS_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+TABLE_ROWS = 16
+
+
+def wait_for_future(executor, future, timeout: float) -> bool:
+    """Spin ``executor`` until ``future`` is done or ``timeout`` s passed; return whether it is done.
+
+    The same as ``executor.spin_until_future_complete(future, timeout)``, without its cost in rclpy
+    7.1.6: there every inner spin adds a done callback to the future and the loop spins hot (about
+    3-8 ms of client CPU per call on these machines, against 0.7 ms for this loop).
+    """
+    deadline = time.monotonic() + timeout
+    while not future.done():
+        left = deadline - time.monotonic()
+        if left <= 0:
+            break
+        executor.spin_once(timeout_sec=left)
+    return future.done()
+
+
+def _point(text: str) -> tuple[float, float, float]:
+    try:
+        values = tuple(float(v) for v in text.split(','))
+    except ValueError:
+        values = ()
+    if len(values) != 3:
+        raise argparse.ArgumentTypeError(f'expected X,Y,Z, got {text!r}')
+    return values
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split('\n')[0])
+    p.add_argument('--node-name', default='/grasp_planner',
+                   help='the planner node, with its namespace (default %(default)s)')
+    p.add_argument('--timeout', type=float, default=20.0,
+                   help='seconds to wait for the service and for each plan (default %(default)s)')
+    p.add_argument('--initial', metavar='X,Y,Z', type=_point, action='append',
+                   help='initial point of the second plan, once per face in face order; write '
+                        '--initial=X,Y,Z (default: the paper\'s random points)')
+    p.add_argument('--faces', metavar='I', type=int, nargs='+',
+                   help='face indices for both plans (default: the node\'s face_indices parameter)')
+    p.add_argument('--mu', type=float, default=0.0,
+                   help='friction coefficient for both plans (default: the node\'s parameter)')
+    return p
+
+
+class DemoClient:
+    """A client node that records the planner's topics while it calls ``plan_grasp``."""
+
+    def __init__(self, node_name: str, context=None) -> None:
+        self.base = node_name.rstrip('/') if node_name.startswith('/') else '/' + node_name.rstrip('/')
+        self.node = rclpy.create_node('formclosure_demo_client', context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.poses: list[PoseArray] = []
+        self.diagnostics: list[DiagnosticArray] = []
+        self.node.create_subscription(PoseArray, self.base + '/fingertip_poses', self.poses.append, POSES_QOS)
+        self.node.create_subscription(DiagnosticArray, self.base + '/iteration_diagnostics',
+                                      self.diagnostics.append, DIAGNOSTICS_QOS)
+        self.client = self.node.create_client(PlanGrasp, self.base + '/plan_grasp')
+
+    def wait_for_service(self, timeout: float) -> bool:
+        return self.client.wait_for_service(timeout_sec=timeout)
+
+    def plan(self, request: PlanGrasp.Request, timeout: float):
+        """Call plan_grasp; return (response or None, the PoseArrays and diagnostics of this plan)."""
+        self._spin_for(0.1)  # deliver anything left from before (e.g. the latched last grasp)
+        self.poses.clear()
+        self.diagnostics.clear()
+        future = self.client.call_async(request)
+        if not wait_for_future(self.executor, future, timeout):
+            self.client.remove_pending_request(future)
+            return None, [], []
+        deadline = time.monotonic() + 2.0
+        while not self._final_seen() and time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+        self._spin_for(0.05)
+        return future.result(), list(self.poses), list(self.diagnostics)
+
+    def _final_seen(self) -> bool:
+        return any(ros_convert.key_values_dict(a.status[0]).get('final') == 'true'
+                   for a in self.diagnostics if a.status)
+
+    def _spin_for(self, seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def destroy(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+def request_for(args, initial=None) -> PlanGrasp.Request:
+    request = PlanGrasp.Request(friction_coefficient=float(args.mu))
+    if args.faces:
+        request.face_indices = list(args.faces)
+    if initial is not None:
+        request.initial_points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in initial]
+    return request
+
+
+def print_plan(title: str, response, poses: list[PoseArray], diagnostics: list[DiagnosticArray]) -> None:
+    print(f'== {title}')
+    if response is None:
+        print('   no answer in time\n')
+        return
+    print(f'   status      {STATUS_NAMES.get(response.status, response.status)} '
+          f'(termination: {response.termination_reason})')
+    print(f'   message     {response.message}')
+    print(f'   faces       {list(response.face_indices)}   iterations {response.iterations}   '
+          f'starts {response.starts_used}   epsilon {response.epsilon:.5g}   '
+          f'torque scale {response.torque_scale:.5g}')
+    print(f'   planning    {1000.0 * response.planning_time:.1f} ms (mesh loading excluded)')
+    frame = response.fingertip_poses.header.frame_id
+    print(f'   fingertip poses (frame "{frame}"; position = contact point, orientation z axis = inward '
+          'normal):')
+    for n, (pose, face) in enumerate(zip(response.fingertip_poses.poses, response.face_indices)):
+        p = [_tidy(v, 4) for v in (pose.position.x, pose.position.y, pose.position.z)]
+        q = [_tidy(v, 3) for v in (pose.orientation.x, pose.orientation.y, pose.orientation.z,
+                                   pose.orientation.w)]
+        print(f'     finger {n} on face {face}: position ({p[0]:7.4f}, {p[1]:7.4f}, {p[2]:7.4f})   '
+              f'quaternion xyzw ({q[0]:6.3f}, {q[1]:6.3f}, {q[2]:6.3f}, {q[3]:6.3f})')
+    _print_diagnostics(diagnostics)
+    print(f'   PoseArray messages received on ~/fingertip_poses: {len(poses)}\n')
+
+
+def _tidy(value: float, digits: int) -> float:
+    """Rounded, without the '-0.0' of tiny negative values."""
+    return round(value, digits) + 0.0
+
+
+def _print_diagnostics(diagnostics: list[DiagnosticArray]) -> None:
+    rows = [ros_convert.key_values_dict(a.status[0]) for a in diagnostics if a.status]
+    iterations = [r for r in rows if r.get('final') == 'false']
+    finals = [(a.status[0], r) for a, r in zip(diagnostics, rows) if r.get('final') == 'true']
+    print(f'   iteration diagnostics received: {len(iterations)} iteration message(s) + {len(finals)} final')
+    if iterations:
+        print('     iter  start  k    |PO|-|PQ|       |PO|        |PQ|        step      closure')
+        shown = iterations if len(iterations) <= TABLE_ROWS else (
+            iterations[:TABLE_ROWS // 2] + [None] + iterations[-TABLE_ROWS // 2:])
+        for r in shown:
+            if r is None:
+                print(f'     ... {len(iterations) - TABLE_ROWS} more ...')
+                continue
+            figures = [float(r[key]) for key in ('distance_difference', 'po', 'pq', 'step_size')]
+            print(f'     {r["iteration"]:>4}  {r["start"]:>5}  {r["k"]:>3}  {figures[0]:>11.5g}'
+                  f'  {figures[1]:>10.5g}  {figures[2]:>10.5g}  {figures[3]:>8.4g}  {r["closure_status"]}')
+    levels = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
+    for status, _ in finals:
+        level = int.from_bytes(status.level, 'little') if isinstance(status.level, bytes) else status.level
+        print(f'     final: level {levels.get(level, level)}, "{status.message}"')
+
+
+def main(args=None) -> int:
+    """Run the demo client; ``args`` is the command line without the program name (ROS args allowed)."""
+    argv = [PROG] + (sys.argv[1:] if args is None else list(args))
+    options = build_parser().parse_args(remove_ros_args(argv)[1:])
+    rclpy.init(args=argv)
+    client = None
+    try:
+        client = DemoClient(options.node_name)
+        print(f'{PROG}: waiting for {client.base}/plan_grasp (up to {options.timeout:g} s)', flush=True)
+        if not client.wait_for_service(options.timeout):
+            print(f'{PROG}: error: {client.base}/plan_grasp is not available', file=sys.stderr)
+            return 2
+        initial = options.initial or PAPER_RANDOM_START
+        plans = [('plan 1: the node\'s parameters (Example 1: the QP "good" initial grasp)',
+                  request_for(options)),
+                 (f'plan 2: from the initial points {[tuple(p) for p in initial]}',
+                  request_for(options, initial))]
+        statuses = []
+        for title, request in plans:
+            response, poses, diagnostics = client.plan(request, options.timeout)
+            print_plan(title, response, poses, diagnostics)
+            statuses.append(None if response is None else response.status)
+        if None in statuses:
+            return 2
+        both = all(s == PlanGrasp.Response.FORM_CLOSURE for s in statuses)
+        print(f'{PROG}: ' + ('both plans are form closure' if both else 'not every plan is form closure'))
+        return 0 if both else 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 130
+    finally:
+        if client is not None:
+            client.destroy()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,320 @@
+"""The ROS 2 node ``grasp_planner``: form-closure fingertip positions as a service.
+
+Interfaces (all names relative to the node, ``~/``):
+
+* service ``~/plan_grasp`` (``formclosure_interfaces/srv/PlanGrasp``);
+* service ``~/list_faces`` (``formclosure_interfaces/srv/ListFaces``);
+* topic ``~/fingertip_poses`` (``geometry_msgs/PoseArray``; reliable, transient local, depth 1): the
+  contact points and fingertip poses of each iteration, then the final grasp;
+* topic ``~/iteration_diagnostics`` (``diagnostic_msgs/DiagnosticArray``; reliable, volatile, depth 100):
+  one message per iteration (KeyValue ``final`` = ``false``), then one final message (``final`` = ``true``).
+
+Frames and units (REP 103): points are in the mesh file's frame and units (metres for a REP 103 mesh,
+right-handed); poses carry ``header.frame_id`` = the ``frame_id`` parameter.  The node only translates
+between messages and the solver (:mod:`formclosure_ros.ros_convert`); the solver does the planning.
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+import sys
+import threading
+import time
+import traceback
+import weakref
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from formclosure_interfaces.srv import ListFaces, PlanGrasp
+from geometry_msgs.msg import PoseArray
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from formclosure_ros import ros_convert
+from formclosure_ros.auto_faces import plan_automatic_faces
+from formclosure_ros.exceptions import InvalidInputError
+from formclosure_ros.mesh import GraspObject, load_object
+from formclosure_ros.planner import GraspPlanner, fingertip_pose
+from formclosure_ros.result import PlanResult, PlanStatus
+
+NODE_NAME = 'grasp_planner'
+DIAGNOSTIC_NAME = 'grasp_planner: plan_grasp'
+
+#: The last grasp stays available to late subscribers.
+POSES_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Deep enough that a subscriber keeping up sees every iteration of a plan.
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                             reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+EXECUTOR_THREADS = 4
+EMPTY_ARRAY_TYPES = (Parameter.Type.BYTE_ARRAY, Parameter.Type.BOOL_ARRAY, Parameter.Type.DOUBLE_ARRAY,
+                     Parameter.Type.STRING_ARRAY)
+
+
+class MeshCache:
+    """A bounded LRU cache of loaded meshes keyed on (real path, mtime_ns, size); thread safe.
+
+    ``loads`` counts the files actually loaded, ``hits`` the lookups answered from the cache.
+    """
+
+    def __init__(self, capacity: int = 8, loader=load_object) -> None:
+        self.capacity = capacity
+        self.loads = 0
+        self.hits = 0
+        self._loader = loader
+        self._entries: collections.OrderedDict = collections.OrderedDict()
+        self._lock = threading.Lock()
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def get(self, path: str) -> GraspObject:
+        """The object of a mesh file; raises InvalidInputError for a missing or bad file."""
+        try:
+            st = os.stat(path)
+        except OSError:
+            return self._loader(path)  # raises the solver's message (missing, unreadable, ...)
+        key = (os.path.realpath(path), st.st_mtime_ns, st.st_size)
+        with self._lock:
+            if key in self._entries:
+                self._entries.move_to_end(key)
+                self.hits += 1
+                return self._entries[key]
+        obj = self._loader(path)  # outside the lock: a slow load does not block other lookups
+        with self._lock:
+            for old in [k for k in self._entries if k[0] == key[0]]:
+                del self._entries[old]  # an older version of the same file
+            self._entries[key] = obj
+            self.loads += 1
+            while len(self._entries) > self.capacity:
+                self._entries.popitem(last=False)
+        return obj
+
+
+class GraspPlannerNode(Node):
+    """The ``grasp_planner`` node (see the module docstring for its interfaces).
+
+    Keyword arguments go to :class:`rclpy.node.Node` (e.g. ``context``, ``parameter_overrides``).
+    """
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        self.meshes = MeshCache(capacity=8)
+        # Fingertip orientation of each face of each cached object: {GraspObject: {face index: xyzw}}.
+        self.face_orientations: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+        self._settings = ros_convert.NodeSettings()
+        self._settings_lock = threading.Lock()
+        self._declaring = False
+        self._untyped_empty_faces = False
+        self.add_pre_set_parameters_callback(self._coerce_parameters)
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._store_parameters)
+        self._declare_parameters()
+
+        self._poses_pub = self.create_publisher(PoseArray, '~/fingertip_poses', POSES_QOS)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '~/iteration_diagnostics',
+                                                      DIAGNOSTICS_QOS)
+        # Own groups: a long plan does not hold up list_faces nor the parameter services.
+        self._plan_group = MutuallyExclusiveCallbackGroup()
+        self._faces_group = MutuallyExclusiveCallbackGroup()
+        self.create_service(PlanGrasp, '~/plan_grasp', self._on_plan_grasp, callback_group=self._plan_group)
+        self.create_service(ListFaces, '~/list_faces', self._on_list_faces, callback_group=self._faces_group)
+        self.get_logger().info(f'ready: mesh {self.settings().mesh_path}, faces '
+                               f'{list(self.settings().face_indices) or "automatic"}')
+
+    # -- parameters ------------------------------------------------------------------------------------
+    def _declare_parameters(self) -> None:
+        """Declare every parameter with its descriptor; overrides (--params-file, -p) are validated too."""
+        self._declaring = True
+        self._untyped_empty_faces = False
+        try:
+            for name, default in ros_convert.parameter_defaults().items():
+                self.declare_parameter(name, default, ros_convert.parameter_descriptor(name))
+        finally:
+            self._declaring = False
+        if self._untyped_empty_faces:
+            # An empty YAML list (face_indices: []) arrives without a type: store it as an integer array.
+            self.set_parameters([Parameter('face_indices', Parameter.Type.INTEGER_ARRAY, [])])
+
+    def settings(self) -> ros_convert.NodeSettings:
+        """One consistent snapshot of all parameters (an immutable object)."""
+        with self._settings_lock:
+            return self._settings
+
+    def _coerce_parameters(self, parameters: list[Parameter]) -> list[Parameter]:
+        """Accept an integer for a double parameter and any empty array for ``face_indices``.
+
+        ``ros2 param set /grasp_planner step_size 1`` sends an integer, and ``... face_indices "[]"`` an
+        empty bool array (an empty list carries no element type).
+        """
+        return [self._coerced(p) for p in parameters]
+
+    @staticmethod
+    def _coerced(p: Parameter) -> Parameter:
+        if p.name in ros_convert.DOUBLE_PARAMETERS and p.type_ == Parameter.Type.INTEGER:
+            return Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+        if p.name == 'face_indices' and p.type_ in EMPTY_ARRAY_TYPES and len(p.value) == 0:
+            return Parameter(p.name, Parameter.Type.INTEGER_ARRAY, [])
+        return p
+
+    def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Refuse, with the reason, a set of values that would make the settings unusable."""
+        changes = {p.name: p.value for p in parameters if hasattr(ros_convert.NodeSettings, p.name)}
+        if self._declaring and changes.get('face_indices', ()) is None:
+            self._untyped_empty_faces = True
+            changes['face_indices'] = ()
+        try:
+            candidate = ros_convert.settings_with(self.settings(), changes)
+            # At start-up an unresolvable mesh_path is reported, not fatal: requests may name a mesh.
+            ros_convert.check_settings(candidate, resolve_mesh=not self._declaring)
+            if self._declaring and 'mesh_path' in changes:
+                self._warn_unresolvable(candidate.mesh_path)
+        except (InvalidInputError, TypeError, ValueError) as exc:
+            return SetParametersResult(successful=False, reason=f'{", ".join(changes)}: {exc}')
+        return SetParametersResult(successful=True)
+
+    def _warn_unresolvable(self, uri: str) -> None:
+        try:
+            ros_convert.resolve_mesh_uri(uri)
+        except InvalidInputError as exc:
+            self.get_logger().warning(f'mesh_path: {exc}')
+
+    def _store_parameters(self, parameters: list[Parameter]) -> None:
+        changes = {p.name: p.value for p in parameters if hasattr(ros_convert.NodeSettings, p.name)}
+        if changes.get('face_indices', ()) is None:
+            changes['face_indices'] = ()  # the untyped empty list of a YAML file, retyped just after
+        with self._settings_lock:
+            self._settings = ros_convert.settings_with(self._settings, changes)
+
+    # -- services --------------------------------------------------------------------------------------
+    def _on_plan_grasp(self, request: PlanGrasp.Request, response: PlanGrasp.Response) -> PlanGrasp.Response:
+        settings = self.settings()
+        hardware_id = request.mesh_path or settings.mesh_path
+        planning_time = 0.0
+        try:
+            settings = ros_convert.apply_plan_request(settings, request)
+            ros_convert.check_settings(settings)
+            path = ros_convert.resolve_mesh_uri(settings.mesh_path)
+            hardware_id = path
+            obj = self.meshes.get(path)
+            started = time.perf_counter()
+            result = self._plan(obj, settings, ros_convert.initial_points(request), hardware_id)
+            planning_time = time.perf_counter() - started
+        except InvalidInputError as exc:
+            result = PlanResult.invalid(' '.join(str(exc).split()))
+        except Exception as exc:  # never let a request take the executor down
+            result = PlanResult(PlanStatus.NOT_FOUND, self._internal_error('plan_grasp', exc), 'error')
+        self._publish_result(result, settings.frame_id, hardware_id, planning_time)
+        self._log_outcome(result)
+        return ros_convert.fill_plan_response(response, result, settings.frame_id, self._now(), planning_time)
+
+    def _on_list_faces(self, request: ListFaces.Request, response: ListFaces.Response) -> ListFaces.Response:
+        try:
+            path = ros_convert.resolve_mesh_uri(request.mesh_path or self.settings().mesh_path)
+            obj = self.meshes.get(path)
+        except InvalidInputError as exc:
+            response.success, response.message = False, ' '.join(str(exc).split())
+            return response
+        except Exception as exc:
+            response.success, response.message = False, self._internal_error('list_faces', exc)
+            return response
+        ros_convert.fill_faces_response(response, obj.faces)
+        response.success, response.message = True, f'{len(obj.faces)} planar faces in {path}'
+        return response
+
+    def _internal_error(self, service: str, exc: Exception) -> str:
+        """Log an unexpected exception with its traceback; return the text for the response."""
+        self.get_logger().error(f'{service} failed unexpectedly:\n{traceback.format_exc()}')
+        return f'internal error ({type(exc).__name__}): {exc}'
+
+    # -- planning --------------------------------------------------------------------------------------
+    def _plan(self, obj: GraspObject, settings: ros_convert.NodeSettings, initial, hardware_id: str):
+        """Run the solver on explicit or automatic faces, publishing each iteration."""
+        options = ros_convert.plan_options(settings)
+        callback = _IterationPublisher(self, obj, settings.frame_id, hardware_id)
+        if settings.face_indices:
+            return GraspPlanner(obj, settings.face_indices, options).plan(initial, callback)
+        if initial is not None:
+            raise InvalidInputError('initial_points need explicit face_indices (one point per face, in '
+                                    'face order): the faces are chosen automatically here')
+        return plan_automatic_faces(obj, settings.finger_count, options, callback=callback)
+
+    def _log_outcome(self, result: PlanResult) -> None:
+        # A success is logged at debug level only: an INFO line costs ~0.7 ms of a ~10 ms round trip.
+        text = f'plan_grasp: {result.status.value}: {result.message}'
+        if result.status is PlanStatus.FORM_CLOSURE:
+            self.get_logger().debug(text)
+        elif result.status is PlanStatus.INVALID_INPUT:
+            self.get_logger().warning(text)
+        else:
+            self.get_logger().info(text)
+
+    def _publish_result(self, result: PlanResult, frame_id: str, hardware_id: str,
+                        planning_time: float) -> None:
+        stamp = self._now()
+        if result.fingertip_poses:
+            self._poses_pub.publish(ros_convert.result_pose_array(result, frame_id, stamp))
+        self._diagnostics_pub.publish(ros_convert.result_diagnostics(result, DIAGNOSTIC_NAME, hardware_id,
+                                                                     stamp, planning_time))
+
+    def _now(self):
+        return self.get_clock().now().to_msg()
+
+
+class _IterationPublisher:
+    """The solver's per-iteration callback: one PoseArray and one DiagnosticArray per record."""
+
+    def __init__(self, node: GraspPlannerNode, obj: GraspObject, frame_id: str, hardware_id: str) -> None:
+        self.node, self.obj, self.frame_id, self.hardware_id = node, obj, frame_id, hardware_id
+        self.count = 0
+        self._orientations = node.face_orientations.setdefault(obj, {})
+
+    def __call__(self, record) -> None:
+        stamp = self.node._now()
+        orientations = [self._orientation(i) for i in record.face_indices]
+        self.node._poses_pub.publish(ros_convert.pose_array_msg(record.points, orientations, self.frame_id,
+                                                                stamp))
+        self.node._diagnostics_pub.publish(ros_convert.iteration_diagnostics(
+            record, self.count, record.face_indices, DIAGNOSTIC_NAME, self.hardware_id, stamp))
+        self.count += 1
+
+    def _orientation(self, index: int):
+        if index not in self._orientations:
+            face = self.obj.face(index)
+            self._orientations[index] = fingertip_pose(face, face.centroid).orientation
+        return self._orientations[index]
+
+
+def main(args=None) -> int:
+    """Run the node until SIGINT / SIGTERM (console script ``grasp_planner_node``)."""
+    rclpy.init(args=args)
+    node = None
+    executor = None
+    try:
+        node = GraspPlannerNode()
+        executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (InvalidParameterValueException, InvalidParameterTypeException) as exc:
+        print(f'{NODE_NAME}: error: {exc}', file=sys.stderr)
+        return 1
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,112 @@
+"""The installed grasp_planner_node as a separate process: params file, services over DDS, clean SIGINT stop.
+
+Skipped (with the reason) when the install space is missing or not sourced; ``make test`` builds and
+sources it.  Every wait is bounded.
+"""
+
+import os
+import pathlib
+import signal
+import subprocess
+import time
+
+import numpy as np
+import psutil
+import pytest
+import rclpy
+from formclosure_interfaces.srv import ListFaces, PlanGrasp
+from rcl_interfaces.srv import GetParameters
+from rclpy.executors import SingleThreadedExecutor
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+INSTALL = ROOT / 'install' / 'formclosure_ros'
+NODE = INSTALL / 'lib' / 'formclosure_ros' / 'grasp_planner_node'
+PARAMS = INSTALL / 'share' / 'formclosure_ros' / 'config' / 'grasp_planner.yaml'
+DOMAIN_ID = 1 + (os.getpid() + 50) % 100  # not the in-process tests' domain
+PAPER_POINTS = [(2.0, 0.0, 0.0), (0.0, 2.0, 0.0), (0.0, 0.0, 2.0), (0.0, -2.0, 0.0)]
+START_TIMEOUT = 30.0
+CALL_TIMEOUT = 10.0
+STOP_TIMEOUT = 15.0
+
+
+def _skip_reason():
+    if not NODE.exists() or not PARAMS.exists():
+        return f'{NODE} or {PARAMS} missing: run `make build`'
+    if str(INSTALL) not in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+        return ('install/setup.bash is not sourced (AMENT_PREFIX_PATH lacks install/formclosure_ros): '
+                'use `make test`')
+    return None
+
+
+pytestmark = pytest.mark.skipif(_skip_reason() is not None, reason=_skip_reason() or '')
+
+
+def _environment():
+    env = dict(os.environ)
+    env.update(ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+    env.pop('ROS_STATIC_PEERS', None)
+    return env
+
+
+def _call(executor, client, request):
+    future = client.call_async(request)
+    executor.spin_until_future_complete(future, timeout_sec=CALL_TIMEOUT)
+    assert future.done(), f'{client.srv_name} did not answer within {CALL_TIMEOUT} s'
+    return future.result()
+
+
+def test_installed_node_answers_and_stops_cleanly_on_sigint(tmp_path):
+    log_path = tmp_path / 'node.log'
+    with open(log_path, 'w') as log:
+        node = subprocess.Popen(
+            [str(NODE), '--ros-args', '--params-file', str(PARAMS), '-p', 'frame_id:=process_test_frame'],
+            env=_environment(), stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=DOMAIN_ID)
+    client_node = rclpy.create_node('process_test_client', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(client_node)
+    try:
+        plan = client_node.create_client(PlanGrasp, '/grasp_planner/plan_grasp')
+        faces = client_node.create_client(ListFaces, '/grasp_planner/list_faces')
+        params = client_node.create_client(GetParameters, '/grasp_planner/get_parameters')
+        deadline = time.monotonic() + START_TIMEOUT
+        while not plan.wait_for_service(timeout_sec=0.5):
+            assert node.poll() is None, 'the node exited early:\n' + log_path.read_text()
+            assert time.monotonic() < deadline, 'no service within the timeout:\n' + log_path.read_text()
+        assert faces.wait_for_service(timeout_sec=CALL_TIMEOUT)
+        assert params.wait_for_service(timeout_sec=CALL_TIMEOUT)
+
+        # The params file was loaded (with the -p override on top of it).
+        values = _call(executor, params, GetParameters.Request(
+            names=['mesh_path', 'frame_id', 'max_restarts'])).values
+        assert values[0].string_value == 'package://formclosure_ros/meshes/example1_cube.obj'
+        assert values[1].string_value == 'process_test_frame'
+        assert values[2].integer_value == 8
+
+        listed = _call(executor, faces, ListFaces.Request())
+        assert listed.success and len(listed.indices) == 6, listed.message
+
+        response = _call(executor, plan, PlanGrasp.Request())
+        assert response.success and response.status == PlanGrasp.Response.FORM_CLOSURE, response.message
+        assert response.fingertip_poses.header.frame_id == 'process_test_frame'
+        positions = [(p.position.x, p.position.y, p.position.z) for p in response.fingertip_poses.poses]
+        np.testing.assert_allclose(positions, PAPER_POINTS, atol=1e-3)
+
+        bad = _call(executor, plan, PlanGrasp.Request(mesh_path=str(tmp_path / 'missing.obj')))
+        assert bad.status == PlanGrasp.Response.INVALID_REQUEST and 'not found' in bad.message
+        assert _call(executor, plan, PlanGrasp.Request()).success  # still serving
+
+        children = psutil.Process(node.pid).children(recursive=True)
+        node.send_signal(signal.SIGINT)
+        returncode = node.wait(timeout=STOP_TIMEOUT)
+        assert returncode == 0, f'exit code {returncode}:\n' + log_path.read_text()
+        assert not [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
+        assert 'Traceback' not in log_path.read_text(), log_path.read_text()
+    finally:
+        executor.shutdown()
+        client_node.destroy_node()
+        rclpy.shutdown(context=context)
+        if node.poll() is None:
+            node.kill()
+            node.wait(timeout=STOP_TIMEOUT)
