@@ -42,6 +42,21 @@ PAPER_TABLE1 = {"approach1": {"time_s": 3.89, "iterations": 7},
                 "approach2": {"time_s": 0.21, "iterations": 1}}
 
 
+def _median_plan_ms(fn, repeats: int) -> dict:
+    """Medians of a plan: wall clock (planner construction and epsilon included), the result's
+    ``solve`` (epsilon excluded) and ``quality`` (the epsilon alone), in ms; and the last result."""
+    results, walls = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        results.append(fn())
+        walls.append(time.perf_counter() - t0)
+    med = statistics.median
+    return {"wall_ms": 1e3 * med(walls),
+            "solve_ms": 1e3 * med(r.timings.get("solve", 0.0) for r in results),
+            "quality_ms": 1e3 * med(r.timings.get("quality", 0.0) for r in results),
+            "result": results[-1]}
+
+
 def _median_ms(fn, repeats: int) -> tuple[float, object]:
     out, times = None, []
     for _ in range(repeats):
@@ -73,9 +88,10 @@ def example1(repeats: int) -> dict:
     for method in ("paper", "adaptive"):
         options = PlanOptions(method=method, step_size=0.5)
         for approach, start in (("approach1", PAPER_RANDOM_START), ("approach2", None)):
-            ms, result = _median_ms(lambda: GraspPlanner(obj, PAPER_FACES, options).plan(start), repeats)
+            m = _median_plan_ms(lambda: GraspPlanner(obj, PAPER_FACES, options).plan(start), repeats)
+            result = m.pop("result")
             rows[f"{method}/{approach}"] = {
-                "method": method, "approach": approach, "median_ms": ms,
+                "method": method, "approach": approach, **m,
                 "iterations": result.iterations, "qp_solves": result.qp_solves,
                 "form_closure": result.success,
                 "timings_ms": {k: 1e3 * v for k, v in result.timings.items()},
@@ -111,17 +127,18 @@ def fingers_and_edges(repeats: int) -> dict:
     for n in range(3, 9):
         faces = list(rank_face_sets(poly, n, max_candidate_faces=10)[0])
         options = PlanOptions(friction_coefficient=0.5, torque_scale="auto", max_restarts=4)
-        ms, result = _median_ms(lambda: GraspPlanner(poly, faces, options).plan(), repeats)
+        m = _median_plan_ms(lambda: GraspPlanner(poly, faces, options).plan(), repeats)
+        result = m.pop("result")
         per_iter = 1e3 * result.timings.get("search", 0.0) / max(result.iterations, 1)
-        fingers.append({"fingers": n, "median_ms": ms, "iterations": result.iterations,
+        fingers.append({"fingers": n, **m, "iterations": result.iterations,
                         "form_closure": result.success, "search_ms_per_iteration": per_iter})
     obj = _example1_object()
     edges = []
     for m in (4, 8, 16, 32):
         options = PlanOptions(cone_edges=m)
-        ms, result = _median_ms(lambda: GraspPlanner(obj, PAPER_FACES, options).plan(PAPER_RANDOM_START),
-                                repeats)
-        edges.append({"cone_edges": m, "n_wrenches": 4 * m, "median_ms": ms, "iterations": result.iterations,
+        t = _median_plan_ms(lambda: GraspPlanner(obj, PAPER_FACES, options).plan(PAPER_RANDOM_START), repeats)
+        result = t.pop("result")
+        edges.append({"cone_edges": m, "n_wrenches": 4 * m, **t, "iterations": result.iterations,
                       "form_closure": result.success})
     return {"fingers": fingers, "cone_edges": edges}
 
@@ -193,27 +210,31 @@ def _peak_memory(path: Path) -> dict:
 def _print_report(results: dict) -> None:
     ex = results["example1"]
     print("Example 1 (cube, faces x=+2, y=+2, z=+2, y=-2, mu 0.1, 8 edges) beside the paper's Table 1")
-    print(f"{'':28s}{'time':>12s}{'iterations':>12s}{'QP solves':>11s}")
+    print(f"{'':28s}{'wall':>12s}{'solve':>10s}{'epsilon':>10s}{'iterations':>12s}{'QP solves':>11s}")
     labels = (("approach1", "Approach 1 (random start)"), ("approach2", "Approach 2 (good start)"))
     for approach, label in labels:
         paper = ex["paper_table1"][approach]
-        print(f"  paper, {label:20s}{paper['time_s'] * 1e3:>10.0f}ms{paper['iterations']:>12d}{'':>11s}")
+        print(f"  paper, {label:20s}{paper['time_s'] * 1e3:>10.0f}ms{'':>20s}{paper['iterations']:>12d}")
         for method in ("paper", "adaptive"):
             row = ex["ours"][f"{method}/{approach}"]
-            print(f"  ours {method:8s}{'':15s}{row['median_ms']:>10.2f}ms{row['iterations']:>12d}"
-                  f"{row['qp_solves']:>11d}")
-    print("  (paper: Matlab on a Sun SPARC5; its Approach 2 counts the initial QP as one iteration)")
+            print(f"  ours {method:8s}{'':15s}{row['wall_ms']:>10.2f}ms{row['solve_ms']:>8.2f}ms"
+                  f"{row['quality_ms']:>8.2f}ms{row['iterations']:>12d}{row['qp_solves']:>11d}")
+    print("  (wall: planner construction + plan + epsilon; solve: the result's timings['solve'], epsilon "
+          "excluded;\n   paper: Matlab on a Sun SPARC5, its Approach 2 counts the initial QP as one "
+          "iteration)")
     it = results["one_iteration"]
     print(f"\nOne iteration, N = {it['n_wrenches']} wrenches: {it['iteration_ms']:.3f} ms "
           f"(QP {it['qp_ms']:.3f}, LP + wrenches {it['lp_ms']:.3f}, projection {it['snap_ms']:.3f})")
     fe = results["fingers_and_edges"]
     print("\nFingers (random polyhedron, mu 0.5, auto torque scale, good start + restarts):")
     for row in fe["fingers"]:
-        print(f"  {row['fingers']} fingers: {row['median_ms']:8.2f} ms, {row['iterations']} iterations, "
+        print(f"  {row['fingers']} fingers: wall {row['wall_ms']:8.2f} ms (solve {row['solve_ms']:7.2f}, "
+              f"epsilon {row['quality_ms']:7.2f}), {row['iterations']} iterations, "
               f"form closure {row['form_closure']}")
     print("Cone edges (Example 1, random start, adaptive):")
     for row in fe["cone_edges"]:
-        print(f"  m = {row['cone_edges']:2d} (N = {row['n_wrenches']:3d}): {row['median_ms']:8.2f} ms, "
+        print(f"  m = {row['cone_edges']:2d} (N = {row['n_wrenches']:3d}): wall {row['wall_ms']:8.2f} ms "
+              f"(solve {row['solve_ms']:7.2f}, epsilon {row['quality_ms']:7.2f}), "
               f"{row['iterations']} iterations, form closure {row['form_closure']}")
     ms = results["mesh_sizes"]
     print("\nMesh size (subdivided cube saved as STL; solve on the paper's faces from its random start):")

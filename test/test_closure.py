@@ -139,3 +139,20 @@ def test_epsilon_against_support_function():
         k = np.argmin(-hull.equations[:, -1])
         assert (W @ hull.equations[k, :-1]).max() == pytest.approx(eps)  # and touches one
     assert ferrari_canny_epsilon(rng.normal(size=(40, 6)) + 10.0) == 0.0
+
+
+def test_epsilon_matches_qhull_with_default_options_on_degenerate_sets():
+    """The unmerged fast path gives qhull's default answer, ties and duplicates included."""
+    rng = np.random.default_rng(12)
+    for k in range(120):
+        W = rng.normal(size=(int(rng.integers(8, 60)), 6)) + rng.normal(size=6) * rng.uniform(0, 0.8)
+        if k % 3 == 0:
+            W = np.vstack([W, -W])      # symmetric: many facets at the same distance
+        if k % 4 == 0:
+            W = np.round(W, 1)          # duplicated and coplanar points
+        try:
+            hull = ConvexHull(W)
+            expected = max((-hull.equations[:, -1]).min(), 0.0)
+        except QhullError:
+            expected = 0.0
+        assert ferrari_canny_epsilon(W) == pytest.approx(expected, abs=1e-12)
