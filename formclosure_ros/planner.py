@@ -360,16 +360,11 @@ class GraspPlanner:
         test, dt = self._evaluate(points)
         clock["lp"] += dt
         k, n_qp = 0, 0
-        record = self._record(k, start, test, 0.0, qp_status, points)
-        history.append(record)
-        if callback is not None:
-            callback(record)
+        self._keep(self._record(k, start, test, 0.0, qp_status, points), history, callback)
         if not test.form_closure and opts.certificates and self._certified_infeasible(clock):
             return "infeasible", points, test, k, n_qp
         step = opts.step_size
-        min_step = opts.step_size * 1e-6
-        best, since_best, turns = test.distance_difference, 0, []
-        last_delta = 0.0
+        best, since_best, turns, last_delta = test.distance_difference, 0, [], 0.0
         while True:
             if test.form_closure:
                 return "form_closure", points, test, k, n_qp
@@ -380,56 +375,71 @@ class GraspPlanner:
             if since_best >= opts.stall_window:
                 oscillating = sum(turns[-opts.stall_window:]) >= opts.stall_window // 3
                 return ("oscillation" if oscillating else "stagnation"), points, test, k, n_qp
-            # One step: shrink and retry while the QP is infeasible (or, adaptive, no better).
-            while True:
-                t0 = time.perf_counter()
-                sol = self.step_qp.solve(points, test.direction, step)
-                clock["qp"] += time.perf_counter() - t0
-                n_qp += 1
-                if sol.ok:
-                    new_points = self.snap(sol.points)
-                    new_test, dt = self._evaluate(new_points)
-                    clock["lp"] += dt
-                    better = new_test.distance_difference < test.distance_difference or new_test.form_closure
-                    if opts.method == "paper" or better:
-                        break
-                step *= 0.5
-                if step < min_step or time.perf_counter() >= deadline:
-                    reason = "qp_infeasible" if not sol.ok else "stagnation"
-                    return reason, points, test, k, n_qp
-            if opts.method == "adaptive" and not new_test.form_closure:
-                # Expand while it keeps improving: a cheap line search along the QP's path.
-                for _ in range(4):
-                    t0 = time.perf_counter()
-                    trial = self.step_qp.solve(points, test.direction, 2.0 * step)
-                    clock["qp"] += time.perf_counter() - t0
-                    n_qp += 1
-                    if not trial.ok:
-                        break
-                    trial_points = self.snap(trial.points)
-                    trial_test, dt = self._evaluate(trial_points)
-                    clock["lp"] += dt
-                    if trial_test.distance_difference >= new_test.distance_difference:
-                        break
-                    step, sol, new_points, new_test = 2.0 * step, trial, trial_points, trial_test
-                    if new_test.form_closure:
-                        break
-            moved = np.abs(new_points - points).max()
-            used_step = step
-            delta = new_test.distance_difference - test.distance_difference
+            trial, failure, solves = self._next_step(points, test, step, deadline, clock)
+            n_qp += solves
+            if trial is None:
+                return failure, points, test, k, n_qp
+            # The paper's step is fixed; the adaptive one carries over to the next iteration.
+            step = opts.step_size if opts.method == "paper" else trial.step
+            delta = trial.test.distance_difference - test.distance_difference
             turns.append(1 if delta * last_delta < 0 else 0)
             last_delta = delta
-            points, test, k = new_points, new_test, k + 1
-            record = self._record(k, start, test, used_step, sol.status, points)
-            history.append(record)
-            if callback is not None:
-                callback(record)
+            moved = np.abs(trial.points - points).max()
+            points, test, k = trial.points, trial.test, k + 1
+            self._keep(self._record(k, start, test, trial.step, trial.qp_status, points), history, callback)
             if test.distance_difference < best - 1e-9 * max(1.0, abs(best)):
                 best, since_best = test.distance_difference, 0
             else:
                 since_best += 1
             if moved <= 1e-12 * self._length and not test.form_closure:
                 return "stagnation", points, test, k, n_qp
+
+    def _next_step(self, points, test: ClosureTest, step: float, deadline: float, clock: dict):
+        """The grasp of the next iteration: ``(trial, None, qp_solves)`` or ``(None, reason, qp_solves)``.
+
+        The step is halved while its QP is infeasible (both methods) or, for the
+        adaptive method, while it does not decrease ``|PO| - |PQ|``; the
+        adaptive method then doubles an accepted step while that keeps
+        improving (a line search along the QP's path).
+        """
+        adaptive = self.options.method == "adaptive"
+        min_step = self.options.step_size * 1e-6
+        solves = 0
+        while True:
+            trial = self._trial(points, test.direction, step, clock)
+            solves += 1
+            if trial is not None and (not adaptive or trial.improves(test)):
+                break
+            step *= 0.5
+            if step < min_step or time.perf_counter() >= deadline:
+                return None, ("qp_infeasible" if trial is None else "stagnation"), solves
+        for _ in range(4 if adaptive else 0):
+            if trial.test.form_closure:
+                break
+            bigger = self._trial(points, test.direction, 2.0 * trial.step, clock)
+            solves += 1
+            if bigger is None or not bigger.improves(trial.test):
+                break
+            trial = bigger
+        return trial, None, solves
+
+    def _trial(self, points, direction, step: float, clock: dict) -> "_Trial | None":
+        """Solve the step QP (eqs. 10-13), put the points on their faces and test them; None if infeasible."""
+        t0 = time.perf_counter()
+        sol = self.step_qp.solve(points, direction, step)
+        clock["qp"] += time.perf_counter() - t0
+        if not sol.ok:
+            return None
+        new_points = self.snap(sol.points)
+        new_test, dt = self._evaluate(new_points)
+        clock["lp"] += dt
+        return _Trial(step, sol.status, new_points, new_test)
+
+    @staticmethod
+    def _keep(record: IterationRecord, history: list, callback: IterationCallback | None) -> None:
+        history.append(record)
+        if callback is not None:
+            callback(record)
 
     def _record(self, k, start, test: ClosureTest, step, qp_status, points) -> IterationRecord:
         return IterationRecord(k=k, start=start, face_indices=tuple(self.face_indices),
@@ -438,6 +448,19 @@ class GraspPlanner:
                                step_size=float(step), qp_status=str(qp_status),
                                closure_status=test.status, form_closure=bool(test.form_closure),
                                points=np.array(points, dtype=float))
+
+
+@dataclass(frozen=True)
+class _Trial:
+    """A candidate next grasp: the step that gave it, OSQP's status, its points and their test."""
+
+    step: float
+    qp_status: str
+    points: np.ndarray
+    test: ClosureTest
+
+    def improves(self, than: ClosureTest) -> bool:
+        return self.test.form_closure or self.test.distance_difference < than.distance_difference
 
 
 def plan_grasp(obj: GraspObject, face_indices: Sequence[int], options: PlanOptions = PlanOptions(),
