@@ -13,3 +13,4 @@ grasp_planner:
     search_method: "adaptive"
     max_restarts: 8
     seed: 0
+    refine_evaluations: 0

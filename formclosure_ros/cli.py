@@ -116,6 +116,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="further starts after a failed one (default %(default)s)")
     p.add_argument("--seed", type=_non_negative_int, default=defaults.seed,
                    help="seed of the restarts' random initial grasps (default %(default)s)")
+    p.add_argument("--refine", metavar="N", type=_non_negative_int, default=defaults.refine_evaluations,
+                   help="after form closure, up to N epsilon evaluations to raise the grasp's quality "
+                        "(default 0: the first form-closure grasp)")
     p.add_argument("--fingers", type=_non_negative_int, default=4,
                    help="without --faces: choose this many faces automatically (default 4)")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
@@ -180,7 +183,8 @@ def plan(args: argparse.Namespace) -> int:
     options = PlanOptions(
         friction_coefficient=args.mu, cone_edges=args.cone_edges, step_size=args.step_size,
         max_iterations=args.max_iterations, max_time=args.max_time, torque_scale=args.torque_scale,
-        method=args.method, constraint11=args.constraint11, max_restarts=args.restarts, seed=args.seed)
+        method=args.method, constraint11=args.constraint11, max_restarts=args.restarts, seed=args.seed,
+        refine_evaluations=args.refine)
     if args.faces is None:
         if args.initial:
             raise InvalidInputError("--initial needs --faces: initial points are given in face order")

@@ -35,6 +35,7 @@ from .exceptions import InvalidInputError
 from .mesh import Face, GraspObject
 from .qp import InitialGraspQP, SearchStepQP
 from .quality import ferrari_canny_epsilon
+from .refine import raise_epsilon
 from .result import FingertipPose, IterationRecord, PlanResult, PlanStatus
 from .wrenches import ContactWrenchModel, tangent_basis
 
@@ -82,6 +83,10 @@ class PlanOptions:
     certificates
         Run the infeasibility certificates (:mod:`formclosure_ros.certificates`)
         when the first initial grasp is not form closure, before searching.
+    refine_evaluations
+        After form closure, epsilon evaluations allowed to raise the grasp's
+        Ferrari-Canny epsilon (:mod:`formclosure_ros.refine`); 0 (default)
+        returns the first form-closure grasp, as the paper does.
     """
 
     friction_coefficient: float = 0.1
@@ -97,6 +102,7 @@ class PlanOptions:
     stall_window: int = 12
     boundary_tol: float = 1e-6
     certificates: bool = True
+    refine_evaluations: int = 0
 
     def validated(self) -> "PlanOptions":
         """Return self if every field is usable, else raise InvalidInputError."""
@@ -123,6 +129,9 @@ class PlanOptions:
             raise InvalidInputError(f"max_restarts must be an integer >= 0, got {self.max_restarts!r}")
         if not _integer(self.seed) or self.seed < 0:
             raise InvalidInputError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if not _integer(self.refine_evaluations) or self.refine_evaluations < 0:
+            raise InvalidInputError(f"refine_evaluations must be an integer >= 0, "
+                                    f"got {self.refine_evaluations!r}")
         if not _integer(self.stall_window) or self.stall_window < 2:
             raise InvalidInputError(f"stall_window must be an integer >= 2, got {self.stall_window!r}")
         return self
@@ -318,6 +327,11 @@ class GraspPlanner:
             status = PlanStatus.FORM_CLOSURE
             message = (f"form closure after {iterations} iteration(s) from {starts} start(s): "
                        f"|PO| - |PQ| = {test.distance_difference:.4g}, epsilon = {epsilon:.4g}")
+            if opts.refine_evaluations:
+                points, test, epsilon, note = self._refine(points, epsilon, deadline, rng, history, callback,
+                                                           clock)
+                poses = [fingertip_pose(f, p) for f, p in zip(self.faces, points)]
+                message += note
         else:
             epsilon = 0.0
             status = PlanStatus.NOT_FOUND
@@ -332,6 +346,23 @@ class GraspPlanner:
                           history=history, distance_difference=float(test.distance_difference),
                           epsilon=epsilon, starts_used=starts, qp_solves=qp_solves,
                           timings=clock, **base)
+
+    def _refine(self, points, epsilon, deadline, rng, history, callback, clock):
+        """Raise epsilon after form closure; the grasp returned is tested (and recorded) again."""
+        t0 = time.perf_counter()
+        refined, refined_eps, used = raise_epsilon(self.model, points, self.options.refine_evaluations,
+                                                   rng, deadline)
+        test, _ = self._evaluate(refined)
+        if not test.form_closure:  # cannot happen with epsilon > 0; never trade closure for it
+            refined, refined_eps = points, epsilon
+            test, _ = self._evaluate(refined)
+        last = history[-1]
+        self._keep(self._record(last.k + 1, last.start, test, 0.0, "epsilon refinement", refined),
+                   history, callback)
+        clock["refine"] = time.perf_counter() - t0
+        clock["solve"] += clock["refine"]
+        return refined, test, refined_eps, (f"; epsilon raised to {refined_eps:.4g} in {used} "
+                                            "evaluation(s)")
 
     def _start_points(self, start: int, user_start, rng) -> tuple[np.ndarray | None, str]:
         """Initial grasp of a start.

@@ -57,6 +57,7 @@ class NodeSettings:
     search_method: str = 'adaptive'
     max_restarts: int = 8
     seed: int = 0
+    refine_evaluations: int = 0
 
 
 #: Inclusive bounds of the numeric parameters (also enforced on request overrides).
@@ -69,6 +70,7 @@ LIMITS = {
     'finger_count': (3, 32),
     'max_restarts': (0, 1000),
     'seed': (0, 2 ** 31 - 1),
+    'refine_evaluations': (0, 100_000),
 }
 
 DESCRIPTIONS = {
@@ -78,7 +80,7 @@ DESCRIPTIONS = {
                     'an empty array chooses finger_count faces automatically.',
     'friction_coefficient': 'Coulomb friction coefficient mu, > 0.',
     'cone_edges': 'Edges of the linearized friction cone, >= 3.',
-    'step_size': 'Search step alpha of eq. (9), mesh length units, > 0 '
+    'step_size': 'Search step alpha of eq. (9), a distance in the wrench space (e is a unit vector), > 0 '
                  '(the initial step of the adaptive method).',
     'max_iterations': 'Search steps allowed per start, >= 1.',
     'max_planning_time': 'Wall-clock limit of one plan, seconds, > 0.',
@@ -90,6 +92,8 @@ DESCRIPTIONS = {
                      '"paper" (the fixed step of the paper).',
     'max_restarts': 'Further starts from other initial grasps after a failed one, >= 0.',
     'seed': 'Seed of the restarts\' random initial grasps, >= 0 (the same request gives the same answer).',
+    'refine_evaluations': 'After form closure, epsilon evaluations allowed to raise the grasp\'s '
+                          'Ferrari-Canny epsilon (0 = return the first form-closure grasp).',
 }
 
 #: What the ranges cannot say (shown by ``ros2 param describe``).
@@ -162,6 +166,7 @@ def plan_options(settings: NodeSettings) -> PlanOptions:
         method=settings.search_method,
         max_restarts=settings.max_restarts,
         seed=settings.seed,
+        refine_evaluations=settings.refine_evaluations,
     )
 
 

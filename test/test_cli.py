@@ -90,6 +90,15 @@ def test_list_faces_text(capsys):
     assert '6 faces' in out and len(out.splitlines()) == 8  # summary, header, one line per face
 
 
+def test_refine_raises_epsilon(capsys):
+    start = ['--initial=2,1.9,-1.8', '--initial=-1.9,2,-1.8', '--initial=1.5,1.8,2', '--initial=1.9,-2,1.9']
+    _, plain, _ = _run_json(capsys, CUBE, *PAPER_FACES, *start)
+    code, refined, _ = _run_json(capsys, CUBE, *PAPER_FACES, *start, '--refine', 40)
+    assert code == 0 and refined['form_closure']
+    assert refined['epsilon'] > plain['epsilon'] > 0
+    assert refined['options']['refine_evaluations'] == 40 and 'refine' in refined['timings']
+
+
 def test_automatic_faces(capsys):
     code, result, _ = _run_json(capsys, CUBE, '--fingers', 3, '--mu', 0.3)
     assert code == 0 and result['form_closure']
@@ -136,6 +145,7 @@ BAD_INPUTS = {
     'initial without faces': ([CUBE, *ON_FACES], '--faces'),
     'two fingers': ([CUBE, '--fingers', '2'], 'fewer than 3'),
     'negative seed': ([CUBE, *PAPER_FACES, '--seed', '-1'], '--seed'),
+    'negative refine': ([CUBE, *PAPER_FACES, '--refine', '-1'], '--refine'),
     'unknown method': ([CUBE, *PAPER_FACES, '--method', 'fast'], '--method'),
     'plot into missing dir': ([CUBE, *PAPER_FACES, '--plot', '{tmp}/no/x.png'], 'plot file'),
 }

@@ -280,6 +280,13 @@ def test_parameters_good_values_are_accepted_and_used(ros):
     assert response.torque_scale == pytest.approx(1.0 / load_object(CUBE).characteristic_length)
     assert ros.set_parameter('torque_scale', 2.0).successful
     assert ros.plan().torque_scale == 2.0
+    assert ros.set_parameter('torque_scale', 1.0).successful
+
+    first = ros.plan(points=PAPER_RANDOM_START)
+    assert ros.set_parameter('refine_evaluations', 40).successful   # raise epsilon after form closure
+    refined = ros.plan(points=PAPER_RANDOM_START)
+    assert refined.success and refined.epsilon > first.epsilon > 0
+    assert ros.set_parameter('refine_evaluations', 0).successful
 
     assert ros.set_parameter('step_size', 1, Parameter.Type.INTEGER).successful  # an integer for a double
     assert ros.get_parameter('step_size') == 1.0
@@ -321,6 +328,7 @@ def test_parameters_good_values_are_accepted_and_used(ros):
     ('finger_count', 2, 'finger_count'),
     ('max_restarts', -1, 'max_restarts'),
     ('seed', -1, 'seed'),
+    ('refine_evaluations', -1, 'refine_evaluations'),
     ('frame_id', '', 'frame_id'),
     ('cone_edges', 'eight', 'type'),
 ])

@@ -11,6 +11,7 @@ from formclosure_ros.closure import QualitativeTest, positive_combination_margin
 from formclosure_ros.exceptions import InvalidInputError
 from formclosure_ros.mesh import load_object, object_from_mesh
 from formclosure_ros.planner import GraspPlanner, PlanOptions, plan_grasp
+from formclosure_ros.quality import ferrari_canny_epsilon
 from formclosure_ros.result import PlanStatus
 from formclosure_ros.wrenches import ContactWrenchModel
 
@@ -233,6 +234,7 @@ def test_closure_is_checked_on_the_returned_points(cube):
     (PlanOptions(seed=-1), "seed"),
     (PlanOptions(seed=1.5), "seed"),
     (PlanOptions(max_restarts=-1), "max_restarts"),
+    (PlanOptions(refine_evaluations=-5), "refine_evaluations"),
 ])
 def test_bad_options_raise_the_documented_error(cube, options, match):
     with pytest.raises(InvalidInputError, match=match):
@@ -256,3 +258,22 @@ def test_bad_faces_and_points_raise_the_documented_error(cube):
     with pytest.raises(InvalidInputError, match="finite"):
         planner.plan([(2.0, 0, 0), (0, 2.0, 0), (0, 0, 2.0), (0, -2.0, np.nan)])
     assert planner.plan().success  # nothing was broken by the bad calls
+
+
+def test_epsilon_refinement_raises_quality_and_keeps_form_closure(cube):
+    plain = plan_grasp(cube, PAPER_FACES, PlanOptions(), PAPER_RANDOM_START)
+    options = PlanOptions(refine_evaluations=60, seed=3)
+    refined = plan_grasp(cube, PAPER_FACES, options, PAPER_RANDOM_START)
+    assert refined.success and refined.epsilon > 2 * plain.epsilon
+    assert _independently_form_closure(cube, refined, options)
+    _on_faces(cube, refined, 1e-9)
+    # The epsilon reported is that of the returned points, which were tested last.
+    model = ContactWrenchModel([cube.face(i) for i in PAPER_FACES], 0.1, 8, cube.center_of_mass, 1.0)
+    W = model.primitive_wrenches(refined.contact_points)
+    assert refined.epsilon == pytest.approx(ferrari_canny_epsilon(W))
+    last = refined.history[-1]
+    assert last.qp_status == "epsilon refinement" and last.form_closure
+    np.testing.assert_array_equal(last.points, refined.contact_points)
+    assert refined.iterations == plain.iterations  # refinement is not search iterations
+    again = plan_grasp(cube, PAPER_FACES, options, PAPER_RANDOM_START)
+    np.testing.assert_array_equal(again.contact_points, refined.contact_points)  # seeded

@@ -1,0 +1,69 @@
+"""Raising the Ferrari-Canny epsilon of a form-closure grasp (beyond the paper).
+
+The paper stops at the first form-closure grasp.  In the spirit of the
+authors' "optimal form-closure grasps" work, :func:`raise_epsilon` continues
+from it: a seeded hill climb that moves one fingertip at a time to a random
+nearby point of its contact region and keeps the move when the epsilon
+(:func:`formclosure_ros.quality.ferrari_canny_epsilon`) grows.  Each finger's
+step starts at a quarter of its region's size and halves after a round of
+failed moves of every finger.  It is a local method: a grasp that no
+single-finger move improves (the paper's symmetric grasp of Example 1, for
+one) is returned as it is.  A grasp with epsilon > 0 has the origin
+strictly inside the hull, so every accepted grasp stays form closure.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .quality import ferrari_canny_epsilon
+from .wrenches import ContactWrenchModel, tangent_basis
+
+
+def raise_epsilon(model: ContactWrenchModel, points: np.ndarray, evaluations: int,
+                  rng: np.random.Generator, deadline: float) -> tuple[np.ndarray, float, int]:
+    """Hill-climb the epsilon of a form-closure grasp.
+
+    Parameters
+    ----------
+    model
+        Wrench model of the face set (its faces give the contact regions).
+    points
+        ``(n, 3)`` form-closure contact points, on their faces.
+    evaluations
+        Epsilon evaluations allowed (each one qhull call).
+    rng
+        Seeded generator: the same inputs give the same grasp.
+    deadline
+        ``time.perf_counter()`` value at which to stop.
+
+    Returns
+    -------
+    points, epsilon, evaluations_used
+        The best grasp found (``points`` itself if nothing better) and its epsilon.
+    """
+    faces = model.faces
+    best = np.array(points, dtype=float)
+    best_eps = ferrari_canny_epsilon(model.primitive_wrenches(best))
+    sizes = np.array([np.ptp(np.asarray(f.region_vertices), axis=0).max() for f in faces])
+    steps = 0.25 * sizes
+    frames = [tangent_basis(f)[:2] for f in faces]
+    failures, used = 0, 0
+    while used < evaluations and time.perf_counter() < deadline and steps.max() > 1e-9 * sizes.max():
+        j = used % len(faces)
+        t1, t2 = frames[j]
+        a, b = rng.normal(size=2) * steps[j]
+        candidate = best.copy()
+        candidate[j] = faces[j].project(best[j] + a * t1 + b * t2)
+        eps = ferrari_canny_epsilon(model.primitive_wrenches(candidate))
+        used += 1
+        if eps > best_eps:
+            best, best_eps, failures = candidate, eps, 0
+        else:
+            failures += 1
+            if failures >= len(faces):
+                steps *= 0.5
+                failures = 0
+    return best, best_eps, used
