@@ -32,7 +32,8 @@ from scipy.spatial.transform import Rotation
 from .certificates import infeasibility_reason
 from .closure import ClosureTest, QualitativeTest
 from .exceptions import InvalidInputError
-from .mesh import Face, GraspObject
+from .faces import Face
+from .mesh import GraspObject
 from .qp import InitialGraspQP, SearchStepQP
 from .quality import ferrari_canny_epsilon
 from .refine import raise_epsilon

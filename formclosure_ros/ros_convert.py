@@ -347,7 +347,7 @@ def fill_plan_response(response, result: PlanResult, frame_id: str, stamp, plann
 
 
 def fill_faces_response(response, faces: Iterable):
-    """Fill the arrays of a ListFaces response from :class:`formclosure_ros.mesh.Face` objects."""
+    """Fill the arrays of a ListFaces response from :class:`formclosure_ros.faces.Face` objects."""
     faces = list(faces)
     response.indices = [int(f.index) for f in faces]
     response.normals = [vector3_msg(f.normal) for f in faces]

@@ -23,7 +23,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .mesh import Face
+from .faces import Face
 
 
 def skew(v: np.ndarray) -> np.ndarray:
