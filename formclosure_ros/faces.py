@@ -204,7 +204,7 @@ class Face:
         return self.distance(point) <= tol
 
 
-def extract_faces(mesh: trimesh.Trimesh, scale: float | None = None) -> tuple[Face, ...]:
+def extract_faces(mesh: trimesh.Trimesh, scale: float, where: str = "") -> tuple[Face, ...]:
     """Split a triangle mesh into its planar faces.
 
     The mesh's winding is used as it is (see
@@ -215,10 +215,11 @@ def extract_faces(mesh: trimesh.Trimesh, scale: float | None = None) -> tuple[Fa
     ----------
     mesh : trimesh.Trimesh
         Triangle mesh.
-    scale : float, optional
-        Length the distance tolerance is relative to; by default the
-        characteristic length of the mesh (as in
-        :class:`formclosure_ros.mesh.GraspObject`).
+    scale : float
+        Length the distance tolerance is relative to: the characteristic
+        length of the object (:class:`formclosure_ros.mesh.GraspObject`).
+    where : str, optional
+        Text appended to error messages, e.g. ``" (part.stl)"``.
 
     Returns
     -------
@@ -230,15 +231,23 @@ def extract_faces(mesh: trimesh.Trimesh, scale: float | None = None) -> tuple[Fa
     InvalidInputError
         If the mesh is unusable or ``scale`` is not a positive number.
     """
-    # mesh.py builds objects from this module's faces, so its checks are imported here, not at the top
-    from formclosure_ros.mesh import _center_of_mass, _characteristic_length, _check_mesh
-
-    _check_mesh(mesh, "")
-    if scale is None:
-        scale = _characteristic_length(mesh, _center_of_mass(mesh, "")[0])
-    elif not (isinstance(scale, (int, float, np.floating, np.integer)) and 0 < scale < math.inf):
+    check_mesh(mesh, where)
+    if not (isinstance(scale, (int, float, np.floating, np.integer)) and 0 < scale < math.inf):
         raise InvalidInputError(f"scale must be a positive number, got {scale!r}")
-    return _extract(mesh, float(scale), "")
+    return _extract(mesh, float(scale), where)
+
+
+def check_mesh(mesh: object, where: str = "") -> None:
+    """Raise InvalidInputError unless ``mesh`` is a non-empty triangle mesh with finite, distinct vertices."""
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise InvalidInputError(f"expected a triangle mesh{where}, got {type(mesh).__name__}")
+    if len(mesh.faces) == 0:
+        raise InvalidInputError(f"mesh has no triangles{where}")
+    corners = mesh.vertices[mesh.faces.ravel()]
+    if not np.all(np.isfinite(corners)):
+        raise InvalidInputError(f"mesh has non-finite vertex coordinates{where}")
+    if np.ptp(corners, axis=0).max() == 0:
+        raise InvalidInputError(f"mesh has zero extent (all vertices coincide){where}")
 
 
 # --------------------------------------------------------------------------- #

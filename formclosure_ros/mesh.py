@@ -36,7 +36,7 @@ import numpy as np
 import trimesh
 
 from formclosure_ros.exceptions import InvalidInputError
-from formclosure_ros.faces import Face, _extract, _frozen
+from formclosure_ros.faces import Face, _frozen, check_mesh, extract_faces
 
 __all__ = [
     "GraspObject",
@@ -173,7 +173,7 @@ def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None) -> GraspObj
         or has zero extent.
     """
     where = f" ({path})" if path else ""
-    _check_mesh(mesh, where)
+    check_mesh(mesh, where)
     if mesh.is_watertight and (
         not mesh.is_winding_consistent or mesh.body_count > 1 or mesh.volume < 0
     ):
@@ -181,7 +181,7 @@ def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None) -> GraspObj
         trimesh.repair.fix_normals(mesh, multibody=True)
     center, source = _center_of_mass(mesh, where)
     length = _characteristic_length(mesh, center)
-    faces = _extract(mesh, length, where)
+    faces = extract_faces(mesh, length, where)
     return GraspObject(mesh, faces, _frozen(center), source, length, path)
 
 
@@ -192,18 +192,6 @@ def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None) -> GraspObj
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return text or type(exc).__name__
-
-
-def _check_mesh(mesh: object, where: str) -> None:
-    if not isinstance(mesh, trimesh.Trimesh):
-        raise InvalidInputError(f"expected a triangle mesh{where}, got {type(mesh).__name__}")
-    if len(mesh.faces) == 0:
-        raise InvalidInputError(f"mesh has no triangles{where}")
-    corners = mesh.vertices[mesh.faces.ravel()]
-    if not np.all(np.isfinite(corners)):
-        raise InvalidInputError(f"mesh has non-finite vertex coordinates{where}")
-    if np.ptp(corners, axis=0).max() == 0:
-        raise InvalidInputError(f"mesh has zero extent (all vertices coincide){where}")
 
 
 def _center_of_mass(mesh: trimesh.Trimesh, where: str) -> tuple[np.ndarray, str]:

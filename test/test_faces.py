@@ -326,7 +326,7 @@ def test_inverted_watertight_mesh_gets_outward_normals() -> None:
 
 
 def test_extract_faces_matches_object_faces(cube: GraspObject) -> None:
-    faces = extract_faces(cube.mesh)
+    faces = extract_faces(cube.mesh, cube.characteristic_length)
     assert len(faces) == 6 and all(isinstance(f, Face) for f in faces)
     for face, ref in zip(faces, cube.faces):
         np.testing.assert_array_equal(face.vertices, ref.vertices)

@@ -135,7 +135,7 @@ def test_not_a_mesh_object() -> None:
     with pytest.raises(InvalidInputError, match="triangle mesh"):
         object_from_mesh("cube.obj")  # type: ignore[arg-type]
     with pytest.raises(InvalidInputError, match="triangle mesh"):
-        extract_faces(None)  # type: ignore[arg-type]
+        extract_faces(None, 1.0)  # type: ignore[arg-type]
     with pytest.raises(InvalidInputError, match="scale"):
         extract_faces(trimesh.creation.box(), scale=0.0)
 
