@@ -12,7 +12,7 @@ crosses (eq. 8), at ``Q = P + t / (t' e)``.  So ``|PQ| = 1 / (t' e)`` and the
 grasp is form closure iff ``|PO| < |PQ|``.
 
 The theorem assumes ``P`` is an interior point, i.e. that the hull is
-six-dimensional.  :func:`qualitative_test` checks ``rank(W - P) = 6`` first
+six-dimensional.  :class:`QualitativeTest` checks ``rank(W - P) = 6`` first
 (a lower-dimensional hull never holds the origin strictly inside), handles
 ``P`` at the origin and an LP that HiGHS reports unbounded, and refuses to
 call form closure a grasp whose ``|PO| / |PQ|`` is within ``boundary_tol``
@@ -187,11 +187,6 @@ class QualitativeTest:
                             highspy.HighsModelStatus.kUnboundedOrInfeasible):
             return "unbounded", np.zeros(n_cols), float("inf")
         return h.modelStatusToString(model_status), np.zeros(n_cols), float("nan")
-
-
-def qualitative_test(W: np.ndarray, boundary_tol: float = 1e-6) -> ClosureTest:
-    """Test one wrench set with a fresh :class:`QualitativeTest` (convenience)."""
-    return QualitativeTest(boundary_tol=boundary_tol)(W)
 
 
 def positive_combination_margin(W: np.ndarray) -> float:

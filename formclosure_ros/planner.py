@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
@@ -502,4 +502,4 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int], options: PlanOptio
 
 
 __all__ = ["GraspPlanner", "PlanOptions", "PlanResult", "PlanStatus", "plan_grasp", "fingertip_pose",
-           "random_points_on_faces", "METHODS", "replace"]
+           "random_points_on_faces", "METHODS"]

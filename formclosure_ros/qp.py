@@ -153,12 +153,11 @@ class InitialGraspQP:
         self.scaling = _Scaling(model, length)
         self.tie_weight = float(tie_weight)
         n = model.n_fingers
-        # Torque part of the centroid, K u (the force part does not depend on the points).
-        M = model.torque_maps * length
-        K = np.zeros((3, 3 * n))
-        for j in range(n):
-            K[:, 3 * j:3 * j + 3] = M[model.finger_of == j].sum(axis=0) / model.n_wrenches
-        self._K = K
+        # The centroid is P = A + B r (Sec. 3.4); only its torque rows depend on the points, and with
+        # u = (r - c) / L they are K u + const with K = B[3:] L.  The constant is zero here: the torque
+        # about c of a contact at c vanishes, so minimizing |K u|^2 is eq. (14).
+        _, B = model.centroid_map()
+        K = B[3:] * length
         rows = _FaceRows(model, length)
         A = sp.csc_matrix((rows.vals, (rows.rows, rows.cols)), shape=(rows.n_rows, 3 * n))
         H = sp.csc_matrix(2.0 * (K.T @ K + self.tie_weight * np.eye(3 * n)))
