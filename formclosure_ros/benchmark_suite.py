@@ -299,48 +299,6 @@ def random_certified_face_set(obj: GraspObject, fingers: int, mu: float, test: Q
     return None
 
 
-def uniform_contact_draws(faces: Sequence, rng: np.random.Generator, count: int) -> np.ndarray:
-    """``count`` independent uniform draws of one point per face, vectorized.
-
-    The same distribution as :func:`formclosure_ros.planner.random_points_on_faces`
-    (a fan triangle chosen with probability proportional to its area, then a
-    uniform point in it), but ``count`` draws at once.
-
-    Parameters
-    ----------
-    faces
-        One face per finger.
-    rng
-        Source of the draws.
-    count
-        Draws.
-
-    Returns
-    -------
-    numpy.ndarray
-        ``(count, n, 3)`` points.
-    """
-    out = np.empty((count, len(faces), 3))
-    for j, face in enumerate(faces):
-        v = np.asarray(face.region_vertices, dtype=float)
-        tri = np.stack([np.repeat(v[:1], len(v) - 2, axis=0), v[1:-1], v[2:]], axis=1)  # fan
-        areas = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-        t = tri[rng.choice(len(tri), size=count, p=areas / areas.sum())]
-        ab = rng.random((count, 2))
-        flip = ab.sum(axis=1) > 1.0
-        ab[flip] = 1.0 - ab[flip]
-        out[:, j] = t[:, 0] + ab[:, :1] * (t[:, 1] - t[:, 0]) + ab[:, 1:] * (t[:, 2] - t[:, 0])
-    return out
-
-
-def batch_wrenches(model: ContactWrenchModel, points: np.ndarray) -> np.ndarray:
-    """:meth:`ContactWrenchModel.primitive_wrenches` of many grasps: ``(S, n, 3)`` -> ``(S, N, 6)``."""
-    p = np.asarray(points, dtype=float) - model.center
-    torques = np.einsum("iab,sib->sia", model.torque_maps, p[:, model.finger_of])
-    forces = np.broadcast_to(model.forces, torques.shape)
-    return np.concatenate([forces, torques], axis=2)
-
-
 def random_fc_fraction(model: ContactWrenchModel, rng: np.random.Generator, samples: int,
                        test: QualitativeTest, stop_hits: int | None = None,
                        chunk: int = 250) -> tuple[int, int]:
@@ -357,7 +315,7 @@ def random_fc_fraction(model: ContactWrenchModel, rng: np.random.Generator, samp
     model
         Wrench model of the face set.
     rng
-        Source of the draws (:func:`uniform_contact_draws`).
+        Source of the draws (:func:`formclosure_ros.planner.random_points_on_faces`).
     samples
         Draws at most.
     test
@@ -375,7 +333,7 @@ def random_fc_fraction(model: ContactWrenchModel, rng: np.random.Generator, samp
     bank = np.zeros((6, 0))
     hits, done = 0, 0
     while done < samples:
-        W_all = batch_wrenches(model, uniform_contact_draws(model.faces, rng, min(chunk, samples - done)))
+        W_all = model.primitive_wrenches(random_points_on_faces(model.faces, rng, min(chunk, samples - done)))
         for W in W_all:
             done += 1
             if bank.shape[1] and (W @ bank).max(axis=0).min() < 0.0:

@@ -154,19 +154,26 @@ def fingertip_pose(face: Face, point: np.ndarray) -> FingertipPose:
     return FingertipPose(np.asarray(point, dtype=float).copy(), quat)
 
 
-def random_points_on_faces(faces: Sequence[Face], rng: np.random.Generator) -> np.ndarray:
-    """One point per face, uniform on its convex contact region."""
-    points = []
-    for face in faces:
+def random_points_on_faces(faces: Sequence[Face], rng: np.random.Generator,
+                           count: int | None = None) -> np.ndarray:
+    """Points uniform on the faces' convex contact regions, one per face.
+
+    A fan triangle of each region is chosen with probability proportional to
+    its area, then a uniform point in it.  Returns ``(n, 3)`` points, or
+    ``(count, n, 3)`` for ``count`` independent draws at once.
+    """
+    draws = 1 if count is None else count
+    out = np.empty((draws, len(faces), 3))
+    for j, face in enumerate(faces):
         v = np.asarray(face.region_vertices, dtype=float)
         tri = np.stack([np.repeat(v[:1], len(v) - 2, axis=0), v[1:-1], v[2:]], axis=1)  # fan
         areas = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-        t = tri[rng.choice(len(tri), p=areas / areas.sum())]
-        a, b = rng.random(2)
-        if a + b > 1.0:
-            a, b = 1.0 - a, 1.0 - b
-        points.append(t[0] + a * (t[1] - t[0]) + b * (t[2] - t[0]))
-    return np.array(points)
+        t = tri[rng.choice(len(tri), size=draws, p=areas / areas.sum())]
+        ab = rng.random((draws, 2))
+        flip = ab.sum(axis=1) > 1.0
+        ab[flip] = 1.0 - ab[flip]
+        out[:, j] = t[:, 0] + ab[:, :1] * (t[:, 1] - t[:, 0]) + ab[:, 1:] * (t[:, 2] - t[:, 0])
+    return out[0] if count is None else out
 
 
 class GraspPlanner:

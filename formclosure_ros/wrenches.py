@@ -111,11 +111,12 @@ class ContactWrenchModel:
         Parameters
         ----------
         points
-            ``(n, 3)`` contact points in the mesh frame, in face order.
+            ``(n, 3)`` contact points in the mesh frame, in face order, or
+            ``(S, n, 3)`` for ``S`` grasps at once (then ``(S, N, 6)``).
         """
         p = np.asarray(points, dtype=float) - self.center
-        torques = np.einsum("iab,ib->ia", self.torque_maps, p[self.finger_of])
-        return np.hstack([self.forces, torques])
+        torques = np.einsum("iab,...ib->...ia", self.torque_maps, p[..., self.finger_of, :])
+        return np.concatenate([np.broadcast_to(self.forces, torques.shape), torques], axis=-1)
 
     def centroid_map(self) -> tuple[np.ndarray, np.ndarray]:
         """The centroid ``P = A + B r`` of the primitive wrenches (Sec. 3.4).

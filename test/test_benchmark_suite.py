@@ -63,8 +63,8 @@ def test_screened_fraction_equals_the_plain_qualitative_test_count(quick_cases):
     case = next(c for c in quick_cases[0] if c.kind == "hard")
     model, test = case.model(), QualitativeTest()
     hits, draws = bs.random_fc_fraction(model, np.random.default_rng(7), 400, test, chunk=100)
-    points = bs.uniform_contact_draws(model.faces, np.random.default_rng(7), 400)  # the same draws
-    W = bs.batch_wrenches(model, points)
+    points = random_points_on_faces(model.faces, np.random.default_rng(7), 400)  # the same draws
+    W = model.primitive_wrenches(points)
     np.testing.assert_allclose(W[5], model.primitive_wrenches(points[5]))
     assert draws == 400 and hits == sum(test(w).form_closure for w in W)
 
@@ -72,7 +72,7 @@ def test_screened_fraction_equals_the_plain_qualitative_test_count(quick_cases):
 def test_uniform_draws_are_on_the_faces_and_centred(quick_cases):
     case = quick_cases[0][0]
     faces = [case.obj.face(i) for i in case.face_indices]
-    points = bs.uniform_contact_draws(faces, np.random.default_rng(3), 4000)
+    points = random_points_on_faces(faces, np.random.default_rng(3), 4000)
     length = case.obj.characteristic_length
     for j, face in enumerate(faces):
         assert max(face.distance(p) for p in points[::50, j]) < 1e-9 * length
