@@ -42,10 +42,10 @@ test: build
 	if [ $$rc -eq 5 ]; then echo 'make test: pytest collected no tests' >&2; rc=1; fi; exit $$rc
 
 demo: build
-	$(SOURCE_INSTALL); $(PY) -m formclosure_ros.demo
+	$(SOURCE_INSTALL); $(PY) -m formclosure_ros.ros.demo
 
 benchmark: build
-	$(SOURCE_INSTALL); $(PY) -m formclosure_ros.benchmark
+	$(SOURCE_INSTALL); $(PY) -m formclosure_ros.benchmarks.benchmark
 
 clean:
 	rm -rf build install log .pytest_cache *.egg-info benchmark_results.json

@@ -29,9 +29,9 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'formclosure-plan = formclosure_ros.cli:main',
-            'grasp_planner_node = formclosure_ros.node:main',
-            'formclosure-demo-client = formclosure_ros.demo_client:main',
+            'formclosure-plan = formclosure_ros.cli.main:main',
+            'grasp_planner_node = formclosure_ros.ros.node:main',
+            'formclosure-demo-client = formclosure_ros.ros.demo_client:main',
         ],
     },
 )

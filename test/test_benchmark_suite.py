@@ -1,7 +1,7 @@
 """The benchmark suite's machinery: case generation, the independent check, the statistics.
 
 No timing assertions: the figures themselves come from a full run
-(``python -m formclosure_ros.benchmark_suite``).
+(``python -m formclosure_ros.benchmarks.suite``).
 """
 
 import collections
@@ -9,10 +9,10 @@ import collections
 import numpy as np
 import pytest
 
-from formclosure_ros import benchmark_suite as bs
-from formclosure_ros.certificates import infeasibility_reason
-from formclosure_ros.closure import QualitativeTest
-from formclosure_ros.planner import random_points_on_faces
+from formclosure_ros.benchmarks import suite as bs
+from formclosure_ros.core.certificates import infeasibility_reason
+from formclosure_ros.core.closure import QualitativeTest
+from formclosure_ros.core.planner import random_points_on_faces
 
 
 @pytest.fixture(scope="module")

@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 import trimesh
 
-from formclosure_ros.auto_faces import plan_automatic_faces, rank_face_sets
-from formclosure_ros.certificates import infeasibility_reason
-from formclosure_ros.closure import QualitativeTest, positive_combination_margin
-from formclosure_ros.exceptions import InvalidInputError
-from formclosure_ros.mesh import load_object, object_from_mesh
-from formclosure_ros.planner import GraspPlanner, PlanOptions, plan_grasp, random_points_on_faces
-from formclosure_ros.result import PlanStatus
-from formclosure_ros.wrenches import ContactWrenchModel
+from formclosure_ros.beyond.auto_faces import plan_automatic_faces, rank_face_sets
+from formclosure_ros.core.certificates import infeasibility_reason
+from formclosure_ros.core.closure import QualitativeTest, positive_combination_margin
+from formclosure_ros.core.exceptions import InvalidInputError
+from formclosure_ros.core.mesh import load_object, object_from_mesh
+from formclosure_ros.core.planner import GraspPlanner, PlanOptions, plan_grasp, random_points_on_faces
+from formclosure_ros.core.result import PlanStatus
+from formclosure_ros.core.wrenches import ContactWrenchModel
 
 CUBE = Path(__file__).resolve().parents[1] / "meshes" / "example1_cube.obj"
 

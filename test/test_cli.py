@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from formclosure_ros.cli import main
+from formclosure_ros.cli.main import main
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CUBE = str(ROOT / 'meshes' / 'example1_cube.obj')
@@ -171,7 +171,7 @@ def test_fewer_than_three_faces_message(capsys):
 
 
 def test_module_entry_point_exit_code_and_single_stderr_line():
-    proc = subprocess.run([sys.executable, '-m', 'formclosure_ros.cli', CUBE, *PAPER_FACES, '--mu', '0'],
+    proc = subprocess.run([sys.executable, '-m', 'formclosure_ros.cli.main', CUBE, *PAPER_FACES, '--mu', '0'],
                           cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert proc.stdout == ''

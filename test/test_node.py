@@ -30,10 +30,10 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
-from formclosure_ros import ros_convert  # noqa: E402
-from formclosure_ros.exceptions import InvalidInputError  # noqa: E402
-from formclosure_ros.mesh import load_object  # noqa: E402
-from formclosure_ros.node import DIAGNOSTICS_QOS, POSES_QOS, GraspPlannerNode, MeshCache  # noqa: E402
+from formclosure_ros.ros import convert as ros_convert  # noqa: E402
+from formclosure_ros.core.exceptions import InvalidInputError  # noqa: E402
+from formclosure_ros.core.mesh import load_object  # noqa: E402
+from formclosure_ros.ros.node import DIAGNOSTICS_QOS, POSES_QOS, GraspPlannerNode, MeshCache  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CUBE = ROOT / 'meshes' / 'example1_cube.obj'

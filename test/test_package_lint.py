@@ -43,7 +43,7 @@ def _declared_dependencies():
 def _third_party_imports():
     """Map each top-level non-stdlib module imported by formclosure_ros/*.py to the files importing it."""
     found = {}
-    for path in sorted((ROOT / PACKAGE).glob('*.py')):
+    for path in sorted((ROOT / PACKAGE).rglob('*.py')):
         tree = ast.parse(path.read_text(), filename=str(path))
         for node in ast.walk(tree):
             if isinstance(node, ast.Import):

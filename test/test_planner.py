@@ -7,13 +7,13 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from formclosure_ros.closure import QualitativeTest, positive_combination_margin
-from formclosure_ros.exceptions import InvalidInputError
-from formclosure_ros.mesh import load_object, object_from_mesh
-from formclosure_ros.planner import GraspPlanner, PlanOptions, plan_grasp
-from formclosure_ros.quality import ferrari_canny_epsilon
-from formclosure_ros.result import PlanStatus
-from formclosure_ros.wrenches import ContactWrenchModel
+from formclosure_ros.core.closure import QualitativeTest, positive_combination_margin
+from formclosure_ros.core.exceptions import InvalidInputError
+from formclosure_ros.core.mesh import load_object, object_from_mesh
+from formclosure_ros.core.planner import GraspPlanner, PlanOptions, plan_grasp
+from formclosure_ros.core.quality import ferrari_canny_epsilon
+from formclosure_ros.core.result import PlanStatus
+from formclosure_ros.core.wrenches import ContactWrenchModel
 
 CUBE = Path(__file__).resolve().parents[1] / "meshes" / "example1_cube.obj"
 PAPER_FACES = [0, 1, 2, 3]  # x = +2, y = +2, z = +2, y = -2

@@ -5,8 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from formclosure_ros.mesh import load_object
-from formclosure_ros.wrenches import ContactWrenchModel, friction_cone_edges, tangent_basis
+from formclosure_ros.core.mesh import load_object
+from formclosure_ros.core.wrenches import ContactWrenchModel, friction_cone_edges, tangent_basis
 
 CUBE = Path(__file__).resolve().parents[1] / "meshes" / "example1_cube.obj"
 

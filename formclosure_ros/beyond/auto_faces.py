@@ -22,11 +22,11 @@ from dataclasses import replace
 
 import numpy as np
 
-from .certificates import infeasibility_reason
-from .exceptions import InvalidInputError
-from .mesh import GraspObject
-from .planner import GraspPlanner, IterationCallback, PlanOptions
-from .result import PlanResult, PlanStatus
+from formclosure_ros.core.certificates import infeasibility_reason
+from formclosure_ros.core.exceptions import InvalidInputError
+from formclosure_ros.core.mesh import GraspObject
+from formclosure_ros.core.planner import GraspPlanner, IterationCallback, PlanOptions
+from formclosure_ros.core.result import PlanResult, PlanStatus
 
 
 def rank_face_sets(obj: GraspObject, finger_count: int,

@@ -8,7 +8,7 @@ Frames and units (REP 103): every point and vector is in the mesh file's own
 frame and units (metres for a REP 103 mesh, right-handed).  Poses carry
 ``header.frame_id`` = the node's ``frame_id`` parameter; a fingertip pose's
 position is the contact point and its orientation's z axis is the inward
-surface normal (see :class:`formclosure_ros.result.FingertipPose`).
+surface normal (see :class:`formclosure_ros.core.result.FingertipPose`).
 """
 
 from __future__ import annotations
@@ -26,9 +26,9 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion, Vector3
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 
-from formclosure_ros.exceptions import InvalidInputError
-from formclosure_ros.planner import METHODS, PlanOptions
-from formclosure_ros.result import IterationRecord, PlanResult, PlanStatus
+from formclosure_ros.core.exceptions import InvalidInputError
+from formclosure_ros.core.planner import METHODS, PlanOptions
+from formclosure_ros.core.result import IterationRecord, PlanResult, PlanStatus
 
 # -- parameters ------------------------------------------------------------------------------------------
 
@@ -347,7 +347,7 @@ def fill_plan_response(response, result: PlanResult, frame_id: str, stamp, plann
 
 
 def fill_faces_response(response, faces: Iterable):
-    """Fill the arrays of a ListFaces response from :class:`formclosure_ros.faces.Face` objects."""
+    """Fill the arrays of a ListFaces response from :class:`formclosure_ros.core.faces.Face` objects."""
     faces = list(faces)
     response.indices = [int(f.index) for f in faces]
     response.normals = [vector3_msg(f.normal) for f in faces]

@@ -1,4 +1,4 @@
-"""Benchmark: ``python -m formclosure_ros.benchmark [--quick] [--json FILE] [--no-suite]``.
+"""Benchmark: ``python -m formclosure_ros.benchmarks.benchmark [--quick] [--json FILE] [--no-suite]``.
 
 Prints, and writes as JSON (default ``benchmark_results.json``):
 
@@ -9,7 +9,7 @@ Prints, and writes as JSON (default ``benchmark_results.json``):
 * mesh size up to about 100k triangles: loading and face extraction, the
   solve on a fixed face set, and the peak resident memory of a process that
   loads the largest mesh and plans on it;
-* the comparison suite of :mod:`formclosure_ros.benchmark_suite` (paper's
+* the comparison suite of :mod:`formclosure_ros.benchmarks.suite` (paper's
   method, improved method, uniform random sampling).
 
 Times are medians over repeated runs, measured after the mesh is loaded
@@ -31,11 +31,10 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from .auto_faces import rank_face_sets
-from .mesh import load_object, object_from_mesh
-from .planner import GraspPlanner, PlanOptions
+from formclosure_ros.beyond.auto_faces import rank_face_sets
+from formclosure_ros.core.mesh import GraspObject, load_object, object_from_mesh
+from formclosure_ros.core.planner import GraspPlanner, PlanOptions
 
-CUBE = Path(__file__).resolve().parents[1] / "meshes" / "example1_cube.obj"
 PAPER_FACES = [0, 1, 2, 3]
 PAPER_RANDOM_START = [(2.0, 1.9, -1.8), (-1.9, 2.0, -1.8), (1.5, 1.8, 2.0), (1.9, -2.0, 1.9)]
 PAPER_TABLE1 = {"approach1": {"time_s": 3.89, "iterations": 7},
@@ -66,24 +65,18 @@ def _median_ms(fn, repeats: int) -> tuple[float, object]:
     return 1e3 * statistics.median(times), out
 
 
-def _example1_object():
-    for path in (CUBE, _shared_cube()):
-        if path is not None and path.exists():
-            return load_object(path)
-    raise FileNotFoundError("example1_cube.obj not found")
-
-
-def _shared_cube():
+def example1_mesh() -> Path:
+    """The installed Example 1 cube (``share/formclosure_ros/meshes``, found through the ament index)."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
     try:
-        from ament_index_python.packages import get_package_share_directory
         return Path(get_package_share_directory("formclosure_ros")) / "meshes" / "example1_cube.obj"
-    except Exception:  # noqa: BLE001 - optional, outside a ROS environment
-        return None
+    except PackageNotFoundError:
+        raise SystemExit("formclosure_ros is not in the ament index: source install/setup.bash "
+                         "(make benchmark does) or pass --mesh") from None
 
 
-def example1(repeats: int) -> dict:
+def example1(obj: GraspObject, repeats: int) -> dict:
     """Example 1: the paper's Table 1 beside ours (planner construction included)."""
-    obj = _example1_object()
     rows = {}
     for method in ("paper", "adaptive"):
         options = PlanOptions(method=method, step_size=0.5)
@@ -99,9 +92,8 @@ def example1(repeats: int) -> dict:
     return {"paper_table1": PAPER_TABLE1, "ours": rows}
 
 
-def one_iteration(repeats: int) -> dict:
+def one_iteration(obj: GraspObject, repeats: int) -> dict:
     """One search iteration (step QP, projection, wrenches, LP) with N = 4 x 8 = 32 wrenches."""
-    obj = _example1_object()
     planner = GraspPlanner(obj, PAPER_FACES, PlanOptions())
     points = planner.check_initial_points(PAPER_RANDOM_START)
     test = planner.test(planner.model.primitive_wrenches(points))
@@ -119,7 +111,7 @@ def one_iteration(repeats: int) -> dict:
     return {"n_wrenches": planner.model.n_wrenches, "iteration_ms": _median_ms(step, repeats)[0], **parts}
 
 
-def fingers_and_edges(repeats: int) -> dict:
+def fingers_and_edges(obj: GraspObject, repeats: int) -> dict:
     """Cost against the number of fingers (random polyhedron) and of cone edges (Example 1)."""
     rng = np.random.default_rng(0)
     poly = object_from_mesh(trimesh.convex.convex_hull(rng.normal(size=(60, 3))))
@@ -132,7 +124,6 @@ def fingers_and_edges(repeats: int) -> dict:
         per_iter = 1e3 * result.timings.get("search", 0.0) / max(result.iterations, 1)
         fingers.append({"fingers": n, **m, "iterations": result.iterations,
                         "form_closure": result.success, "search_ms_per_iteration": per_iter})
-    obj = _example1_object()
     edges = []
     for m in (4, 8, 16, 32):
         options = PlanOptions(cone_edges=m)
@@ -195,9 +186,9 @@ def _peak_memory(path: Path) -> dict:
     """Peak RSS of a fresh process that imports the solver, loads ``path`` and plans on it."""
     code = (
         "import resource, sys, json\n"
-        "from formclosure_ros.benchmark import _paper_faces, PAPER_RANDOM_START\n"
-        "from formclosure_ros.mesh import load_object\n"
-        "from formclosure_ros.planner import GraspPlanner, PlanOptions\n"
+        "from formclosure_ros.benchmarks.benchmark import _paper_faces, PAPER_RANDOM_START\n"
+        "from formclosure_ros.core.mesh import load_object\n"
+        "from formclosure_ros.core.planner import GraspPlanner, PlanOptions\n"
         "obj = load_object(sys.argv[1])\n"
         "r = GraspPlanner(obj, _paper_faces(obj), PlanOptions()).plan(PAPER_RANDOM_START)\n"
         "print(json.dumps({'peak_rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,"
@@ -245,29 +236,31 @@ def _print_report(results: dict) -> None:
     print(f"  peak RSS of a process loading {mem['triangles']} triangles and planning: "
           f"{mem['peak_rss_mb']:.0f} MB")
     if "suite" in results:
-        from .benchmark_suite import text_report
+        from formclosure_ros.benchmarks.suite import text_report
         print()
         print(text_report(results["suite"]))
 
 
 def main(argv=None) -> int:
     """Run the benchmark; print the tables and write them as JSON."""
-    parser = argparse.ArgumentParser(prog="python -m formclosure_ros.benchmark",
+    parser = argparse.ArgumentParser(prog="python -m formclosure_ros.benchmarks.benchmark",
                                      description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats, smaller meshes, quick suite")
     parser.add_argument("--no-suite", action="store_true", help="skip the method comparison suite")
     parser.add_argument("--json", default="benchmark_results.json", help="output file")
+    parser.add_argument("--mesh", type=Path, help="Example 1 cube (default: the installed one)")
     args = parser.parse_args(argv)
+    obj = load_object(args.mesh or example1_mesh())
     repeats = 5 if args.quick else 31
     results = {
         "machine": {"python": sys.version.split()[0], "platform": sys.platform},
-        "example1": example1(repeats),
-        "one_iteration": one_iteration(repeats * 10),
-        "fingers_and_edges": fingers_and_edges(max(3, repeats // 3)),
+        "example1": example1(obj, repeats),
+        "one_iteration": one_iteration(obj, repeats * 10),
+        "fingers_and_edges": fingers_and_edges(obj, max(3, repeats // 3)),
         "mesh_sizes": mesh_sizes(max(3, repeats // 3), 40 if args.quick else 91),
     }
     if not args.no_suite:
-        from .benchmark_suite import run_suite
+        from formclosure_ros.benchmarks.suite import run_suite
         results["suite"] = run_suite(quick=args.quick)
     _print_report(results)
     Path(args.json).write_text(json.dumps(results, indent=1))

@@ -23,7 +23,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .faces import Face
+from formclosure_ros.core.faces import Face
 
 
 def skew(v: np.ndarray) -> np.ndarray:

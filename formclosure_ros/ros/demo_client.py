@@ -28,7 +28,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 
-from formclosure_ros import ros_convert
+from formclosure_ros.ros import convert as ros_convert
 
 PROG = 'formclosure-demo-client'
 PAPER_RANDOM_START = ((2.0, 1.9, -1.8), (-1.9, 2.0, -1.8), (1.5, 1.8, 2.0), (1.9, -2.0, 1.9))

@@ -1,7 +1,7 @@
 """Polyhedral grasp objects: mesh loading, frame and size.
 
 A :class:`GraspObject` is a triangle mesh with its planar faces
-(:mod:`formclosure_ros.faces`), the point torques are taken about and the
+(:mod:`formclosure_ros.core.faces`), the point torques are taken about and the
 object's size.
 
 Loading
@@ -9,7 +9,7 @@ Loading
     PLY, OFF, ...); :func:`object_from_mesh` takes a mesh already in memory.
     A missing, unreadable or unparsable file, and a mesh without triangles,
     with non-finite vertices or with zero extent, raise
-    :class:`~formclosure_ros.exceptions.InvalidInputError` with a one-line
+    :class:`~formclosure_ros.core.exceptions.InvalidInputError` with a one-line
     message.
 
 Outward normals
@@ -35,8 +35,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
-from formclosure_ros.exceptions import InvalidInputError
-from formclosure_ros.faces import Face, _frozen, check_mesh, extract_faces
+from formclosure_ros.core.exceptions import InvalidInputError
+from formclosure_ros.core.faces import Face, _frozen, check_mesh, extract_faces
 
 __all__ = [
     "GraspObject",

@@ -1,4 +1,4 @@
-"""``python -m formclosure_ros.demo`` (``make demo``): the node and a client, as two processes.
+"""``python -m formclosure_ros.ros.demo`` (``make demo``): the node and a client, as two processes.
 
 1. starts the installed ``grasp_planner_node`` with the installed ``config/grasp_planner.yaml``
    (``--ros-args --params-file ...``) on a ROS domain of its own (derived from this process's pid, or
@@ -97,7 +97,7 @@ def stop_process(proc: subprocess.Popen, timeout: float = 10.0) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog='python -m formclosure_ros.demo', description=__doc__.split('\n')[0])
+    p = argparse.ArgumentParser(prog='python -m formclosure_ros.ros.demo', description=__doc__.split('\n')[0])
     p.add_argument('--domain-id', type=int, help='ROS domain of the demo (default: derived from the pid)')
     p.add_argument('--timeout', type=float, default=30.0,
                    help='seconds the client waits for the service and each plan (default %(default)s)')

@@ -8,8 +8,8 @@ Cases
   points, random aspect ratios and sizes), boxes of several aspect ratios and
   regular prisms, each at 3, 4 and 5 fingers and ``mu`` in {0.2, 0.5, 1.0}.
   The face set of a case is the best-ranked set of
-  :func:`formclosure_ros.auto_faces.rank_face_sets` that passes
-  :func:`formclosure_ros.certificates.infeasibility_reason` at the case's
+  :func:`formclosure_ros.beyond.auto_faces.rank_face_sets` that passes
+  :func:`formclosure_ros.core.certificates.infeasibility_reason` at the case's
   ``mu`` (what the automatic face choice would try first), except that every
   second polyhedron uses a uniformly random certified set among the same
   candidates instead, so that not every case has well-opposed faces;
@@ -33,7 +33,7 @@ Each method gets the same wall-clock budget per case:
 * ``improved``: the adaptive step from the good initial grasp, then seeded
   restarts until form closure or the budget;
 * ``sampling``: one uniform random point per face, tested with
-  :class:`formclosure_ros.closure.QualitativeTest`, repeated until form
+  :class:`formclosure_ros.core.closure.QualitativeTest`, repeated until form
   closure or the budget (the sampling approach of Borst, Fischer and
   Hirzinger, 2003).
 
@@ -43,11 +43,11 @@ Ferrari-Canny epsilon of the grasp found (the same qhull call for every
 method, about 5 ms, more than most searches) is computed but timed apart.
 
 Every form closure a method reports is re-checked from the returned points
-with :func:`formclosure_ros.closure.positive_combination_margin` and the
+with :func:`formclosure_ros.core.closure.positive_combination_margin` and the
 rank of the centred wrenches (a separate LP code path); a claim that fails
 the check is a refutation.
 
-Run ``python -m formclosure_ros.benchmark_suite [--budget S] [--seed N]
+Run ``python -m formclosure_ros.benchmarks.suite [--budget S] [--seed N]
 [--json FILE] [--quick]``.
 """
 
@@ -63,13 +63,13 @@ from typing import Callable, Sequence
 import numpy as np
 import trimesh
 
-from .auto_faces import rank_face_sets
-from .certificates import infeasibility_reason
-from .closure import QualitativeTest, positive_combination_margin
-from .mesh import GraspObject, object_from_mesh
-from .planner import GraspPlanner, PlanOptions, random_points_on_faces
-from .quality import ferrari_canny_epsilon
-from .wrenches import ContactWrenchModel
+from formclosure_ros.beyond.auto_faces import rank_face_sets
+from formclosure_ros.core.certificates import infeasibility_reason
+from formclosure_ros.core.closure import QualitativeTest, positive_combination_margin
+from formclosure_ros.core.mesh import GraspObject, object_from_mesh
+from formclosure_ros.core.planner import GraspPlanner, PlanOptions, random_points_on_faces
+from formclosure_ros.core.quality import ferrari_canny_epsilon
+from formclosure_ros.core.wrenches import ContactWrenchModel
 
 METHOD_NAMES = ("paper", "improved", "sampling")
 KINDS = ("polyhedron", "box", "prism", "hard")
@@ -315,7 +315,7 @@ def random_fc_fraction(model: ContactWrenchModel, rng: np.random.Generator, samp
     model
         Wrench model of the face set.
     rng
-        Source of the draws (:func:`formclosure_ros.planner.random_points_on_faces`).
+        Source of the draws (:func:`formclosure_ros.core.planner.random_points_on_faces`).
     samples
         Draws at most.
     test
@@ -884,7 +884,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         0, or 1 when a method reported a form closure the independent check
         refuted.
     """
-    parser = argparse.ArgumentParser(prog="python -m formclosure_ros.benchmark_suite",
+    parser = argparse.ArgumentParser(prog="python -m formclosure_ros.benchmarks.suite",
                                      description="Compare the paper's method, the improved method and "
                                                  "random sampling on seeded cases.")
     parser.add_argument("--budget", type=float, default=1.0, help="seconds per method per case (default 1)")

@@ -4,7 +4,7 @@ The paper stops at the first form-closure grasp.  In the spirit of the
 authors' "optimal form-closure grasps" work, :func:`raise_epsilon` continues
 from it: a seeded hill climb that moves one fingertip at a time to a random
 nearby point of its contact region and keeps the move when the epsilon
-(:func:`formclosure_ros.quality.ferrari_canny_epsilon`) grows.  Each finger's
+(:func:`formclosure_ros.core.quality.ferrari_canny_epsilon`) grows.  Each finger's
 step starts at a quarter of its region's size and halves after a round of
 failed moves of every finger.  It is a local method: a grasp that no
 single-finger move improves (the paper's symmetric grasp of Example 1, for
@@ -18,8 +18,8 @@ import time
 
 import numpy as np
 
-from .quality import ferrari_canny_epsilon
-from .wrenches import ContactWrenchModel, tangent_basis
+from formclosure_ros.core.quality import ferrari_canny_epsilon
+from formclosure_ros.core.wrenches import ContactWrenchModel, tangent_basis
 
 
 def raise_epsilon(model: ContactWrenchModel, points: np.ndarray, evaluations: int,

@@ -11,7 +11,7 @@ Interfaces (all names relative to the node, ``~/``):
 
 Frames and units (REP 103): points are in the mesh file's frame and units (metres for a REP 103 mesh,
 right-handed); poses carry ``header.frame_id`` = the ``frame_id`` parameter.  The node only translates
-between messages and the solver (:mod:`formclosure_ros.ros_convert`); the solver does the planning.
+between messages and the solver (:mod:`formclosure_ros.ros.convert`); the solver does the planning.
 """
 
 from __future__ import annotations
@@ -36,12 +36,12 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from formclosure_ros import ros_convert
-from formclosure_ros.auto_faces import plan_automatic_faces
-from formclosure_ros.exceptions import InvalidInputError
-from formclosure_ros.mesh import GraspObject, load_object
-from formclosure_ros.planner import GraspPlanner, fingertip_pose
-from formclosure_ros.result import PlanResult, PlanStatus
+from formclosure_ros.ros import convert as ros_convert
+from formclosure_ros.beyond.auto_faces import plan_automatic_faces
+from formclosure_ros.core.exceptions import InvalidInputError
+from formclosure_ros.core.mesh import GraspObject, load_object
+from formclosure_ros.core.planner import GraspPlanner, fingertip_pose
+from formclosure_ros.core.result import PlanResult, PlanStatus
 
 NODE_NAME = 'grasp_planner'
 DIAGNOSTIC_NAME = 'grasp_planner: plan_grasp'

@@ -68,7 +68,7 @@ class IterationRecord:
 
 @dataclass
 class PlanResult:
-    """Result of :meth:`formclosure_ros.planner.GraspPlanner.plan`.
+    """Result of :meth:`formclosure_ros.core.planner.GraspPlanner.plan`.
 
     Attributes
     ----------

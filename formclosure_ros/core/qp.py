@@ -25,7 +25,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from .wrenches import ContactWrenchModel
+from formclosure_ros.core.wrenches import ContactWrenchModel
 
 _OSQP_SETTINGS = dict(verbose=False, eps_abs=1e-9, eps_rel=1e-9, polishing=True,
                       max_iter=20000, warm_starting=True)

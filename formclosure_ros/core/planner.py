@@ -29,16 +29,16 @@ from typing import Callable, Sequence
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .certificates import infeasibility_reason
-from .closure import ClosureTest, QualitativeTest
-from .exceptions import InvalidInputError
-from .faces import Face
-from .mesh import GraspObject
-from .qp import InitialGraspQP, SearchStepQP
-from .quality import ferrari_canny_epsilon
-from .refine import raise_epsilon
-from .result import FingertipPose, IterationRecord, PlanResult, PlanStatus
-from .wrenches import ContactWrenchModel, tangent_basis
+from formclosure_ros.core.certificates import infeasibility_reason
+from formclosure_ros.core.closure import ClosureTest, QualitativeTest
+from formclosure_ros.core.exceptions import InvalidInputError
+from formclosure_ros.core.faces import Face
+from formclosure_ros.core.mesh import GraspObject
+from formclosure_ros.core.qp import InitialGraspQP, SearchStepQP
+from formclosure_ros.core.quality import ferrari_canny_epsilon
+from formclosure_ros.beyond.refine import raise_epsilon
+from formclosure_ros.core.result import FingertipPose, IterationRecord, PlanResult, PlanStatus
+from formclosure_ros.core.wrenches import ContactWrenchModel, tangent_basis
 
 IterationCallback = Callable[[IterationRecord], None]
 
@@ -82,11 +82,11 @@ class PlanOptions:
     boundary_tol
         Relative tolerance of the closure test near the hull's boundary.
     certificates
-        Run the infeasibility certificates (:mod:`formclosure_ros.certificates`)
+        Run the infeasibility certificates (:mod:`formclosure_ros.core.certificates`)
         when the first initial grasp is not form closure, before searching.
     refine_evaluations
         After form closure, epsilon evaluations allowed to raise the grasp's
-        Ferrari-Canny epsilon (:mod:`formclosure_ros.refine`); 0 (default)
+        Ferrari-Canny epsilon (:mod:`formclosure_ros.beyond.refine`); 0 (default)
         returns the first form-closure grasp, as the paper does.
     """
 
@@ -186,7 +186,7 @@ class GraspPlanner:
     Parameters
     ----------
     obj
-        The loaded object (:func:`formclosure_ros.mesh.load_object`).
+        The loaded object (:func:`formclosure_ros.core.mesh.load_object`).
     face_indices
         One face per finger (at least 3).
     options

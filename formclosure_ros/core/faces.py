@@ -41,7 +41,7 @@ Tolerances
 
 Normals
     The winding of the mesh is used as it is: the normal of a face is the
-    right-hand normal of its triangles.  :func:`formclosure_ros.mesh.object_from_mesh`
+    right-hand normal of its triangles.  :func:`formclosure_ros.core.mesh.object_from_mesh`
     makes the winding of a watertight mesh consistent and outward first.
 
 Contact regions
@@ -49,7 +49,7 @@ Contact regions
     A non-convex face (non-convex outline or holes) is restricted to the
     largest convex piece of a Hertel-Mehlhorn style decomposition: triangles
     are greedily merged into convex polygons, longest shared edges first
-    (:mod:`formclosure_ros.polygons`).  The triangles are an ear-clipping
+    (:mod:`formclosure_ros.core.polygons`).  The triangles are an ear-clipping
     triangulation of the simplified outline for a face without holes (so the
     result does not depend on how finely the face is meshed), else the mesh
     triangles of the face.  The region is a union of triangles of the face,
@@ -67,8 +67,8 @@ from numpy.typing import ArrayLike
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from formclosure_ros.exceptions import InvalidInputError
-from formclosure_ros.polygons import (
+from formclosure_ros.core.exceptions import InvalidInputError
+from formclosure_ros.core.polygons import (
     chain_loops,
     ear_clip,
     halfspaces,
@@ -208,7 +208,7 @@ def extract_faces(mesh: trimesh.Trimesh, scale: float, where: str = "") -> tuple
     """Split a triangle mesh into its planar faces.
 
     The mesh's winding is used as it is (see
-    :func:`formclosure_ros.mesh.object_from_mesh` for the correction of
+    :func:`formclosure_ros.core.mesh.object_from_mesh` for the correction of
     watertight meshes).
 
     Parameters
@@ -217,7 +217,7 @@ def extract_faces(mesh: trimesh.Trimesh, scale: float, where: str = "") -> tuple
         Triangle mesh.
     scale : float
         Length the distance tolerance is relative to: the characteristic
-        length of the object (:class:`formclosure_ros.mesh.GraspObject`).
+        length of the object (:class:`formclosure_ros.core.mesh.GraspObject`).
     where : str, optional
         Text appended to error messages, e.g. ``" (part.stl)"``.
 

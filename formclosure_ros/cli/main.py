@@ -24,12 +24,12 @@ import sys
 
 import numpy as np
 
-from .auto_faces import plan_automatic_faces
-from .exceptions import InvalidInputError
-from .mesh import load_object
-from .planner import METHODS, PlanOptions, plan_grasp
-from .qp import SearchStepQP
-from .result import PlanResult
+from formclosure_ros.beyond.auto_faces import plan_automatic_faces
+from formclosure_ros.core.exceptions import InvalidInputError
+from formclosure_ros.core.mesh import load_object
+from formclosure_ros.core.planner import METHODS, PlanOptions, plan_grasp
+from formclosure_ros.core.qp import SearchStepQP
+from formclosure_ros.core.result import PlanResult
 
 PROG = "formclosure-plan"
 
@@ -192,7 +192,7 @@ def plan(args: argparse.Namespace) -> int:
     else:
         result = plan_grasp(obj, list(args.faces), options, initial_points=args.initial)
     if args.plot is not None:
-        from .plotting import plot_plan  # imports matplotlib: only when asked for
+        from formclosure_ros.cli.plotting import plot_plan  # imports matplotlib: only when asked for
         try:
             plot_plan(obj, result, options, args.plot)
         except OSError as exc:

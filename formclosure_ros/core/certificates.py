@@ -21,15 +21,15 @@ choice of points on the faces, checked by one small LP, before any search:
   for their plainer messages.
 
 A grasp with fewer than three hard point contacts is refused earlier, as
-invalid input (:class:`formclosure_ros.exceptions.InvalidInputError`).
+invalid input (:class:`formclosure_ros.core.exceptions.InvalidInputError`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .closure import QualitativeTest, positively_spans
-from .wrenches import ContactWrenchModel
+from formclosure_ros.core.closure import QualitativeTest, positively_spans
+from formclosure_ros.core.wrenches import ContactWrenchModel
 
 
 def infeasibility_reason(model: ContactWrenchModel, test: QualitativeTest | None = None) -> str | None:

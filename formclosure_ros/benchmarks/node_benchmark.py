@@ -1,4 +1,4 @@
-"""``python -m formclosure_ros.node_benchmark``: round trip and memory of the installed node.
+"""``python -m formclosure_ros.benchmarks.node_benchmark``: round trip and memory of the installed node.
 
 Starts the installed ``grasp_planner_node`` (installed params file, a ROS domain of its own, discovery on
 this machine only) as a subprocess, calls ``~/plan_grasp`` from a client in this process ``--requests``
@@ -9,7 +9,7 @@ times (default 1000) with an empty request (the paper's Example 1 on the cached 
 * the node's resident set size (psutil on the child pid) after request 10, 100, 500 and 1000.
 
 The client waits for each answer with a ``spin_once`` loop (see
-:func:`formclosure_ros.demo_client.wait_for_future`); ``--spin-until-future-complete`` uses rclpy's
+:func:`formclosure_ros.ros.demo_client.wait_for_future`); ``--spin-until-future-complete`` uses rclpy's
 ``spin_until_future_complete`` instead, which in rclpy 7.1.6 adds milliseconds of client-side busy
 spinning to every call.
 
@@ -34,8 +34,8 @@ import rclpy
 from formclosure_interfaces.srv import PlanGrasp
 from rclpy.executors import SingleThreadedExecutor
 
-from formclosure_ros.demo import InstallSpaceError, domain_id_for, start_node, stop_process
-from formclosure_ros.demo_client import wait_for_future
+from formclosure_ros.ros.demo import InstallSpaceError, domain_id_for, start_node, stop_process
+from formclosure_ros.ros.demo_client import wait_for_future
 
 RSS_AT = (10, 100, 500, 1000)
 
@@ -50,7 +50,7 @@ def percentile(values, q: float) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog='python -m formclosure_ros.node_benchmark',
+    p = argparse.ArgumentParser(prog='python -m formclosure_ros.benchmarks.node_benchmark',
                                 description=__doc__.split('\n')[0])
     p.add_argument('--requests', type=int, default=1000, help='requests to send (default %(default)s)')
     p.add_argument('--warmup', type=int, default=5, help='requests before measuring (default %(default)s)')

@@ -1,0 +1,1 @@
+"""Benchmarks that print figures (``make benchmark``); the solver never imports them."""

@@ -1,0 +1,1 @@
+"""The command line ``formclosure-plan`` and its figure (matplotlib, imported only for ``--plot``)."""

@@ -1,0 +1,1 @@
+"""The ROS 2 adapter: the ``grasp_planner`` node, its parameters, message conversions, demo client."""
