@@ -1,16 +1,24 @@
+# Parameters of the grasp_planner node: the same values as the in-code defaults (a test checks it).
+# Every parameter, its range and unit: the README's parameter table.
 grasp_planner:
   ros__parameters:
+    # the node's own
     mesh_path: "package://formclosure_ros/meshes/example1_cube.obj"
-    face_indices: [0, 1, 2, 3]
+    face_indices: []             # empty: finger_count faces chosen automatically
+    frame_id: "grasped_object"
+    # plan options (the library's PlanOptions and the CLI's flags, same names)
     friction_coefficient: 0.1
     cone_edges: 8
     step_size: 0.5
     max_iterations: 100
     max_planning_time: 5.0
-    torque_scale: 1.0
-    frame_id: "grasped_object"
-    finger_count: 4
+    torque_scale: 0.0            # 0: auto, 1 / characteristic length (unit invariant); 1.0: the paper's
     search_method: "adaptive"
+    constraint11: "progress"
     max_restarts: 8
     seed: 0
+    stall_window: 12
+    boundary_tol: 1.0e-6
+    certificates: true
     refine_evaluations: 0
+    finger_count: 4

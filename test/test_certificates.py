@@ -1,7 +1,5 @@
 """Infeasibility certificates (both sides of each threshold) and automatic faces."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 import trimesh
@@ -10,17 +8,12 @@ from formclosure_ros.beyond.auto_faces import plan_automatic_faces, rank_face_se
 from formclosure_ros.core.certificates import infeasibility_reason
 from formclosure_ros.core.closure import QualitativeTest, positive_combination_margin
 from formclosure_ros.core.exceptions import InvalidInputError
-from formclosure_ros.core.mesh import load_object, object_from_mesh
-from formclosure_ros.core.planner import GraspPlanner, PlanOptions, plan_grasp, random_points_on_faces
-from formclosure_ros.core.result import PlanStatus
+from formclosure_ros.beyond.request import plan_grasp
+from formclosure_ros.core.mesh import object_from_mesh
+from formclosure_ros.core.options import PlanOptions
+from formclosure_ros.core.outcomes import PlanStatus
+from formclosure_ros.core.planner import GraspPlanner, random_points_on_faces
 from formclosure_ros.core.wrenches import ContactWrenchModel
-
-CUBE = Path(__file__).resolve().parents[1] / "meshes" / "example1_cube.obj"
-
-
-@pytest.fixture(scope="module")
-def cube():
-    return load_object(CUBE)
 
 
 def pinwheel(r0=0.2, radius=1.0, length=1.0, thickness=0.02):

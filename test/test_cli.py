@@ -1,22 +1,27 @@
-"""The formclosure-plan command line: Example 1 of the paper, --list-faces, exit codes, bad input, --plot."""
+"""formclosure-plan: Example 1 of the paper, --list-faces, options and aliases, exit codes, bad input."""
 
+import dataclasses
 import json
-import pathlib
+import os
 import subprocess
 import sys
 
 import numpy as np
 import pytest
 
-from formclosure_ros.cli.main import main
+from formclosure_ros.cli.main import build_parser, main, plan_options
+from formclosure_ros.core.options import PLAN_OPTIONS, PlanOptions
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-CUBE = str(ROOT / 'meshes' / 'example1_cube.obj')
 PAPER_FACES = ['--faces', '0', '1', '2', '3']
 # Example 1's random initial grip points (Approach 1).
 PAPER_INITIAL = ['--initial=2,1.9,-1.8', '--initial=-1.9,2,-1.8', '--initial=1.5,1.8,2',
                  '--initial=1.9,-2,1.9']
 ON_FACES = ['--initial=2,0,0', '--initial=0,2,0', '--initial=0,0,2', '--initial=0,-2,0']
+
+
+@pytest.fixture(scope='module')
+def CUBE(cube_path):
+    return str(cube_path)
 
 
 def _run(capsys, *argv):
@@ -30,8 +35,8 @@ def _run_json(capsys, *argv):
     return code, json.loads(out), err
 
 
-def test_example1_good_initial_grasp_is_form_closure(capsys):
-    code, result, err = _run_json(capsys, CUBE, *PAPER_FACES, '--mu', '0.1')
+def test_example1_good_initial_grasp_is_form_closure(capsys, CUBE):
+    code, result, err = _run_json(capsys, CUBE, '--preset', 'paper', *PAPER_FACES)
     assert code == 0 and err == ''
     assert result['form_closure'] is True and result['status'] == 'form_closure'
     assert result['iterations'] == 0
@@ -42,27 +47,25 @@ def test_example1_good_initial_grasp_is_form_closure(capsys):
         assert len(pose['orientation']) == 4
         assert np.linalg.norm(pose['orientation']) == pytest.approx(1.0)
     assert result['mesh'] == CUBE
-    assert result['options']['friction_coefficient'] == 0.1
-    assert result['options']['cone_edges'] == 8 and result['options']['method'] == 'adaptive'
-    assert result['options']['initial_points'] is None
+    assert result['options'] == dict(PlanOptions.preset('paper').as_dict(), initial_points=None)
+    assert result['options']['search_method'] == 'paper' and result['options']['torque_scale'] == 1.0
     assert result['face_indices'] == [0, 1, 2, 3]
     assert result['distance_history'][-1] < 0
     assert result['epsilon'] > 0 and result['center_of_mass_source'] == 'volume'
     assert result['timings']['solve'] > 0
 
 
-def test_example1_random_initial_points_reach_form_closure(capsys):
-    code, result, _ = _run_json(capsys, CUBE, *PAPER_FACES, *PAPER_INITIAL, '--method', 'paper',
-                                '--step-size', '0.5')
+def test_example1_random_initial_points_reach_form_closure(capsys, CUBE):
+    code, result, _ = _run_json(capsys, CUBE, '--preset', 'paper', *PAPER_FACES, *PAPER_INITIAL)
     assert code == 0 and result['form_closure'] is True
-    assert 1 <= result['iterations'] <= 12
+    assert result['iterations'] == 9  # as the library gives with the paper's settings (see the README)
     assert result['distance_history'][0] > 0 > result['distance_history'][-1]
     assert result['options']['initial_points'][0] == [2.0, 1.9, -1.8]
-    assert result['options']['method'] == 'paper'
+    assert result['options']['search_method'] == 'paper'
 
 
-def test_human_output(capsys):
-    code, out, err = _run(capsys, CUBE, *PAPER_FACES)
+def test_human_output(capsys, CUBE):
+    code, out, err = _run(capsys, CUBE, '--preset', 'paper', *PAPER_FACES)
     assert code == 0 and err == ''
     for text in ('status: form_closure', 'message: form closure', 'position (2.0000, 0.0000, 0.0000)',
                  'orientation (', 'iterations: 0', '|PO| - |PQ|: -0.1', 'epsilon:', 'torque scale: 1',
@@ -70,7 +73,59 @@ def test_human_output(capsys):
         assert text in out, text
 
 
-def test_list_faces_json(capsys):
+def test_no_flags_give_the_library_defaults():
+    assert plan_options(build_parser().parse_args(['cube.obj'])) == PlanOptions()
+
+
+def _flag_changing(opt):
+    """Command-line words that set ``opt`` to a value other than its default."""
+    flag = '--' + opt.name.replace('_', '-')
+    if opt.type is bool:
+        return ['--no-' + flag[2:]] if opt.default else [flag]
+    if opt.type is str:
+        return [flag, next(c for c in opt.choices if c != opt.default)]
+    return [flag, str(opt.default + 1 if opt.type is int else opt.default * 0.5 or 0.5)]
+
+
+def test_every_plan_option_is_a_flag_and_older_spellings_still_work():
+    parser = build_parser()
+    for opt in PLAN_OPTIONS:
+        changed = plan_options(parser.parse_args(['cube.obj', *_flag_changing(opt)]))
+        assert getattr(changed, opt.name) != opt.default, opt.name
+        assert dataclasses.replace(changed, **{opt.name: opt.default}) == PlanOptions(), opt.name
+    old = ['--mu', '0.3', '--method', 'paper', '--max-time', '2', '--restarts', '1', '--refine', '5',
+           '--fingers', '3']
+    new = ['--friction-coefficient', '0.3', '--search-method', 'paper', '--max-planning-time', '2',
+           '--max-restarts', '1', '--refine-evaluations', '5', '--finger-count', '3']
+    assert plan_options(parser.parse_args(['m.obj', *old])) == \
+        plan_options(parser.parse_args(['m.obj', *new])) != PlanOptions()
+
+
+def test_a_preset_lies_under_the_flags_given():
+    parser = build_parser()
+    options = plan_options(parser.parse_args(['m.obj', '--preset', 'paper', '--max-restarts', '2']))
+    assert options == dataclasses.replace(PlanOptions.preset('paper'), max_restarts=2)
+    assert options.search_method == 'paper' and options.torque_scale == 1.0
+
+
+def test_auto_torque_scale_is_accepted_as_a_word():
+    options = plan_options(build_parser().parse_args(['m.obj', '--torque-scale', 'auto']))
+    assert options.torque_scale == 0.0 == PlanOptions().torque_scale
+
+
+def test_a_closed_output_pipe_ends_quietly(CUBE):
+    read, write = os.pipe()
+    os.close(read)  # the reader (`| head`) is gone before anything is written
+    try:
+        proc = subprocess.run([sys.executable, '-m', 'formclosure_ros.cli.main', CUBE, '--list-faces'],
+                              stdout=write, stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(write)
+    assert proc.returncode == 141, proc.stderr
+    assert proc.stderr == ''
+
+
+def test_list_faces_json(capsys, CUBE):
     code, faces, err = _run_json(capsys, CUBE, '--list-faces')
     assert code == 0 and err == ''
     assert len(faces) == 6
@@ -84,13 +139,13 @@ def test_list_faces_json(capsys):
         assert face['convex'] is True and len(face['vertices']) == 4
 
 
-def test_list_faces_text(capsys):
+def test_list_faces_text(capsys, CUBE):
     code, out, _ = _run(capsys, CUBE, '--list-faces')
     assert code == 0
     assert '6 faces' in out and len(out.splitlines()) == 8  # summary, header, one line per face
 
 
-def test_refine_raises_epsilon(capsys):
+def test_refine_raises_epsilon(capsys, CUBE):
     start = ['--initial=2,1.9,-1.8', '--initial=-1.9,2,-1.8', '--initial=1.5,1.8,2', '--initial=1.9,-2,1.9']
     _, plain, _ = _run_json(capsys, CUBE, *PAPER_FACES, *start)
     code, refined, _ = _run_json(capsys, CUBE, *PAPER_FACES, *start, '--refine', 40)
@@ -99,22 +154,22 @@ def test_refine_raises_epsilon(capsys):
     assert refined['options']['refine_evaluations'] == 40 and 'refine' in refined['timings']
 
 
-def test_automatic_faces(capsys):
+def test_automatic_faces(capsys, CUBE):
     code, result, _ = _run_json(capsys, CUBE, '--fingers', 3, '--mu', 0.3)
     assert code == 0 and result['form_closure']
     assert len(set(result['face_indices'])) == 3 and len(result['contact_points']) == 3
     assert 'chosen automatically' in result['message']
 
 
-def test_infeasible_faces_exit_1(capsys):
+def test_infeasible_faces_exit_1(capsys, CUBE):
     code, result, err = _run_json(capsys, CUBE, '--faces', 0, 1, 2, '--mu', 0.1)
     assert code == 1 and err == ''
     assert result['status'] == 'infeasible' and result['form_closure'] is False
     assert result['contact_points'] == []
 
 
-def test_not_found_exit_1(capsys):
-    code, result, _ = _run_json(capsys, CUBE, *PAPER_FACES, *PAPER_INITIAL, '--method', 'paper',
+def test_not_found_exit_1(capsys, CUBE):
+    code, result, _ = _run_json(capsys, CUBE, *PAPER_FACES, *PAPER_INITIAL, '--preset', 'paper',
                                 '--max-iterations', 2)
     assert code == 1 and result['status'] == 'not_found' and result['termination'] == 'iteration_limit'
 
@@ -126,37 +181,46 @@ BAD_INPUTS = {
     'text file': (['{tmp}/notes.txt', *PAPER_FACES], 'notes.txt'),
     'empty file': (['{tmp}/empty.obj', *PAPER_FACES], 'empty.obj'),
     'no mesh path': ([], 'MESH'),
-    'face out of range': ([CUBE, '--faces', '0', '1', '2', '6'], 'face index 6'),
-    'negative face': ([CUBE, '--faces', '-1', '1', '2', '3'], 'face index -1'),
-    'mu 0': ([CUBE, *PAPER_FACES, '--mu', '0'], 'friction'),
-    'mu -1': ([CUBE, *PAPER_FACES, '--mu', '-1'], 'friction'),
-    'mu nan': ([CUBE, *PAPER_FACES, '--mu', 'nan'], 'friction'),
-    'mu inf': ([CUBE, *PAPER_FACES, '--mu', 'inf'], 'friction'),
-    'mu abc': ([CUBE, *PAPER_FACES, '--mu', 'abc'], '--mu'),
-    'cone edges 2': ([CUBE, *PAPER_FACES, '--cone-edges', '2'], 'cone_edges'),
-    'step 0': ([CUBE, *PAPER_FACES, '--step-size', '0'], 'step size'),
-    'step -1': ([CUBE, *PAPER_FACES, '--step-size', '-1'], 'step size'),
-    'too few initial': ([CUBE, *PAPER_FACES, *ON_FACES[:3]], 'initial point'),
-    'malformed initial': ([CUBE, *PAPER_FACES, '--initial=1,2', *ON_FACES[1:]], '--initial'),
-    'point off face': ([CUBE, *PAPER_FACES, '--initial=1,1,1', *ON_FACES[1:]], 'off face 0'),
-    'two faces': ([CUBE, '--faces', '0', '1'], 'fewer than 3'),
-    'torque scale 0': ([CUBE, *PAPER_FACES, '--torque-scale', '0'], 'torque scale'),
-    'torque scale abc': ([CUBE, *PAPER_FACES, '--torque-scale', 'abc'], '--torque-scale'),
-    'initial without faces': ([CUBE, *ON_FACES], '--faces'),
-    'two fingers': ([CUBE, '--fingers', '2'], 'fewer than 3'),
-    'negative seed': ([CUBE, *PAPER_FACES, '--seed', '-1'], '--seed'),
-    'negative refine': ([CUBE, *PAPER_FACES, '--refine', '-1'], '--refine'),
-    'unknown method': ([CUBE, *PAPER_FACES, '--method', 'fast'], '--method'),
-    'plot into missing dir': ([CUBE, *PAPER_FACES, '--plot', '{tmp}/no/x.png'], 'plot file'),
+    'face out of range': (['{cube}', '--faces', '0', '1', '2', '6'], 'face index 6'),
+    'negative face': (['{cube}', '--faces', '-1', '1', '2', '3'], 'face index -1'),
+    'mu 0': (['{cube}', *PAPER_FACES, '--mu', '0'], 'friction'),
+    'mu -1': (['{cube}', *PAPER_FACES, '--mu', '-1'], 'friction'),
+    'mu nan': (['{cube}', *PAPER_FACES, '--mu', 'nan'], 'friction'),
+    'mu inf': (['{cube}', *PAPER_FACES, '--mu', 'inf'], 'friction'),
+    'mu abc': (['{cube}', *PAPER_FACES, '--mu', 'abc'], '--mu'),
+    'friction coefficient 0': (['{cube}', '--friction-coefficient', '0'], 'friction_coefficient'),
+    'max planning time 0': (['{cube}', '--max-planning-time', '0'], 'max_planning_time'),
+    'max time -1': (['{cube}', '--max-time', '-1'], 'max_planning_time'),
+    'max iterations 0': (['{cube}', '--max-iterations', '0'], 'max_iterations'),
+    'boundary tol 0': (['{cube}', '--boundary-tol', '0'], 'boundary_tol'),
+    'unknown preset': (['{cube}', '--preset', 'fast'], '--preset'),
+    'unknown reading': (['{cube}', '--constraint11', 'maybe'], 'constraint11'),
+    'cone edges 2': (['{cube}', *PAPER_FACES, '--cone-edges', '2'], 'cone_edges'),
+    'step 0': (['{cube}', *PAPER_FACES, '--step-size', '0'], 'step_size'),
+    'step -1': (['{cube}', *PAPER_FACES, '--step-size', '-1'], 'step_size'),
+    'too few initial': (['{cube}', *PAPER_FACES, *ON_FACES[:3]], 'initial point'),
+    'malformed initial': (['{cube}', *PAPER_FACES, '--initial=1,2', *ON_FACES[1:]], '--initial'),
+    'point off face': (['{cube}', *PAPER_FACES, '--initial=1,1,1', *ON_FACES[1:]], 'off face 0'),
+    'two faces': (['{cube}', '--faces', '0', '1'], 'fewer than 3'),
+    'torque scale -1': (['{cube}', *PAPER_FACES, '--torque-scale', '-1'], 'torque_scale'),
+    'torque scale abc': (['{cube}', *PAPER_FACES, '--torque-scale', 'abc'], '--torque-scale'),
+    'initial without faces': (['{cube}', *ON_FACES], '--faces'),
+    'two fingers': (['{cube}', '--fingers', '2'], 'finger_count'),
+    'two fingers, new spelling': (['{cube}', '--finger-count', '2'], 'finger_count'),
+    'negative seed': (['{cube}', *PAPER_FACES, '--seed', '-1'], '--seed'),
+    'negative refine': (['{cube}', *PAPER_FACES, '--refine', '-1'], '--refine'),
+    'unknown method': (['{cube}', *PAPER_FACES, '--method', 'fast'], '--method'),
+    'unknown search method': (['{cube}', '--search-method', 'fast'], 'search_method'),
+    'plot into missing dir': (['{cube}', *PAPER_FACES, '--plot', '{tmp}/no/x.png'], 'plot file'),
 }
 
 
 @pytest.mark.parametrize('case', sorted(BAD_INPUTS))
-def test_bad_input_exit_2_one_line(case, capsys, tmp_path):
+def test_bad_input_exit_2_one_line(case, capsys, tmp_path, CUBE):
     (tmp_path / 'notes.txt').write_text('this is not a mesh\n')
     (tmp_path / 'empty.obj').write_text('')
     argv, needle = BAD_INPUTS[case]
-    code, out, err = _run(capsys, *(a.format(tmp=tmp_path) for a in argv))
+    code, out, err = _run(capsys, *(a.format(tmp=tmp_path, cube=CUBE) for a in argv))
     assert code == 2
     assert out == ''
     lines = err.splitlines()
@@ -165,21 +229,22 @@ def test_bad_input_exit_2_one_line(case, capsys, tmp_path):
     assert needle in lines[0]
 
 
-def test_fewer_than_three_faces_message(capsys):
+def test_fewer_than_three_faces_message(capsys, CUBE):
     _, _, err = _run(capsys, CUBE, '--faces', '0', '1')
     assert 'form closure is impossible with fewer than 3' in err
 
 
-def test_module_entry_point_exit_code_and_single_stderr_line():
+def test_module_entry_point_exit_code_and_single_stderr_line(CUBE):
     proc = subprocess.run([sys.executable, '-m', 'formclosure_ros.cli.main', CUBE, *PAPER_FACES, '--mu', '0'],
-                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert proc.stdout == ''
     assert len(proc.stderr.splitlines()) == 1
-    assert proc.stderr.startswith('formclosure-plan: error: friction coefficient')
+    assert proc.stderr.startswith('formclosure-plan: error: argument --friction-coefficient/--mu: '
+                                  'friction_coefficient must be')
 
 
-def test_plot_writes_png(capsys, tmp_path):
+def test_plot_writes_png(capsys, tmp_path, CUBE):
     png = tmp_path / 'plan.png'
     code, out, _ = _run(capsys, CUBE, *PAPER_FACES, *PAPER_INITIAL, '--method', 'paper', '--json',
                         '--plot', png)
@@ -190,7 +255,7 @@ def test_plot_writes_png(capsys, tmp_path):
     assert len(data) > 20_000
 
 
-def test_plot_of_infeasible_plan(capsys, tmp_path):
+def test_plot_of_infeasible_plan(capsys, tmp_path, CUBE):
     png = tmp_path / 'infeasible.png'
     code, _, _ = _run(capsys, CUBE, '--faces', 0, 1, 2, '--plot', png)
     assert code == 1 and png.read_bytes()[:4] == b'\x89PNG'

@@ -20,6 +20,7 @@ nothing.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 import subprocess
@@ -32,11 +33,15 @@ import numpy as np
 import trimesh
 
 from formclosure_ros.beyond.auto_faces import rank_face_sets
+from formclosure_ros.core import example1
 from formclosure_ros.core.mesh import GraspObject, load_object, object_from_mesh
-from formclosure_ros.core.planner import GraspPlanner, PlanOptions
+from formclosure_ros.core.options import PlanOptions
+from formclosure_ros.core.planner import GraspPlanner
 
-PAPER_FACES = [0, 1, 2, 3]
-PAPER_RANDOM_START = [(2.0, 1.9, -1.8), (-1.9, 2.0, -1.8), (1.5, 1.8, 2.0), (1.9, -2.0, 1.9)]
+PAPER_FACES = list(example1.FACES)
+PAPER_RANDOM_START = example1.RANDOM_START
+#: Example 1 as the paper sets it, with the adaptive search: the figures of the README's tables.
+EXAMPLE1_OPTIONS = PlanOptions.preset("paper", search_method="adaptive")
 PAPER_TABLE1 = {"approach1": {"time_s": 3.89, "iterations": 7},
                 "approach2": {"time_s": 0.21, "iterations": 1}}
 
@@ -79,7 +84,7 @@ def example1(obj: GraspObject, repeats: int) -> dict:
     """Example 1: the paper's Table 1 beside ours (planner construction included)."""
     rows = {}
     for method in ("paper", "adaptive"):
-        options = PlanOptions(method=method, step_size=0.5)
+        options = PlanOptions.preset("paper", search_method=method)
         for approach, start in (("approach1", PAPER_RANDOM_START), ("approach2", None)):
             m = _median_plan_ms(lambda: GraspPlanner(obj, PAPER_FACES, options).plan(start), repeats)
             result = m.pop("result")
@@ -94,7 +99,7 @@ def example1(obj: GraspObject, repeats: int) -> dict:
 
 def one_iteration(obj: GraspObject, repeats: int) -> dict:
     """One search iteration (step QP, projection, wrenches, LP) with N = 4 x 8 = 32 wrenches."""
-    planner = GraspPlanner(obj, PAPER_FACES, PlanOptions())
+    planner = GraspPlanner(obj, PAPER_FACES, EXAMPLE1_OPTIONS)
     points = planner.check_initial_points(PAPER_RANDOM_START)
     test = planner.test(planner.model.primitive_wrenches(points))
 
@@ -126,7 +131,7 @@ def fingers_and_edges(obj: GraspObject, repeats: int) -> dict:
                         "form_closure": result.success, "search_ms_per_iteration": per_iter})
     edges = []
     for m in (4, 8, 16, 32):
-        options = PlanOptions(cone_edges=m)
+        options = dataclasses.replace(EXAMPLE1_OPTIONS, cone_edges=m)
         t = _median_plan_ms(lambda: GraspPlanner(obj, PAPER_FACES, options).plan(PAPER_RANDOM_START), repeats)
         result = t.pop("result")
         edges.append({"cone_edges": m, "n_wrenches": 4 * m, **t, "iterations": result.iterations,
@@ -168,7 +173,7 @@ def mesh_sizes(repeats: int, largest: int) -> dict:
             load_ms, obj = _median_ms(lambda: load_object(path), max(1, repeats // 4))
             faces = _paper_faces(obj)
             solve_ms, result = _median_ms(
-                lambda: GraspPlanner(obj, faces, PlanOptions()).plan(PAPER_RANDOM_START), repeats)
+                lambda: GraspPlanner(obj, faces, EXAMPLE1_OPTIONS).plan(PAPER_RANDOM_START), repeats)
             rows.append({"triangles": len(mesh.faces), "faces": len(obj.faces), "load_and_faces_ms": load_ms,
                          "solve_ms": solve_ms, "iterations": result.iterations,
                          "form_closure": result.success})
@@ -186,11 +191,12 @@ def _peak_memory(path: Path) -> dict:
     """Peak RSS of a fresh process that imports the solver, loads ``path`` and plans on it."""
     code = (
         "import resource, sys, json\n"
-        "from formclosure_ros.benchmarks.benchmark import _paper_faces, PAPER_RANDOM_START\n"
+        "from formclosure_ros.benchmarks.benchmark import _paper_faces, EXAMPLE1_OPTIONS, \\\n"
+        "    PAPER_RANDOM_START\n"
         "from formclosure_ros.core.mesh import load_object\n"
-        "from formclosure_ros.core.planner import GraspPlanner, PlanOptions\n"
+        "from formclosure_ros.core.planner import GraspPlanner\n"
         "obj = load_object(sys.argv[1])\n"
-        "r = GraspPlanner(obj, _paper_faces(obj), PlanOptions()).plan(PAPER_RANDOM_START)\n"
+        "r = GraspPlanner(obj, _paper_faces(obj), EXAMPLE1_OPTIONS).plan(PAPER_RANDOM_START)\n"
         "print(json.dumps({'peak_rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,"
         " 'triangles': len(obj.mesh.faces), 'form_closure': r.success}))\n"
     )

@@ -28,7 +28,7 @@ Methods
 -------
 Each method gets the same wall-clock budget per case:
 
-* ``paper``: the fixed step of the paper (``method="paper"``,
+* ``paper``: the fixed step of the paper (``search_method="paper"``,
   ``step_size=0.5``, no restart) from the good initial grasp of eq. (14);
 * ``improved``: the adaptive step from the good initial grasp, then seeded
   restarts until form closure or the budget;
@@ -67,7 +67,8 @@ from formclosure_ros.beyond.auto_faces import rank_face_sets
 from formclosure_ros.core.certificates import infeasibility_reason
 from formclosure_ros.core.closure import QualitativeTest, positive_combination_margin
 from formclosure_ros.core.mesh import GraspObject, object_from_mesh
-from formclosure_ros.core.planner import GraspPlanner, PlanOptions, random_points_on_faces
+from formclosure_ros.core.options import PlanOptions
+from formclosure_ros.core.planner import GraspPlanner, random_points_on_faces
 from formclosure_ros.core.quality import ferrari_canny_epsilon
 from formclosure_ros.core.wrenches import ContactWrenchModel
 
@@ -485,10 +486,10 @@ def build_cases(seed: int = 0, quick: bool = False, info: dict | None = None) ->
 
 def _plan_options(case: Case, budget: float, method: str) -> PlanOptions:
     common = dict(friction_coefficient=case.mu, cone_edges=CONE_EDGES, torque_scale="auto",
-                  max_time=budget, seed=case.seed)
+                  max_planning_time=budget, seed=case.seed)
     if method == "paper":
-        return PlanOptions(method="paper", step_size=0.5, max_restarts=0, **common)
-    return PlanOptions(method="adaptive", max_restarts=1_000_000, **common)
+        return PlanOptions(search_method="paper", step_size=0.5, max_restarts=0, **common)
+    return PlanOptions(search_method="adaptive", max_restarts=1_000_000, **common)
 
 
 def run_planner(case: Case, budget: float, method: str) -> MethodRun:
@@ -499,7 +500,7 @@ def run_planner(case: Case, budget: float, method: str) -> MethodRun:
     case
         The case.
     budget
-        Wall-clock seconds (the planner's ``max_time``).
+        Wall-clock seconds (the planner's ``max_planning_time``).
     method
         ``"paper"`` or ``"improved"``.
 

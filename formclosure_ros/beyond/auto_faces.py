@@ -16,25 +16,24 @@ are ranked by cheap tests and the search runs on the best ones:
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import time
-from dataclasses import replace
 
 import numpy as np
 
-from formclosure_ros.core.certificates import infeasibility_reason
 from formclosure_ros.core.exceptions import InvalidInputError
 from formclosure_ros.core.mesh import GraspObject
-from formclosure_ros.core.planner import GraspPlanner, IterationCallback, PlanOptions
-from formclosure_ros.core.result import PlanResult, PlanStatus
+from formclosure_ros.core.options import PlanOptions
+from formclosure_ros.core.outcomes import PlanStatus, Termination
+from formclosure_ros.core.planner import GraspPlanner, IterationCallback, check_finger_count
+from formclosure_ros.core.result import PlanResult
 
 
 def rank_face_sets(obj: GraspObject, finger_count: int,
                    max_candidate_faces: int = 12) -> list[tuple[int, ...]]:
     """Face sets of ``finger_count`` distinct faces, most promising first."""
-    if finger_count < 3:
-        raise InvalidInputError(f"finger_count {finger_count}: form closure is impossible with fewer than 3 "
-                                "hard point contacts in 3D")
+    check_finger_count(finger_count)
     by_area = sorted(obj.faces, key=lambda f: (-f.area, f.index))[:max_candidate_faces]
     if len(by_area) < finger_count:
         raise InvalidInputError(f"the mesh has {len(obj.faces)} faces, fewer than "
@@ -51,9 +50,10 @@ def rank_face_sets(obj: GraspObject, finger_count: int,
     return [s for *_, s in sorted(score(s) for s in sets)]
 
 
-def plan_automatic_faces(obj: GraspObject, finger_count: int, options: PlanOptions = PlanOptions(),
-                         callback: IterationCallback | None = None, max_sets: int = 6,
-                         max_candidate_faces: int = 12) -> PlanResult:
+def plan_automatic_faces(obj: GraspObject, finger_count: int | None = None,
+                         options: PlanOptions = PlanOptions(), callback: IterationCallback | None = None,
+                         max_sets: int = 6, max_candidate_faces: int = 12,
+                         deadline: float | None = None) -> PlanResult:
     """Choose faces and plan: the best form-closure grasp over the top-ranked face sets.
 
     Parameters
@@ -61,57 +61,60 @@ def plan_automatic_faces(obj: GraspObject, finger_count: int, options: PlanOptio
     obj
         The loaded object.
     finger_count
-        Fingers, one face each (>= 3).
+        Fingers, one face each (>= 3); None for ``options.finger_count``.
     options
-        Plan options; ``max_time`` bounds the whole choice.
+        Plan options; ``max_planning_time`` bounds the whole choice.
     callback
         Per-iteration callback, as for :meth:`GraspPlanner.plan`.
     max_sets
         Face sets planned at most (after the certificates).
     max_candidate_faces
         Largest faces considered.
+    deadline
+        ``time.perf_counter()`` value at which to stop (default: now plus ``max_planning_time``).
 
     Returns
     -------
     PlanResult
-        The grasp with the highest epsilon; ``face_indices`` says which faces
-        it uses.  ``iterations``, ``starts_used`` and ``history`` cover every
-        face set tried (each record names its faces).  ``INFEASIBLE`` when
-        every ranked set examined failed a certificate.
+        A new result: the grasp with the highest epsilon, ``face_indices`` saying which faces it uses;
+        ``iterations``, ``starts_used`` and ``history`` cover every face set tried (each record names
+        its faces).  ``INFEASIBLE`` when every ranked set examined failed a certificate.
     """
-    options = options.validated()
+    finger_count = options.finger_count if finger_count is None else finger_count
     t_start = time.perf_counter()
-    deadline = t_start + options.max_time
+    if deadline is None:
+        deadline = t_start + options.max_planning_time
     ranked = rank_face_sets(obj, finger_count, max_candidate_faces)
-    best, tried, certified, iterations, starts, history = None, 0, 0, 0, 0, []
+    results: list[PlanResult] = []
+    certified = 0
     for face_set in ranked:
-        if tried >= max_sets or time.perf_counter() >= deadline:
+        if len(results) >= max_sets or time.perf_counter() >= deadline:
             break
-        planner = GraspPlanner(obj, face_set, replace(options, certificates=False,
-                                                      max_time=max(deadline - time.perf_counter(), 1e-3)))
-        if infeasibility_reason(planner.model, planner.test) is not None:
+        planner = GraspPlanner(obj, face_set, options)
+        if planner.infeasibility() is not None:
             certified += 1
             continue
-        tried += 1
-        result = planner.plan(callback=callback)
-        iterations += result.iterations
-        starts += result.starts_used
-        history += result.history
-        if best is None or _better(result, best):
-            best = result
+        results.append(planner.plan(callback=callback, deadline=deadline))
     elapsed = time.perf_counter() - t_start
-    if best is None:
-        status = PlanStatus.INFEASIBLE if certified else PlanStatus.NOT_FOUND
-        reason = (f"every one of the {certified} face sets of {finger_count} faces examined is certified "
-                  "infeasible" if certified else "no face set could be planned within the time budget")
-        return PlanResult(status, reason, "infeasible" if certified else "time_limit",
-                          timings={"solve": elapsed})
+    if not results:
+        if certified:
+            reason = (f"every one of the {certified} face sets of {finger_count} faces examined is "
+                      "certified infeasible")
+            return PlanResult(PlanStatus.INFEASIBLE, reason, Termination.INFEASIBLE,
+                              timings={"solve": elapsed})
+        return PlanResult(PlanStatus.NOT_FOUND, "no face set could be planned within the time budget",
+                          Termination.TIME_LIMIT, timings={"solve": elapsed})
+    best = results[0]
+    for result in results[1:]:
+        if _better(result, best):
+            best = result
     # Totals over every face set tried; the grasp and its figures are the best set's.
-    best.iterations, best.starts_used, best.history = iterations, starts, history
-    best.timings = {"solve": elapsed, "quality": best.timings.get("quality", 0.0)}
-    best.message = (f"faces {list(best.face_indices)} chosen automatically ({tried} set(s) planned, "
-                    f"{certified} certified infeasible): {best.message}")
-    return best
+    return dataclasses.replace(
+        best, iterations=sum(r.iterations for r in results), starts_used=sum(r.starts_used for r in results),
+        history=tuple(record for r in results for record in r.history),
+        timings={"solve": elapsed, "quality": best.timings.get("quality", 0.0)},
+        message=(f"faces {list(best.face_indices)} chosen automatically ({len(results)} set(s) planned, "
+                 f"{certified} certified infeasible): {best.message}"))
 
 
 def _better(a: PlanResult, b: PlanResult) -> bool:

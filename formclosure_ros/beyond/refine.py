@@ -14,12 +14,46 @@ strictly inside the hull, so every accepted grasp stays form closure.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
 
+from formclosure_ros.core.planner import GraspPlanner, IterationCallback
 from formclosure_ros.core.quality import ferrari_canny_epsilon
+from formclosure_ros.core.result import PlanResult
 from formclosure_ros.core.wrenches import ContactWrenchModel, tangent_basis
+
+
+def refine_grasp(planner: GraspPlanner, result: PlanResult, deadline: float,
+                 callback: IterationCallback | None = None) -> PlanResult:
+    """A new result with the epsilon of ``result``'s grasp raised by :func:`raise_epsilon`.
+
+    ``planner`` is the planner of ``result``'s faces; its options give the evaluations
+    (``refine_evaluations``) and the seed.  A result that is not form closure, or no evaluations,
+    gives ``result`` itself.  The refined grasp is tested again and recorded in the history
+    (``qp_status`` ``"epsilon refinement"``); a grasp that is not form closure is never returned.
+    """
+    evaluations = planner.options.refine_evaluations
+    if not result.success or evaluations == 0:
+        return result
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(planner.options.seed)
+    points, epsilon, used = raise_epsilon(planner.model, result.contact_points, evaluations, rng, deadline)
+    test = planner.test(planner.model.primitive_wrenches(points))
+    if not test.form_closure:  # cannot happen with epsilon > 0; never trade closure for it
+        points, epsilon = result.contact_points, result.epsilon
+        test = planner.test(planner.model.primitive_wrenches(points))
+    last = result.history[-1]
+    record = planner.record(test, points, k=last.k + 1, start=last.start, qp_status="epsilon refinement")
+    if callback is not None:
+        callback(record)
+    elapsed = time.perf_counter() - t0
+    timings = {**result.timings, "refine": elapsed, "solve": result.timings.get("solve", 0.0) + elapsed}
+    return dataclasses.replace(
+        result, contact_points=points, fingertip_poses=planner.poses(points), epsilon=epsilon,
+        distance_difference=float(test.distance_difference), history=result.history + (record,),
+        message=f"{result.message}; epsilon raised to {epsilon:.4g} in {used} evaluation(s)", timings=timings)
 
 
 def raise_epsilon(model: ContactWrenchModel, points: np.ndarray, evaluations: int,

@@ -4,10 +4,15 @@ Examples
 --------
 ::
 
-    formclosure-plan meshes/example1_cube.obj --faces 0 1 2 3 --mu 0.1
-    formclosure-plan meshes/example1_cube.obj --faces 0 1 2 3 --method paper \\
+    formclosure-plan meshes/example1_cube.obj                       # faces chosen automatically
+    formclosure-plan meshes/example1_cube.obj --preset paper --faces 0 1 2 3
+    formclosure-plan meshes/example1_cube.obj --preset paper --faces 0 1 2 3 \\
         --initial=2,1.9,-1.8 --initial=-1.9,2,-1.8 --initial=1.5,1.8,2 --initial=1.9,-2,1.9
     formclosure-plan meshes/example1_cube.obj --list-faces --json
+
+Every plan option is a flag of the same name (``--friction-coefficient``, ...; the older spellings
+``--mu``, ``--method``, ``--max-time``, ``--restarts``, ``--refine`` and ``--fingers`` still work), with the
+library's and the node's defaults; ``--preset paper`` puts the paper's settings under the flags given.
 
 Exit codes: 0 form closure found, 1 the plan ran but found none (``not_found``
 or ``infeasible``), 2 bad input (one line on stderr).
@@ -16,7 +21,6 @@ or ``infeasible``), 2 bad input (one line on stderr).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import os
@@ -24,11 +28,10 @@ import sys
 
 import numpy as np
 
-from formclosure_ros.beyond.auto_faces import plan_automatic_faces
+from formclosure_ros.beyond.request import plan_grasp
 from formclosure_ros.core.exceptions import InvalidInputError
 from formclosure_ros.core.mesh import load_object
-from formclosure_ros.core.planner import METHODS, PlanOptions, plan_grasp
-from formclosure_ros.core.qp import SearchStepQP
+from formclosure_ros.core.options import PLAN_OPTIONS, PRESETS, Option, PlanOptions
 from formclosure_ros.core.result import PlanResult
 
 PROG = "formclosure-plan"
@@ -36,6 +39,8 @@ PROG = "formclosure-plan"
 EXIT_FORM_CLOSURE = 0
 EXIT_NO_FORM_CLOSURE = 1
 EXIT_BAD_INPUT = 2
+#: What a process killed by SIGPIPE returns to the shell (128 + 13): the reader of our output went away.
+EXIT_BROKEN_PIPE = 141
 
 
 class _UsageError(Exception):
@@ -61,28 +66,46 @@ def _point(text: str) -> tuple[float, float, float]:
     return values
 
 
-def _torque_scale(text: str) -> float | str:
-    if text == "auto":
-        return text
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be 'auto' or a number > 0, got {text!r}") from None
+def _parser_of(opt: Option):
+    """The argparse ``type`` of an option: text to value, checked by the option itself."""
+    def parse(text: str):
+        if opt.type is int:
+            try:
+                value = int(text)
+            except ValueError:
+                raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+        elif opt.type is float:
+            try:
+                value = text if (opt.auto and text == "auto") else float(text)
+            except ValueError:
+                raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+        else:
+            value = text
+        try:
+            return opt.check(value)
+        except InvalidInputError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    parse.__name__ = opt.name  # argparse names the type in some messages
+    return parse
 
 
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
-    return value
+def _add_option(p: argparse.ArgumentParser, opt: Option) -> None:
+    """One flag (and its aliases) per plan option; unset flags stay unset, so presets can apply."""
+    shown = "auto" if opt.auto and opt.default == 0 else opt.default
+    unit = f" ({opt.unit})" if opt.unit else ""
+    help_text = f"{opt.doc} Allowed: {opt.range_text()}{unit}. Default: {shown}."
+    help_text = help_text.replace("%", "%%")
+    if opt.type is bool:
+        p.add_argument(*opt.flags, dest=opt.name, action=argparse.BooleanOptionalAction,
+                       default=argparse.SUPPRESS, help=help_text)
+    else:
+        metavar = "{" + ",".join(opt.choices) + "}" if opt.choices else {int: "N", float: "X"}[opt.type]
+        p.add_argument(*opt.flags, dest=opt.name, type=_parser_of(opt), metavar=metavar,
+                       default=argparse.SUPPRESS, help=help_text)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of ``formclosure-plan``."""
-    defaults = PlanOptions()
+    """The argument parser of ``formclosure-plan``: the request's inputs, then one flag per plan option."""
     p = _Parser(prog=PROG, description=(
         "Fingertip positions for a form-closure grasp on chosen faces of a polyhedral mesh "
         "(Ding, Liu and Wang, ICRA 2001). Exit status: 0 form closure found, 1 none found "
@@ -90,41 +113,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("mesh", metavar="MESH", help="mesh file (STL, OBJ, PLY, OFF, ...)")
     what = p.add_mutually_exclusive_group()
     what.add_argument("--faces", metavar="I", type=int, nargs="+",
-                      help="one face index per finger, at least 3 (see --list-faces)")
+                      help="one face index per finger, at least 3 (see --list-faces); without it, "
+                           "--finger-count faces are chosen automatically")
     what.add_argument("--list-faces", action="store_true", help="list the mesh's planar faces and exit")
-    p.add_argument("--mu", type=float, default=defaults.friction_coefficient,
-                   help="friction coefficient (default %(default)s)")
-    p.add_argument("--cone-edges", type=int, default=defaults.cone_edges,
-                   help="edges of the linearized friction cone, >= 3 (default %(default)s)")
-    p.add_argument("--step-size", type=float, default=defaults.step_size,
-                   help="search step alpha, mesh length units (default %(default)s)")
-    p.add_argument("--max-iterations", type=int, default=defaults.max_iterations,
-                   help="search steps per start (default %(default)s)")
     p.add_argument("--initial", metavar="X,Y,Z", type=_point, action="append",
                    help="initial contact point, once per finger in face order; write --initial=X,Y,Z "
                         "(default: the 'good' initial grasp of eq. (14))")
-    p.add_argument("--torque-scale", type=_torque_scale, default=defaults.torque_scale,
-                   help="torque scale lambda: a number > 0 or 'auto' for 1/characteristic length "
-                        "(default %(default)s)")
-    p.add_argument("--method", choices=METHODS, default=defaults.method,
-                   help="search method (default %(default)s)")
-    p.add_argument("--constraint11", choices=SearchStepQP.READINGS, default=defaults.constraint11,
-                   help="reading of constraint (11) (default %(default)s)")
-    p.add_argument("--max-time", type=float, default=defaults.max_time,
-                   help="wall-clock limit of the plan, seconds (default %(default)s)")
-    p.add_argument("--restarts", type=_non_negative_int, default=defaults.max_restarts,
-                   help="further starts after a failed one (default %(default)s)")
-    p.add_argument("--seed", type=_non_negative_int, default=defaults.seed,
-                   help="seed of the restarts' random initial grasps (default %(default)s)")
-    p.add_argument("--refine", metavar="N", type=_non_negative_int, default=defaults.refine_evaluations,
-                   help="after form closure, up to N epsilon evaluations to raise the grasp's quality "
-                        "(default 0: the first form-closure grasp)")
-    p.add_argument("--fingers", type=_non_negative_int, default=4,
-                   help="without --faces: choose this many faces automatically (default 4)")
+    p.add_argument("--preset", choices=sorted(PRESETS),
+                   help="named settings under the flags given: 'paper' is the paper's method exactly "
+                        f"({', '.join(f'{k}={v}' for k, v in PRESETS['paper'].items())})")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     p.add_argument("--plot", metavar="FILE.png",
                    help="write a figure: |PO| - |PQ| per iteration and a 3D view of the grasp")
+    options = p.add_argument_group("plan options (the same names, defaults and ranges as the node's "
+                                   "parameters)")
+    for opt in PLAN_OPTIONS:
+        _add_option(options, opt)
     return p
+
+
+def plan_options(args: argparse.Namespace) -> PlanOptions:
+    """The options of a command line: the preset (if any), then the flags given."""
+    given = {opt.name: getattr(args, opt.name) for opt in PLAN_OPTIONS if hasattr(args, opt.name)}
+    if args.preset:
+        return PlanOptions.preset(args.preset, **given)
+    return PlanOptions(**given)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -142,17 +155,24 @@ def main(argv: list[str] | None = None) -> int:
         Exit status: 0 when a form-closure grasp was found (or the faces were
         listed), 1 when the plan ran but found none (status ``not_found`` or
         ``infeasible``), 2 for bad input, reported as one line on stderr
-        prefixed ``formclosure-plan: error:``.
+        prefixed ``formclosure-plan: error:``; 141 when the output pipe closed
+        (``formclosure-plan ... | head``), quietly.
     """
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-        if args.list_faces:
-            return list_faces(args)
-        return plan(args)
+        code = list_faces(args) if args.list_faces else plan(args)
+        sys.stdout.flush()  # here, not at exit: a closed pipe is reported below, not as a traceback
+        return code
     except (_UsageError, InvalidInputError) as exc:
         print(f"{PROG}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except BrokenPipeError:
+        # The reader left (``| head``): no traceback, and nothing more written to the closed pipe at exit.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return EXIT_BROKEN_PIPE
     except SystemExit as exc:  # --help
         return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
 
@@ -179,18 +199,11 @@ def plan(args: argparse.Namespace) -> int:
     """Plan a grasp: load, choose faces, solve, print (and plot)."""
     if args.plot is not None:
         _check_plot_path(args.plot)
+    options = plan_options(args)
+    if args.faces is None and args.initial:
+        raise InvalidInputError("--initial needs --faces: initial points are given in face order")
     obj = load_object(args.mesh)
-    options = PlanOptions(
-        friction_coefficient=args.mu, cone_edges=args.cone_edges, step_size=args.step_size,
-        max_iterations=args.max_iterations, max_time=args.max_time, torque_scale=args.torque_scale,
-        method=args.method, constraint11=args.constraint11, max_restarts=args.restarts, seed=args.seed,
-        refine_evaluations=args.refine)
-    if args.faces is None:
-        if args.initial:
-            raise InvalidInputError("--initial needs --faces: initial points are given in face order")
-        result = plan_automatic_faces(obj, args.fingers, options)
-    else:
-        result = plan_grasp(obj, list(args.faces), options, initial_points=args.initial)
+    result = plan_grasp(obj, args.faces, options, initial_points=args.initial)
     if args.plot is not None:
         from formclosure_ros.cli.plotting import plot_plan  # imports matplotlib: only when asked for
         try:
@@ -200,7 +213,7 @@ def plan(args: argparse.Namespace) -> int:
     if args.json:
         out = result.to_dict()
         out["mesh"] = args.mesh
-        out["options"] = dict(dataclasses.asdict(options), initial_points=args.initial and
+        out["options"] = dict(options.as_dict(), initial_points=args.initial and
                               [list(p) for p in args.initial])
         print(json.dumps(_finite(out), allow_nan=False))
     else:

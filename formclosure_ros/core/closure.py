@@ -28,6 +28,8 @@ from dataclasses import dataclass
 import highspy
 import numpy as np
 
+from formclosure_ros.core.outcomes import ClosureStatus
+
 _BANNER_LOCK = threading.Lock()
 _banner_done = False
 
@@ -62,9 +64,10 @@ class ClosureTest:
         True only when the hull is 6-dimensional and ``|PO| < |PQ|`` by more
         than the boundary tolerance.
     status
-        ``"form_closure"``; ``"outside"`` (the origin is outside the hull);
-        ``"near_boundary"`` (``|PO|/|PQ|`` within the tolerance of 1: not
-        claimed); ``"degenerate"`` (rank of ``W - P`` below 6).
+        The verdict (:class:`~formclosure_ros.core.outcomes.ClosureStatus`):
+        form closure; outside (the origin is outside the hull); near the
+        boundary (``|PO|/|PQ|`` within the tolerance of 1: not claimed);
+        degenerate (rank of ``W - P`` below 6).
     distance_difference
         ``|PO| - |PQ|``; negative means form closure.
     po, pq
@@ -80,7 +83,7 @@ class ClosureTest:
     """
 
     form_closure: bool
-    status: str
+    status: ClosureStatus
     distance_difference: float
     po: float
     pq: float
@@ -120,7 +123,7 @@ class QualitativeTest:
         _, sv, vt = np.linalg.svd(D, full_matrices=False)
         scale = max(sv[0] if sv.size else 0.0, np.abs(W).max(initial=0.0))
         if scale == 0.0:
-            return ClosureTest(False, "degenerate", 0.0, 0.0, 0.0, float("nan"), np.zeros(d), 0)
+            return ClosureTest(False, ClosureStatus.DEGENERATE, 0.0, 0.0, 0.0, float("nan"), np.zeros(d), 0)
         rank = int(np.sum(sv > self.rank_tol * sv[0])) if sv[0] > 0 else 0
         po = float(np.linalg.norm(P))
         at_origin = po <= 1e-12 * scale
@@ -131,17 +134,17 @@ class QualitativeTest:
         status, x, z = self._ray_lp(D, t)
         if status != "optimal" or z <= 0.0:
             # Numerically on the edge of degeneracy: the centroid is not safely interior.
-            return ClosureTest(False, "degenerate", po, po, 0.0, float("nan"), t.copy(), rank)
+            return ClosureTest(False, ClosureStatus.DEGENERATE, po, po, 0.0, float("nan"), t.copy(), rank)
         pq = 1.0 / z
         e = x / np.linalg.norm(x)
         ratio = po * z  # |PO| / |PQ|
         if ratio < 1.0 - self.boundary_tol:
-            verdict = "form_closure"
+            verdict = ClosureStatus.FORM_CLOSURE
         elif ratio <= 1.0 + self.boundary_tol:
-            verdict = "near_boundary"
+            verdict = ClosureStatus.NEAR_BOUNDARY
         else:
-            verdict = "outside"
-        return ClosureTest(verdict == "form_closure", verdict, po - pq, po, pq, z, e, rank)
+            verdict = ClosureStatus.OUTSIDE
+        return ClosureTest(verdict is ClosureStatus.FORM_CLOSURE, verdict, po - pq, po, pq, z, e, rank)
 
     def _degenerate(self, D: np.ndarray, t: np.ndarray, po: float, span: np.ndarray,
                     rank: int) -> ClosureTest:
@@ -150,12 +153,12 @@ class QualitativeTest:
         if np.linalg.norm(t_normal) > 1e-9 or rank == 0:
             # The ray leaves the hull's affine span at once: Q = P.
             e = t_normal / np.linalg.norm(t_normal) if np.linalg.norm(t_normal) > 0 else t
-            return ClosureTest(False, "degenerate", po, po, 0.0, float("nan"), e, rank)
+            return ClosureTest(False, ClosureStatus.DEGENERATE, po, po, 0.0, float("nan"), e, rank)
         status, y, z = self._ray_lp(D @ span.T, span @ t)
         if status != "optimal" or z <= 0.0:
-            return ClosureTest(False, "degenerate", po, po, 0.0, float("nan"), t.copy(), rank)
+            return ClosureTest(False, ClosureStatus.DEGENERATE, po, po, 0.0, float("nan"), t.copy(), rank)
         e = span.T @ y
-        return ClosureTest(False, "degenerate", po - 1.0 / z, po, 1.0 / z, z,
+        return ClosureTest(False, ClosureStatus.DEGENERATE, po - 1.0 / z, po, 1.0 / z, z,
                            e / np.linalg.norm(e), rank)
 
     def _ray_lp(self, D: np.ndarray, t: np.ndarray) -> tuple[str, np.ndarray, float]:

@@ -25,6 +25,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from formclosure_ros.core.options import CONSTRAINT11_READINGS
 from formclosure_ros.core.wrenches import ContactWrenchModel
 
 _OSQP_SETTINGS = dict(verbose=False, eps_abs=1e-9, eps_rel=1e-9, polishing=True,
@@ -196,7 +197,7 @@ class SearchStepQP:
     rebuilt, from one iteration to the next.
     """
 
-    READINGS = ("progress", "literal")
+    READINGS = CONSTRAINT11_READINGS
 
     def __init__(self, model: ContactWrenchModel, length: float, reading: str = "progress") -> None:
         if reading not in self.READINGS:

@@ -1,20 +1,18 @@
-"""Typed results of a grasp plan: status, fingertip poses, per-iteration history."""
+"""Typed, immutable results of a grasp plan: status, fingertip poses, per-iteration history.
+
+A :class:`PlanResult` is built once from what the search returns; what aggregates plans (automatic
+faces, refinement) builds a new one with :func:`dataclasses.replace` instead of editing one.
+"""
 
 from __future__ import annotations
 
-import enum
+import types
 from dataclasses import dataclass, field
+from typing import Mapping
 
 import numpy as np
 
-
-class PlanStatus(str, enum.Enum):
-    """Outcome of a plan."""
-
-    FORM_CLOSURE = "form_closure"   #: a form-closure grasp was found
-    NOT_FOUND = "not_found"         #: the search stopped without one (see ``termination``)
-    INFEASIBLE = "infeasible"       #: no contact points on these faces can give form closure
-    INVALID_INPUT = "invalid_input"  #: the input was unusable (see ``message``)
+from formclosure_ros.core.outcomes import ClosureStatus, PlanStatus, Termination
 
 
 @dataclass(frozen=True)
@@ -31,6 +29,10 @@ class FingertipPose:
     position: np.ndarray
     orientation: np.ndarray
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position", _read_only(self.position))
+        object.__setattr__(self, "orientation", _read_only(self.orientation))
+
     def to_dict(self) -> dict:
         return {"position": self.position.tolist(), "orientation": self.orientation.tolist()}
 
@@ -41,8 +43,9 @@ class IterationRecord:
 
     ``k`` counts accepted search steps (0 is the initial grasp) within start
     ``start``; ``step_size`` is the ``alpha`` that produced this grasp (0 for an
-    initial grasp); ``qp_status`` is OSQP's status for it; ``face_indices``
-    are the faces of ``points``, in finger order.
+    initial grasp); ``qp_status`` is OSQP's status for it (or how the grasp was
+    made: ``given``, ``random``, ``epsilon refinement``); ``face_indices`` are
+    the faces of ``points``, in finger order.
     """
 
     k: int
@@ -54,9 +57,19 @@ class IterationRecord:
     lp_value: float
     step_size: float
     qp_status: str
-    closure_status: str
+    closure_status: ClosureStatus
     form_closure: bool
     points: np.ndarray
+
+    @classmethod
+    def of_test(cls, test, *, k: int, start: int, face_indices, step_size: float, qp_status: str,
+                points) -> "IterationRecord":
+        """The record of the grasp ``points``, whose qualitative test (``ClosureTest``) is ``test``."""
+        return cls(k=k, start=start, face_indices=tuple(int(i) for i in face_indices),
+                   distance_difference=float(test.distance_difference), po=float(test.po),
+                   pq=float(test.pq), lp_value=float(test.lp_value), step_size=float(step_size),
+                   qp_status=str(qp_status), closure_status=test.status,
+                   form_closure=bool(test.form_closure), points=_read_only(points))
 
     def to_dict(self) -> dict:
         d = {k: getattr(self, k) for k in ("k", "start", "distance_difference", "po", "pq", "lp_value",
@@ -66,18 +79,24 @@ class IterationRecord:
         return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in d.items()}
 
 
-@dataclass
+def _read_only(array) -> np.ndarray:
+    out = np.array(array, dtype=float)
+    out.flags.writeable = False
+    return out
+
+
+@dataclass(frozen=True)
 class PlanResult:
-    """Result of :meth:`formclosure_ros.core.planner.GraspPlanner.plan`.
+    """Result of a plan (:meth:`formclosure_ros.core.planner.GraspPlanner.plan`,
+    :func:`formclosure_ros.beyond.request.plan_grasp`); immutable.
 
     Attributes
     ----------
     status, message
-        Outcome and a one-line human-readable explanation.
+        Outcome (:class:`~formclosure_ros.core.outcomes.PlanStatus`) and a
+        one-line human-readable explanation.
     termination
-        Why the search stopped: ``form_closure``, ``iteration_limit``,
-        ``time_limit``, ``stagnation``, ``oscillation``, ``qp_infeasible``,
-        ``infeasible`` or ``invalid_input``.
+        Why the search stopped (:class:`~formclosure_ros.core.outcomes.Termination`).
     face_indices
         The faces used, in finger order.
     contact_points
@@ -102,18 +121,19 @@ class PlanResult:
     timings
         Seconds: ``setup`` (wrench model, QP matrices), ``initial`` (eq. 14),
         ``certificates``, ``search``, ``lp`` and ``qp`` (solver calls, inside
-        the others), ``solve`` (all of these: the plan after the mesh was
-        loaded) and ``quality`` (the epsilon of the result, after ``solve``).
+        the others), ``refine``, ``solve`` (all of these: the plan after the
+        mesh was loaded) and ``quality`` (the epsilon of the result, after
+        ``solve``).
     """
 
     status: PlanStatus
     message: str
-    termination: str
-    face_indices: list[int] = field(default_factory=list)
+    termination: Termination
+    face_indices: tuple[int, ...] = ()
     contact_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    fingertip_poses: list[FingertipPose] = field(default_factory=list)
+    fingertip_poses: tuple[FingertipPose, ...] = ()
     iterations: int = 0
-    history: list[IterationRecord] = field(default_factory=list)
+    history: tuple[IterationRecord, ...] = ()
     distance_difference: float = float("nan")
     epsilon: float = 0.0
     torque_scale: float = float("nan")
@@ -121,7 +141,18 @@ class PlanResult:
     center_of_mass_source: str = ""
     starts_used: int = 0
     qp_solves: int = 0
-    timings: dict = field(default_factory=dict)
+    timings: Mapping[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        set_(self, "status", PlanStatus(self.status))
+        set_(self, "termination", Termination(self.termination))
+        set_(self, "face_indices", tuple(int(i) for i in self.face_indices))
+        set_(self, "contact_points", _read_only(np.reshape(self.contact_points, (-1, 3))))
+        set_(self, "center_of_mass", _read_only(self.center_of_mass))
+        set_(self, "fingertip_poses", tuple(self.fingertip_poses))
+        set_(self, "history", tuple(self.history))
+        set_(self, "timings", types.MappingProxyType(dict(self.timings)))
 
     @property
     def success(self) -> bool:
@@ -129,17 +160,18 @@ class PlanResult:
         return self.status is PlanStatus.FORM_CLOSURE
 
     @property
-    def form_closure(self) -> bool:
-        return self.success
-
-    @property
     def distance_history(self) -> list[float]:
         return [r.distance_difference for r in self.history]
 
     @classmethod
     def invalid(cls, message: str) -> "PlanResult":
-        """The result for an unusable input (what the node and CLI report)."""
-        return cls(PlanStatus.INVALID_INPUT, message, "invalid_input")
+        """The result for an unusable input (what the node reports)."""
+        return cls(PlanStatus.INVALID_INPUT, message, Termination.INVALID_INPUT)
+
+    @classmethod
+    def internal_error(cls, message: str) -> "PlanResult":
+        """The result for an unexpected exception (a bug), so that a service still answers."""
+        return cls(PlanStatus.NOT_FOUND, message, Termination.INTERNAL_ERROR)
 
     def to_dict(self) -> dict:
         """A JSON-ready dict (the CLI's ``--json`` schema, see the README)."""
@@ -147,9 +179,9 @@ class PlanResult:
             return float(x) if np.isfinite(x) else None
         return {
             "form_closure": self.success,
-            "status": self.status.value,
+            "status": str(self.status),
             "message": self.message,
-            "termination": self.termination,
+            "termination": str(self.termination),
             "face_indices": list(map(int, self.face_indices)),
             "iterations": int(self.iterations),
             "qp_solves": int(self.qp_solves),

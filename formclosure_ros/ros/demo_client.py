@@ -3,15 +3,16 @@
 It waits for ``<node>/plan_grasp``, subscribes to ``<node>/fingertip_poses`` and
 ``<node>/iteration_diagnostics``, then plans twice:
 
-1. with an empty request (the node's parameters: with the shipped yaml, the paper's Example 1 from the
-   QP "good" initial grasp);
-2. from initial points (``--initial``, default the paper's random points
-   (2.0, 1.9, -1.8), (-1.9, 2.0, -1.8), (1.5, 1.8, 2.0), (1.9, -2.0, 1.9)).
+1. with an empty request (the node's parameters: with the shipped yaml, the cube of the paper's Example 1
+   with its faces chosen automatically, from the QP "good" initial grasp);
+2. the paper's Example 1 from initial points (``--initial``, default the paper's random points
+   (2.0, 1.9, -1.8), (-1.9, 2.0, -1.8), (1.5, 1.8, 2.0), (1.9, -2.0, 1.9)) on the faces ``--faces``
+   (default the paper's 0 1 2 3).
 
-``--faces`` and ``--mu`` go into both requests.  For each plan it prints the outcome, the fingertip poses
-(mesh frame and units, ``header.frame_id`` = the node's ``frame_id``), the iteration diagnostics it
-received and the planning time.  Exit status: 0 if both plans were form closure, 1 if not, 2 if the
-service did not answer in time.
+``--mu`` goes into both requests, ``--faces`` too when given.  For each plan it prints the outcome, the
+fingertip poses (mesh frame and units, ``header.frame_id`` = the node's ``frame_id``), the iteration
+diagnostics it received and the planning time.  Exit status: 0 if both plans were form closure, 1 if
+not, 2 if the service did not answer in time.
 """
 
 from __future__ import annotations
@@ -28,10 +29,10 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 
-from formclosure_ros.ros import convert as ros_convert
+from formclosure_ros.core import example1
+from formclosure_ros.ros.diagnostics import key_values_dict
 
 PROG = 'formclosure-demo-client'
-PAPER_RANDOM_START = ((2.0, 1.9, -1.8), (-1.9, 2.0, -1.8), (1.5, 1.8, 2.0), (1.9, -2.0, 1.9))
 STATUS_NAMES = {PlanGrasp.Response.FORM_CLOSURE: 'FORM_CLOSURE', PlanGrasp.Response.NOT_FOUND: 'NOT_FOUND',
                 PlanGrasp.Response.INVALID_REQUEST: 'INVALID_REQUEST',
                 PlanGrasp.Response.INFEASIBLE: 'INFEASIBLE'}
@@ -80,7 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help='initial point of the second plan, once per face in face order; write '
                         '--initial=X,Y,Z (default: the paper\'s random points)')
     p.add_argument('--faces', metavar='I', type=int, nargs='+',
-                   help='face indices for both plans (default: the node\'s face_indices parameter)')
+                   help='face indices for both plans (default: the node\'s face_indices parameter for the '
+                        'first, the paper\'s 0 1 2 3 for the second)')
     p.add_argument('--mu', type=float, default=0.0,
                    help='friction coefficient for both plans (default: the node\'s parameter)')
     return p
@@ -120,7 +122,7 @@ class DemoClient:
         return future.result(), list(self.poses), list(self.diagnostics)
 
     def _final_seen(self) -> bool:
-        return any(ros_convert.key_values_dict(a.status[0]).get('final') == 'true'
+        return any(key_values_dict(a.status[0]).get('final') == 'true'
                    for a in self.diagnostics if a.status)
 
     def _spin_for(self, seconds: float) -> None:
@@ -138,6 +140,7 @@ def request_for(args, initial=None) -> PlanGrasp.Request:
     if args.faces:
         request.face_indices = list(args.faces)
     if initial is not None:
+        request.face_indices = list(args.faces or example1.FACES)
         request.initial_points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in initial]
     return request
 
@@ -173,7 +176,7 @@ def _tidy(value: float, digits: int) -> float:
 
 
 def _print_diagnostics(diagnostics: list[DiagnosticArray]) -> None:
-    rows = [ros_convert.key_values_dict(a.status[0]) for a in diagnostics if a.status]
+    rows = [key_values_dict(a.status[0]) for a in diagnostics if a.status]
     iterations = [r for r in rows if r.get('final') == 'false']
     finals = [(a.status[0], r) for a, r in zip(diagnostics, rows) if r.get('final') == 'true']
     print(f'   iteration diagnostics received: {len(iterations)} iteration message(s) + {len(finals)} final')
@@ -206,10 +209,10 @@ def main(args=None) -> int:
         if not client.wait_for_service(options.timeout):
             print(f'{PROG}: error: {client.base}/plan_grasp is not available', file=sys.stderr)
             return 2
-        initial = options.initial or PAPER_RANDOM_START
-        plans = [('plan 1: the node\'s parameters (Example 1: the QP "good" initial grasp)',
+        initial = options.initial or example1.RANDOM_START
+        plans = [('plan 1: the node\'s parameters (the cube, faces chosen automatically)',
                   request_for(options)),
-                 (f'plan 2: from the initial points {[tuple(p) for p in initial]}',
+                 (f'plan 2: Example 1 from the initial points {[tuple(p) for p in initial]}',
                   request_for(options, initial))]
         statuses = []
         for title, request in plans:

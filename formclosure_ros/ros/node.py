@@ -16,8 +16,6 @@ between messages and the solver (:mod:`formclosure_ros.ros.convert`); the solver
 
 from __future__ import annotations
 
-import collections
-import os
 import sys
 import threading
 import time
@@ -36,12 +34,16 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from formclosure_ros.ros import convert as ros_convert
-from formclosure_ros.beyond.auto_faces import plan_automatic_faces
+from formclosure_ros.beyond.request import plan_grasp
 from formclosure_ros.core.exceptions import InvalidInputError
-from formclosure_ros.core.mesh import GraspObject, load_object
-from formclosure_ros.core.planner import GraspPlanner, fingertip_pose
-from formclosure_ros.core.result import PlanResult, PlanStatus
+from formclosure_ros.core.mesh import GraspObject
+from formclosure_ros.core.outcomes import PlanStatus
+from formclosure_ros.core.planner import fingertip_pose
+from formclosure_ros.core.result import PlanResult
+from formclosure_ros.ros import convert, diagnostics
+from formclosure_ros.ros.meshes import MeshCache, resolve_mesh_uri
+from formclosure_ros.ros.parameters import (DOUBLE_PARAMETERS, PARAMETER_NAMES, NodeSettings,
+                                            parameter_defaults, parameter_descriptor, settings_with)
 
 NODE_NAME = 'grasp_planner'
 DIAGNOSTIC_NAME = 'grasp_planner: plan_grasp'
@@ -58,46 +60,6 @@ EMPTY_ARRAY_TYPES = (Parameter.Type.BYTE_ARRAY, Parameter.Type.BOOL_ARRAY, Param
                      Parameter.Type.STRING_ARRAY)
 
 
-class MeshCache:
-    """A bounded LRU cache of loaded meshes keyed on (real path, mtime_ns, size); thread safe.
-
-    ``loads`` counts the files actually loaded, ``hits`` the lookups answered from the cache.
-    """
-
-    def __init__(self, capacity: int = 8, loader=load_object) -> None:
-        self.capacity = capacity
-        self.loads = 0
-        self.hits = 0
-        self._loader = loader
-        self._entries: collections.OrderedDict = collections.OrderedDict()
-        self._lock = threading.Lock()
-
-    def __len__(self) -> int:
-        return len(self._entries)
-
-    def get(self, path: str) -> GraspObject:
-        """The object of a mesh file; raises InvalidInputError for a missing or bad file."""
-        try:
-            st = os.stat(path)
-        except OSError:
-            return self._loader(path)  # raises the solver's message (missing, unreadable, ...)
-        key = (os.path.realpath(path), st.st_mtime_ns, st.st_size)
-        with self._lock:
-            if key in self._entries:
-                self._entries.move_to_end(key)
-                self.hits += 1
-                return self._entries[key]
-        obj = self._loader(path)  # outside the lock: a slow load does not block other lookups
-        with self._lock:
-            for old in [k for k in self._entries if k[0] == key[0]]:
-                del self._entries[old]  # an older version of the same file
-            self._entries[key] = obj
-            self.loads += 1
-            while len(self._entries) > self.capacity:
-                self._entries.popitem(last=False)
-        return obj
-
-
 class GraspPlannerNode(Node):
     """The ``grasp_planner`` node (see the module docstring for its interfaces).
 
@@ -109,7 +71,7 @@ class GraspPlannerNode(Node):
         self.meshes = MeshCache(capacity=8)
         # Fingertip orientation of each face of each cached object: {GraspObject: {face index: xyzw}}.
         self.face_orientations: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-        self._settings = ros_convert.NodeSettings()
+        self._settings = NodeSettings()
         self._settings_lock = threading.Lock()
         self._declaring = False
         self._untyped_empty_faces = False
@@ -135,15 +97,18 @@ class GraspPlannerNode(Node):
         self._declaring = True
         self._untyped_empty_faces = False
         try:
-            for name, default in ros_convert.parameter_defaults().items():
-                self.declare_parameter(name, default, ros_convert.parameter_descriptor(name))
+            for name, default in parameter_defaults().items():
+                descriptor = parameter_descriptor(name)
+                # An empty list has no element type: declare the array's type, the value follows below.
+                typed = Parameter.Type(descriptor.type) if default == [] else default
+                self.declare_parameter(name, typed, descriptor)
         finally:
             self._declaring = False
         if self._untyped_empty_faces:
-            # An empty YAML list (face_indices: []) arrives without a type: store it as an integer array.
+            # No value yet, or an empty YAML list (face_indices: []), which arrives untyped: store [].
             self.set_parameters([Parameter('face_indices', Parameter.Type.INTEGER_ARRAY, [])])
 
-    def settings(self) -> ros_convert.NodeSettings:
+    def settings(self) -> NodeSettings:
         """One consistent snapshot of all parameters (an immutable object)."""
         with self._settings_lock:
             return self._settings
@@ -158,7 +123,7 @@ class GraspPlannerNode(Node):
 
     @staticmethod
     def _coerced(p: Parameter) -> Parameter:
-        if p.name in ros_convert.DOUBLE_PARAMETERS and p.type_ == Parameter.Type.INTEGER:
+        if p.name in DOUBLE_PARAMETERS and p.type_ == Parameter.Type.INTEGER:
             return Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
         if p.name == 'face_indices' and p.type_ in EMPTY_ARRAY_TYPES and len(p.value) == 0:
             return Parameter(p.name, Parameter.Type.INTEGER_ARRAY, [])
@@ -166,32 +131,34 @@ class GraspPlannerNode(Node):
 
     def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         """Refuse, with the reason, a set of values that would make the settings unusable."""
-        changes = {p.name: p.value for p in parameters if hasattr(ros_convert.NodeSettings, p.name)}
+        changes = {p.name: p.value for p in parameters if p.name in PARAMETER_NAMES}
         if self._declaring and changes.get('face_indices', ()) is None:
             self._untyped_empty_faces = True
             changes['face_indices'] = ()
         try:
-            candidate = ros_convert.settings_with(self.settings(), changes)
+            candidate = settings_with(self.settings(), changes)
             # At start-up an unresolvable mesh_path is reported, not fatal: requests may name a mesh.
-            ros_convert.check_settings(candidate, resolve_mesh=not self._declaring)
-            if self._declaring and 'mesh_path' in changes:
-                self._warn_unresolvable(candidate.mesh_path)
-        except (InvalidInputError, TypeError, ValueError) as exc:
+            if 'mesh_path' in changes:
+                if self._declaring:
+                    self._warn_unresolvable(candidate.mesh_path)
+                else:
+                    resolve_mesh_uri(candidate.mesh_path)
+        except InvalidInputError as exc:
             return SetParametersResult(successful=False, reason=f'{", ".join(changes)}: {exc}')
         return SetParametersResult(successful=True)
 
     def _warn_unresolvable(self, uri: str) -> None:
         try:
-            ros_convert.resolve_mesh_uri(uri)
+            resolve_mesh_uri(uri)
         except InvalidInputError as exc:
             self.get_logger().warning(f'mesh_path: {exc}')
 
     def _store_parameters(self, parameters: list[Parameter]) -> None:
-        changes = {p.name: p.value for p in parameters if hasattr(ros_convert.NodeSettings, p.name)}
+        changes = {p.name: p.value for p in parameters if p.name in PARAMETER_NAMES}
         if changes.get('face_indices', ()) is None:
             changes['face_indices'] = ()  # the untyped empty list of a YAML file, retyped just after
         with self._settings_lock:
-            self._settings = ros_convert.settings_with(self._settings, changes)
+            self._settings = settings_with(self._settings, changes)
 
     # -- services --------------------------------------------------------------------------------------
     def _on_plan_grasp(self, request: PlanGrasp.Request, response: PlanGrasp.Response) -> PlanGrasp.Response:
@@ -199,25 +166,24 @@ class GraspPlannerNode(Node):
         hardware_id = request.mesh_path or settings.mesh_path
         planning_time = 0.0
         try:
-            settings = ros_convert.apply_plan_request(settings, request)
-            ros_convert.check_settings(settings)
-            path = ros_convert.resolve_mesh_uri(settings.mesh_path)
+            settings = convert.apply_plan_request(settings, request)
+            path = resolve_mesh_uri(settings.mesh_path)
             hardware_id = path
             obj = self.meshes.get(path)
             started = time.perf_counter()
-            result = self._plan(obj, settings, ros_convert.initial_points(request), hardware_id)
+            result = self._plan(obj, settings, convert.initial_points(request), hardware_id)
             planning_time = time.perf_counter() - started
         except InvalidInputError as exc:
             result = PlanResult.invalid(' '.join(str(exc).split()))
         except Exception as exc:  # never let a request take the executor down
-            result = PlanResult(PlanStatus.NOT_FOUND, self._internal_error('plan_grasp', exc), 'error')
+            result = PlanResult.internal_error(self._internal_error('plan_grasp', exc))
         self._publish_result(result, settings.frame_id, hardware_id, planning_time)
         self._log_outcome(result)
-        return ros_convert.fill_plan_response(response, result, settings.frame_id, self._now(), planning_time)
+        return convert.fill_plan_response(response, result, settings.frame_id, self._now(), planning_time)
 
     def _on_list_faces(self, request: ListFaces.Request, response: ListFaces.Response) -> ListFaces.Response:
         try:
-            path = ros_convert.resolve_mesh_uri(request.mesh_path or self.settings().mesh_path)
+            path = resolve_mesh_uri(request.mesh_path or self.settings().mesh_path)
             obj = self.meshes.get(path)
         except InvalidInputError as exc:
             response.success, response.message = False, ' '.join(str(exc).split())
@@ -225,7 +191,7 @@ class GraspPlannerNode(Node):
         except Exception as exc:
             response.success, response.message = False, self._internal_error('list_faces', exc)
             return response
-        ros_convert.fill_faces_response(response, obj.faces)
+        convert.fill_faces_response(response, obj.faces)
         response.success, response.message = True, f'{len(obj.faces)} planar faces in {path}'
         return response
 
@@ -235,20 +201,14 @@ class GraspPlannerNode(Node):
         return f'internal error ({type(exc).__name__}): {exc}'
 
     # -- planning --------------------------------------------------------------------------------------
-    def _plan(self, obj: GraspObject, settings: ros_convert.NodeSettings, initial, hardware_id: str):
-        """Run the solver on explicit or automatic faces, publishing each iteration."""
-        options = ros_convert.plan_options(settings)
+    def _plan(self, obj: GraspObject, settings: NodeSettings, initial, hardware_id: str) -> PlanResult:
+        """Run the library's request on explicit or automatic faces, publishing each iteration."""
         callback = _IterationPublisher(self, obj, settings.frame_id, hardware_id)
-        if settings.face_indices:
-            return GraspPlanner(obj, settings.face_indices, options).plan(initial, callback)
-        if initial is not None:
-            raise InvalidInputError('initial_points need explicit face_indices (one point per face, in '
-                                    'face order): the faces are chosen automatically here')
-        return plan_automatic_faces(obj, settings.finger_count, options, callback=callback)
+        return plan_grasp(obj, settings.face_indices, settings.plan, initial, callback)
 
     def _log_outcome(self, result: PlanResult) -> None:
         # A success is logged at debug level only: an INFO line costs ~0.7 ms of a ~10 ms round trip.
-        text = f'plan_grasp: {result.status.value}: {result.message}'
+        text = f'plan_grasp: {result.status}: {result.message}'
         if result.status is PlanStatus.FORM_CLOSURE:
             self.get_logger().debug(text)
         elif result.status is PlanStatus.INVALID_INPUT:
@@ -260,8 +220,8 @@ class GraspPlannerNode(Node):
                         planning_time: float) -> None:
         stamp = self._now()
         if result.fingertip_poses:
-            self._poses_pub.publish(ros_convert.result_pose_array(result, frame_id, stamp))
-        self._diagnostics_pub.publish(ros_convert.result_diagnostics(result, DIAGNOSTIC_NAME, hardware_id,
+            self._poses_pub.publish(convert.result_pose_array(result, frame_id, stamp))
+        self._diagnostics_pub.publish(diagnostics.result_diagnostics(result, DIAGNOSTIC_NAME, hardware_id,
                                                                      stamp, planning_time))
 
     def _now(self):
@@ -279,9 +239,9 @@ class _IterationPublisher:
     def __call__(self, record) -> None:
         stamp = self.node._now()
         orientations = [self._orientation(i) for i in record.face_indices]
-        self.node._poses_pub.publish(ros_convert.pose_array_msg(record.points, orientations, self.frame_id,
-                                                                stamp))
-        self.node._diagnostics_pub.publish(ros_convert.iteration_diagnostics(
+        poses = convert.pose_array_msg(record.points, orientations, self.frame_id, stamp)
+        self.node._poses_pub.publish(poses)
+        self.node._diagnostics_pub.publish(diagnostics.iteration_diagnostics(
             record, self.count, record.face_indices, DIAGNOSTIC_NAME, self.hardware_id, stamp))
         self.count += 1
 

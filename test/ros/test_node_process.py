@@ -18,7 +18,7 @@ from formclosure_interfaces.srv import ListFaces, PlanGrasp
 from rcl_interfaces.srv import GetParameters
 from rclpy.executors import SingleThreadedExecutor
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 INSTALL = ROOT / 'install' / 'formclosure_ros'
 NODE = INSTALL / 'lib' / 'formclosure_ros' / 'grasp_planner_node'
 PARAMS = INSTALL / 'share' / 'formclosure_ros' / 'config' / 'grasp_planner.yaml'
@@ -87,11 +87,13 @@ def test_installed_node_answers_and_stops_cleanly_on_sigint(tmp_path):
         listed = _call(executor, faces, ListFaces.Request())
         assert listed.success and len(listed.indices) == 6, listed.message
 
-        response = _call(executor, plan, PlanGrasp.Request())
+        response = _call(executor, plan, PlanGrasp.Request(face_indices=[0, 1, 2, 3]))
         assert response.success and response.status == PlanGrasp.Response.FORM_CLOSURE, response.message
         assert response.fingertip_poses.header.frame_id == 'process_test_frame'
         positions = [(p.position.x, p.position.y, p.position.z) for p in response.fingertip_poses.poses]
         np.testing.assert_allclose(positions, PAPER_POINTS, atol=1e-3)
+        automatic = _call(executor, plan, PlanGrasp.Request())  # the yaml's face_indices: [] = automatic
+        assert automatic.success and 'chosen automatically' in automatic.message, automatic.message
 
         bad = _call(executor, plan, PlanGrasp.Request(mesh_path=str(tmp_path / 'missing.obj')))
         assert bad.status == PlanGrasp.Response.INVALID_REQUEST and 'not found' in bad.message

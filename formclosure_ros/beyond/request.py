@@ -1,0 +1,64 @@
+"""One planning request, as the CLI, the node and a library user make it.
+
+:func:`plan_grasp` is the one entry point behind ``formclosure-plan`` and ``~/plan_grasp``: the faces
+given (or, with none, chosen automatically), the search, then the optional epsilon refinement, all
+within one ``max_planning_time``.  The same object, faces and options give the same grasp whichever
+way the request came.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Sequence
+
+from formclosure_ros.beyond.auto_faces import plan_automatic_faces
+from formclosure_ros.beyond.refine import refine_grasp
+from formclosure_ros.core.exceptions import InvalidInputError
+from formclosure_ros.core.mesh import GraspObject
+from formclosure_ros.core.options import PlanOptions
+from formclosure_ros.core.planner import GraspPlanner, IterationCallback
+from formclosure_ros.core.result import PlanResult
+
+
+def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
+               options: PlanOptions = PlanOptions(), initial_points=None,
+               callback: IterationCallback | None = None) -> PlanResult:
+    """Plan a form-closure grasp.
+
+    Parameters
+    ----------
+    obj
+        The loaded object (:func:`formclosure_ros.core.mesh.load_object`).
+    face_indices
+        One face per finger (at least 3), or None / empty for ``options.finger_count`` faces chosen
+        automatically (:func:`~formclosure_ros.beyond.auto_faces.plan_automatic_faces`).
+    options
+        :class:`~formclosure_ros.core.options.PlanOptions`.
+    initial_points
+        ``(n, 3)`` initial points, one on each given face (the paper's Approach 1), or None for the
+        "good" initial grasp of eq. (14).
+    callback
+        Called with each :class:`~formclosure_ros.core.result.IterationRecord` as soon as it is known.
+
+    Returns
+    -------
+    PlanResult
+
+    Raises
+    ------
+    InvalidInputError
+        For unusable faces or initial points (and initial points without faces).
+    """
+    deadline = time.perf_counter() + options.max_planning_time
+    if face_indices is None or len(face_indices) == 0:
+        if initial_points is not None:
+            raise InvalidInputError("initial_points need face_indices (one point per face, in face order): "
+                                    "without face_indices the faces are chosen automatically")
+        result = plan_automatic_faces(obj, options=options, callback=callback, deadline=deadline)
+        if not result.success or options.refine_evaluations == 0:
+            return result
+        planner = GraspPlanner(obj, result.face_indices, options)
+    else:
+        planner = GraspPlanner(obj, face_indices, options)
+        result = planner.plan(initial_points, callback, deadline=deadline)
+    return refine_grasp(planner, result, deadline, callback)

@@ -1,0 +1,94 @@
+"""The node's parameters: the library's plan options plus the node's own, from one declaration each.
+
+Every parameter comes from an :class:`~formclosure_ros.core.options.Option`: the plan options of
+:class:`~formclosure_ros.core.options.PlanOptions` and the three of :class:`NodeSettings` below.  From
+them: the declared defaults, the descriptors (type, description, range, ``additional_constraints``) and
+the check of every set (:func:`settings_with`), which is the library's own check.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+
+from formclosure_ros.core.options import PLAN_OPTIONS, Option, PlanOptions, declared_options, option
+from formclosure_ros.core.planner import check_finger_count
+
+DEFAULT_MESH_URI = 'package://formclosure_ros/meshes/example1_cube.obj'
+
+
+@dataclass(frozen=True)
+class NodeSettings:
+    """All parameters of the node, as one immutable, checked snapshot.
+
+    The node's own parameters are fields here; the plan options are ``plan``.  The defaults are those
+    of ``config/grasp_planner.yaml`` (a test checks it).
+    """
+
+    mesh_path: str = option(
+        DEFAULT_MESH_URI, 'Mesh file (STL, OBJ, PLY, OFF, ...): a path, a file:// URI or '
+        'package://<package>/<path in its share directory>.', cli='`MESH` (positional)')
+    face_indices: tuple = option(
+        (), 'One face index per finger (at least 3, as ~/list_faces numbers them); empty chooses '
+        'finger_count faces automatically.', cli='`--faces`')
+    frame_id: str = option(
+        'grasped_object', "header.frame_id of the published and returned poses (the mesh file's frame).",
+        cli=None)
+    plan: PlanOptions = field(default_factory=PlanOptions)
+
+    def __post_init__(self) -> None:
+        for opt in NODE_OPTIONS:
+            object.__setattr__(self, opt.name, opt.check(getattr(self, opt.name)))
+        if self.face_indices:
+            check_finger_count(len(self.face_indices))
+
+
+#: The node's own parameters, then the plan options: every parameter the node declares, in order.
+NODE_OPTIONS: tuple[Option, ...] = declared_options(NodeSettings)
+PARAMETERS: tuple[Option, ...] = NODE_OPTIONS + PLAN_OPTIONS
+_NODE_NAMES = frozenset(o.name for o in NODE_OPTIONS)
+_BY_NAME = {o.name: o for o in PARAMETERS}
+PARAMETER_NAMES = frozenset(_BY_NAME)
+
+#: Names of the parameters declared as doubles (an integer given for one is accepted as a double).
+DOUBLE_PARAMETERS = frozenset(o.name for o in PARAMETERS if o.type is float)
+
+_TYPES = {
+    str: ParameterType.PARAMETER_STRING,
+    float: ParameterType.PARAMETER_DOUBLE,
+    int: ParameterType.PARAMETER_INTEGER,
+    bool: ParameterType.PARAMETER_BOOL,
+    tuple: ParameterType.PARAMETER_INTEGER_ARRAY,
+}
+
+
+def parameter_defaults() -> dict:
+    """Parameter name -> default value as rclpy declares it (lists for arrays)."""
+    return {o.name: list(o.default) if o.type is tuple else o.default for o in PARAMETERS}
+
+
+def parameter_descriptor(name: str) -> ParameterDescriptor:
+    """The descriptor of a parameter: type, description (with its unit), range where one fits."""
+    opt = _BY_NAME[name]
+    description = opt.doc + (f' Unit: {opt.unit}.' if opt.unit else '')
+    descriptor = ParameterDescriptor(name=name, type=_TYPES[opt.type], description=description,
+                                     additional_constraints=opt.range_text(), read_only=False)
+    if opt.low is not None and opt.high is not None:
+        if opt.type is float:
+            descriptor.floating_point_range = [FloatingPointRange(from_value=float(opt.low),
+                                                                  to_value=float(opt.high), step=0.0)]
+        else:
+            descriptor.integer_range = [IntegerRange(from_value=int(opt.low), to_value=int(opt.high), step=1)]
+    return descriptor
+
+
+def settings_with(settings: NodeSettings, changes: dict) -> NodeSettings:
+    """A copy of ``settings`` with parameter values (as rclpy gives them) replaced, checked.
+
+    Raises InvalidInputError naming the first unusable parameter.
+    """
+    node = {k: v for k, v in changes.items() if k in _NODE_NAMES}
+    plan = {k: v for k, v in changes.items() if k not in _NODE_NAMES}
+    return dataclasses.replace(settings, **node, plan=PlanOptions.from_mapping(plan, base=settings.plan))

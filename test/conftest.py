@@ -1,0 +1,53 @@
+"""Shared fixtures: the paper's Example 1 (its mesh, faces, random start, expected grasp and settings).
+
+The node tests' fixtures (a node and a client on a private rclpy Context) are in ``test/ros/conftest.py``,
+so that the solver's tests import no ROS.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from formclosure_ros.core import example1
+from formclosure_ros.core.mesh import load_object
+from formclosure_ros.core.options import PlanOptions
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="session")
+def cube_path() -> Path:
+    """The cube of Example 1 (side 4, centred at the origin), as shipped in ``meshes/``."""
+    return ROOT / example1.MESH
+
+
+@pytest.fixture(scope="session")
+def cube(cube_path):
+    return load_object(cube_path)
+
+
+@pytest.fixture(scope="session")
+def paper_faces() -> list[int]:
+    """Example 1's faces x = +2, y = +2, z = +2, y = -2."""
+    return list(example1.FACES)
+
+
+@pytest.fixture(scope="session")
+def paper_random_start() -> list[tuple[float, float, float]]:
+    """Example 1's random initial grasp (the paper's Approach 1)."""
+    return [tuple(p) for p in example1.RANDOM_START]
+
+
+@pytest.fixture(scope="session")
+def paper_points() -> np.ndarray:
+    """The grasp the paper reports for Example 1 from eq. (14) (its Approach 2), written out here."""
+    return np.array([(2.0, 0.0, 0.0), (0.0, 2.0, 0.0), (0.0, 0.0, 2.0), (0.0, -2.0, 0.0)])
+
+
+@pytest.fixture(scope="session")
+def paper_options():
+    """``paper_options(**overrides)``: the paper's settings (the ``paper`` preset) with overrides."""
+    def make(**overrides) -> PlanOptions:
+        return PlanOptions.preset("paper", **overrides)
+    return make
