@@ -10,6 +10,7 @@
   <maintainer email="maintainers@formclosure-ros.dev">formclosure_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- Run dependencies: exactly what the node, the library and the CLI import (a test checks it). -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
@@ -18,8 +19,6 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
-  <exec_depend>python3-psutil</exec_depend>
   <!-- pip-only rosdep keys: these come from PyPI (see requirements.txt), not from apt.
        python3-trimesh-pip is in rosdistro's rosdep/python.yaml; python3-osqp-pip and
        python3-highspy-pip are not (yet): rosdep users need a local rule mapping them to pip. -->
@@ -27,8 +26,14 @@
   <exec_depend>python3-osqp-pip</exec_depend>
   <exec_depend>python3-highspy-pip</exec_depend>
 
+  <!-- Tests, and the optional parts the tests run: the CLI's figure (setup.py extra "plot") and the
+       benchmarks (extra "benchmark"). -->
   <test_depend>ament_flake8</test_depend>
+  <test_depend>python3-flake8</test_depend>
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-yaml</test_depend>
+  <test_depend>python3-matplotlib</test_depend>
+  <test_depend>python3-psutil</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

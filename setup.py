@@ -20,13 +20,18 @@ setup(
         ('share/' + package_name + '/meshes', glob('meshes/*')),
     ],
     install_requires=['setuptools'],
+    # pip names of the optional parts (package.xml lists them as test_depend): --plot, make benchmark.
+    extras_require={
+        'plot': ['matplotlib'],
+        'benchmark': ['psutil'],
+        'test': ['pytest', 'pyyaml', 'flake8', 'matplotlib', 'psutil'],
+    },
     zip_safe=True,
     maintainer='formclosure_ros maintainers',
     maintainer_email='maintainers@formclosure-ros.dev',
     description=('Fingertip positions for a form-closure grasp on a polyhedral object '
                  '(Ding, Liu and Wang, ICRA 2001).'),
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'formclosure-plan = formclosure_ros.cli.main:main',

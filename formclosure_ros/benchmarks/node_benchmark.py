@@ -2,7 +2,7 @@
 
 Starts the installed ``grasp_planner_node`` (installed params file, a ROS domain of its own, discovery on
 this machine only) as a subprocess, calls ``~/plan_grasp`` from a client in this process ``--requests``
-times (default 1000) with an empty request (the paper's Example 1 on the cached shipped cube), and prints
+times (default 1000) with Example 1's faces (the paper's Example 1 on the cached shipped cube), and prints
 
 * the round trip (client ``call_async`` to response) median, p95 and max, in ms, and the node's own
   ``planning_time`` median;
@@ -34,6 +34,7 @@ import rclpy
 from formclosure_interfaces.srv import PlanGrasp
 from rclpy.executors import SingleThreadedExecutor
 
+from formclosure_ros.core import example1
 from formclosure_ros.ros.demo import InstallSpaceError, domain_id_for, start_node, stop_process
 from formclosure_ros.ros.demo_client import wait_for_future
 
@@ -107,7 +108,7 @@ def make_executor(kind: str, context):
 
 def _call(client, executor, timeout: float, spin_until_future_complete: bool = False):
     t0 = time.perf_counter()
-    future = client.call_async(PlanGrasp.Request())
+    future = client.call_async(PlanGrasp.Request(face_indices=list(example1.FACES)))  # Example 1
     if spin_until_future_complete:
         executor.spin_until_future_complete(future, timeout_sec=timeout)
     else:

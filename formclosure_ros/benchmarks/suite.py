@@ -68,6 +68,7 @@ from formclosure_ros.core.certificates import infeasibility_reason
 from formclosure_ros.core.closure import QualitativeTest, positive_combination_margin
 from formclosure_ros.core.mesh import GraspObject, object_from_mesh
 from formclosure_ros.core.options import PlanOptions
+from formclosure_ros.core.outcomes import Termination
 from formclosure_ros.core.planner import GraspPlanner, random_points_on_faces
 from formclosure_ros.core.quality import ferrari_canny_epsilon
 from formclosure_ros.core.wrenches import ContactWrenchModel
@@ -191,7 +192,7 @@ class MethodRun:
     time: float
     epsilon: float
     points: np.ndarray
-    termination: str
+    termination: Termination
     work: int
     quality_time: float = 0.0
     refuted: bool = False
@@ -201,7 +202,7 @@ class MethodRun:
         """JSON-ready record (no points)."""
         return {"success": self.success, "time": self.time, "quality_time": self.quality_time,
                 "epsilon": self.epsilon,
-                "termination": self.termination, "work": self.work, "refuted": self.refuted,
+                "termination": str(self.termination), "work": self.work, "refuted": self.refuted,
                 "margin": self.margin if self.margin is None or np.isfinite(self.margin) else None}
 
 
@@ -546,10 +547,11 @@ def run_sampling(case: Case, budget: float) -> MethodRun:
         if test(W).form_closure:
             found = time.perf_counter()
             epsilon = ferrari_canny_epsilon(W)
-            return MethodRun("sampling", True, found - t0, epsilon, points, "form_closure", draws,
+            return MethodRun("sampling", True, found - t0, epsilon, points, Termination.FORM_CLOSURE, draws,
                              quality_time=time.perf_counter() - found)
         if time.perf_counter() >= deadline:
-            return MethodRun("sampling", False, time.perf_counter() - t0, 0.0, points, "time_limit", draws)
+            return MethodRun("sampling", False, time.perf_counter() - t0, 0.0, points, Termination.TIME_LIMIT,
+                             draws)
 
 
 def independent_check(case: Case, points: np.ndarray) -> tuple[bool, float]:

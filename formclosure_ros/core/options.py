@@ -51,6 +51,8 @@ class Option:
         accepted for 0 too).
     cli
         How the CLI takes it: ``""`` for the flag ``--name``, ``None`` for not at all, else the text shown.
+    allowed
+        The allowed values in words, where the type and range do not say it all (checked elsewhere).
     """
 
     name: str
@@ -64,6 +66,7 @@ class Option:
     aliases: tuple[str, ...] = ()
     auto: str = ""
     cli: str | None = ""
+    allowed: str = ""
 
     @property
     def type(self) -> type:
@@ -78,6 +81,8 @@ class Option:
 
     def range_text(self) -> str:
         """The allowed values, as the README and ``ros2 param describe`` show them."""
+        if self.allowed:
+            return self.allowed
         if self.choices:
             return "one of " + ", ".join(self.choices)
         if self.type is bool:
@@ -248,9 +253,12 @@ def markdown_table(options) -> str:
             "| --- | --- | --- | --- | --- | --- | --- |"]
     types = {bool: "bool", int: "int", float: "double", str: "string", tuple: "int[]"}
     for opt in options:
-        cli = ", ".join(f"`{f}`" for f in opt.flags) if opt.cli == "" else (opt.cli or "–")
+        flags = opt.flags + (["--no-" + opt.flags[0][2:]] if opt.type is bool and opt.flags else [])
+        cli = ", ".join(f"`{f}`" for f in flags) if opt.cli == "" else (opt.cli or "–")
         default = list(opt.default) if opt.type is tuple else opt.default
         default = str(default).lower() if opt.type is bool else default
-        rows.append(f"| `{opt.name}` | {cli} | {types[opt.type]} | `{default}` | {opt.range_text()} | "
-                    f"{opt.unit or '–'} | {opt.doc} |")
+        cells = [f"`{opt.name}`", cli, types[opt.type], f"`{default}`", opt.range_text(), opt.unit or "–",
+                 opt.doc]
+        escaped = [c if i < 2 else c.replace("|", "\\|") for i, c in enumerate(cells)]  # | splits a cell
+        rows.append("| " + " | ".join(escaped) + " |")
     return "\n".join(rows) + "\n"

@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 
-from formclosure_ros.core.options import PLAN_OPTIONS, Option, PlanOptions, declared_options, option
+from formclosure_ros.core.options import (PLAN_OPTIONS, Option, PlanOptions, declared_options, markdown_table,
+                                          option)
 from formclosure_ros.core.planner import check_finger_count
 
 DEFAULT_MESH_URI = 'package://formclosure_ros/meshes/example1_cube.obj'
@@ -29,10 +30,11 @@ class NodeSettings:
 
     mesh_path: str = option(
         DEFAULT_MESH_URI, 'Mesh file (STL, OBJ, PLY, OFF, ...): a path, a file:// URI or '
-        'package://<package>/<path in its share directory>.', cli='`MESH` (positional)')
+        'package://<package>/<path in its share directory>.', cli='`MESH` (positional)',
+        allowed='not empty; a package:// URI must name a package of the ament index')
     face_indices: tuple = option(
         (), 'One face index per finger (at least 3, as ~/list_faces numbers them); empty chooses '
-        'finger_count faces automatically.', cli='`--faces`')
+        'finger_count faces automatically.', cli='`--faces`', allowed='empty, or at least 3 integers >= 0')
     frame_id: str = option(
         'grasped_object', "header.frame_id of the published and returned poses (the mesh file's frame).",
         cli=None)
@@ -92,3 +94,12 @@ def settings_with(settings: NodeSettings, changes: dict) -> NodeSettings:
     node = {k: v for k, v in changes.items() if k in _NODE_NAMES}
     plan = {k: v for k, v in changes.items() if k not in _NODE_NAMES}
     return dataclasses.replace(settings, **node, plan=PlanOptions.from_mapping(plan, base=settings.plan))
+
+
+def readme_table() -> str:
+    """The README's parameter table: every parameter, its CLI flags, type, default, range, unit, doc."""
+    return markdown_table(PARAMETERS)
+
+
+if __name__ == '__main__':  # python -m formclosure_ros.ros.parameters > the table for README.md
+    print(readme_table(), end='')

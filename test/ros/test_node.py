@@ -34,7 +34,7 @@ from formclosure_ros.ros import convert
 from formclosure_ros.ros.diagnostics import key_values_dict
 from formclosure_ros.ros.meshes import MeshCache, resolve_mesh_uri
 from formclosure_ros.ros.node import POSES_QOS
-from formclosure_ros.ros.parameters import NODE_OPTIONS, PARAMETERS, parameter_defaults
+from formclosure_ros.ros.parameters import NODE_OPTIONS, PARAMETERS, parameter_defaults, readme_table
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 CUBE_NORMALS = [(1, 0, 0), (0, 1, 0), (0, 0, 1), (0, -1, 0), (-1, 0, 0), (0, 0, -1)]
@@ -276,6 +276,14 @@ def test_parameters_are_the_option_spec_and_match_the_yaml(ros):
     assert by_name['certificates'].type == ParameterType.PARAMETER_BOOL
     assert by_name['friction_coefficient'].floating_point_range[0].to_value == 10.0
     assert by_name['cone_edges'].integer_range[0].from_value == 3
+
+
+def test_the_readme_parameter_table_is_the_spec():
+    text = (ROOT / 'README.md').read_text()
+    begin = text.index('<!-- parameters: begin')
+    table = text[text.index('\n', begin) + 1:text.index('<!-- parameters: end -->')]
+    assert table == readme_table(), 'README.md is stale: paste `python -m formclosure_ros.ros.parameters`'
+    assert all(f'| `{o.name}` |' in table for o in PARAMETERS)
 
 
 # -- bad requests ------------------------------------------------------------------------------------------

@@ -1,0 +1,99 @@
+"""The layout: each layer imports only the layers before it, and the ROS-free ones import no ROS."""
+
+import ast
+import json
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+import formclosure_ros
+
+PACKAGE = pathlib.Path(formclosure_ros.__file__).resolve().parent
+#: Each layer and the layers it may import.
+ALLOWED = {
+    'core': {'core'},
+    'beyond': {'core', 'beyond'},
+    'cli': {'core', 'beyond', 'cli'},
+    'ros': {'core', 'beyond', 'ros'},
+    'benchmarks': {'core', 'beyond', 'ros', 'benchmarks'},
+}
+ROS_FREE = ('core', 'beyond', 'cli')
+
+
+def _modules(layer):
+    return sorted(p for p in (PACKAGE / layer).rglob('*.py'))
+
+
+def _module_name(path):
+    return '.'.join(path.relative_to(PACKAGE.parent).with_suffix('').parts).removesuffix('.__init__')
+
+
+def _is_ros(name):
+    top = name.split('.')[0]
+    return (top in ('rclpy', 'rcl_interfaces', 'ament_index_python', 'builtin_interfaces')
+            or top.startswith('rosidl') or top.endswith(('_msgs', '_interfaces', '_srvs'))
+            or name.startswith('formclosure_ros.ros'))
+
+
+def _imports(path):
+    """Absolute names of every module a file imports (anywhere in it, functions included)."""
+    names = []
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.Import):
+            names += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            assert node.level == 0, f'{path}: relative import; write the layer out'
+            names.append(node.module)
+    return names
+
+
+def test_every_module_is_in_a_layer():
+    loose = [p.name for p in PACKAGE.glob('*.py') if p.name != '__init__.py']
+    assert not loose, f'modules outside the layers: {loose}'
+    assert {p.name for p in PACKAGE.iterdir() if p.is_dir() and (p / '__init__.py').exists()} == set(ALLOWED)
+
+
+@pytest.mark.parametrize('layer', sorted(ALLOWED))
+def test_a_layer_imports_only_the_layers_before_it(layer):
+    wrong = {}
+    for path in _modules(layer):
+        for name in _imports(path):
+            parts = name.split('.')
+            if parts[0] == 'formclosure_ros' and len(parts) > 1 and parts[1] not in ALLOWED[layer]:
+                wrong.setdefault(_module_name(path), []).append(name)
+            if layer in ROS_FREE and _is_ros(name):
+                wrong.setdefault(_module_name(path), []).append(name)
+    assert not wrong, wrong
+
+
+def test_the_ros_free_layers_load_no_ros_module_when_they_plan(cube_path):
+    """In a fresh interpreter: import every ROS-free module, plan Example 1, list what got loaded."""
+    modules = [_module_name(p) for layer in ROS_FREE for p in _modules(layer)]
+    code = (
+        'import importlib, json, sys\n'
+        f'for m in {modules!r}: importlib.import_module(m)\n'
+        'from formclosure_ros import plan_grasp, load_object\n'
+        f'r = plan_grasp(load_object({str(cube_path)!r}), [0, 1, 2, 3])\n'
+        'print(json.dumps({"success": r.success, "modules": sorted(sys.modules)}))\n'
+    )
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True,
+                         timeout=120)
+    loaded = json.loads(out.stdout.strip().splitlines()[-1])
+    assert loaded['success']
+    assert [m for m in loaded['modules'] if _is_ros(m)] == []
+
+
+def test_the_public_api_is_importable_from_the_package():
+    namespace = {}
+    exec('from formclosure_ros import *', namespace)
+    assert set(formclosure_ros.__all__) <= set(namespace)
+    from formclosure_ros.core.options import PlanOptions
+    from formclosure_ros.core.planner import GraspPlanner
+    assert namespace['PlanOptions'] is PlanOptions and namespace['GraspPlanner'] is GraspPlanner
+    for name in formclosure_ros.__all__:  # the API is the ROS-free layers'
+        defined_in = getattr(namespace[name], '__module__', None) or formclosure_ros._API[name]
+        assert defined_in.startswith(('formclosure_ros.core', 'formclosure_ros.beyond')), name
+    with pytest.raises(AttributeError):
+        formclosure_ros.no_such_name
