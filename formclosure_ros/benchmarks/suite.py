@@ -143,9 +143,7 @@ class Case:
 
     def model(self) -> ContactWrenchModel:
         """The case's wrench model (``torque_scale = 1 / L``, 8 cone edges)."""
-        faces = [self.obj.face(i) for i in self.face_indices]
-        return ContactWrenchModel(faces, self.mu, CONE_EDGES, self.obj.center_of_mass,
-                                  1.0 / self.obj.characteristic_length)
+        return _wrench_model(self.obj, self.face_indices, self.mu)
 
     def describe(self) -> dict:
         """JSON-ready description (without the mesh)."""
@@ -249,11 +247,16 @@ def _random_prism(rng: np.random.Generator) -> trimesh.Trimesh:
 # face sets and the random-form-closure fraction
 
 
+def _wrench_model(obj: GraspObject, face_set: Sequence[int], mu: float) -> ContactWrenchModel:
+    """The suite's wrench model of a face set: 8 cone edges, the auto torque scale ``1 / L``."""
+    faces = [obj.face(i) for i in face_set]
+    torque_scale = PlanOptions(torque_scale="auto").torque_scale_for(obj.characteristic_length)
+    return ContactWrenchModel(faces, mu, CONE_EDGES, obj.center_of_mass, torque_scale)
+
+
 def _certified(obj: GraspObject, face_set: Sequence[int], mu: float, test: QualitativeTest) -> bool:
     """True when no infeasibility certificate applies to the face set at ``mu``."""
-    faces = [obj.face(i) for i in face_set]
-    model = ContactWrenchModel(faces, mu, CONE_EDGES, obj.center_of_mass, 1.0 / obj.characteristic_length)
-    return infeasibility_reason(model, test) is None
+    return infeasibility_reason(_wrench_model(obj, face_set, mu), test) is None
 
 
 def certified_face_sets(obj: GraspObject, fingers: int, mu: float, test: QualitativeTest,
