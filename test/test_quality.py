@@ -1,0 +1,87 @@
+"""The Ferrari-Canny epsilon against an independent computation: every facet of the hull, by brute force."""
+
+import itertools
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial import ConvexHull as QhullConvexHull
+
+from formclosure_ros.core import quality
+from formclosure_ros.core.closure import QualitativeTest
+from formclosure_ros.core.mesh import object_from_mesh
+from formclosure_ros.core.planner import random_points_on_faces
+from formclosure_ros.core.quality import ferrari_canny_epsilon
+from formclosure_ros.core.wrenches import ContactWrenchModel
+
+
+def brute_force_epsilon(W):
+    """Every hyperplane through 6 of the points that has all points on one side is a facet (or lies in
+    one); epsilon is the smallest distance from the origin to such a hyperplane.  No qhull involved."""
+    N, d = W.shape
+    subsets = np.array(list(itertools.combinations(range(N), d)))
+    A = np.concatenate([W[subsets], np.ones((len(subsets), d, 1))], axis=2)  # n . x + c = 0 on the d points
+    _, s, vt = np.linalg.svd(A)
+    independent = s[:, -2] > 1e-9 * s[:, 0]  # a one-dimensional null space: a unique hyperplane
+    plane = vt[independent, -1, :]
+    n, c = plane[:, :d], plane[:, d]
+    norm = np.linalg.norm(n, axis=1)
+    keep = norm > 1e-12
+    n, c = n[keep] / norm[keep, None], c[keep] / norm[keep]
+    side = W @ n.T + c
+    tol = 1e-9 * np.abs(W).max()
+    supporting = (side <= tol).all(axis=0) | (side >= -tol).all(axis=0)
+    return float(np.abs(c[supporting]).min())
+
+
+def _wrench_sets(seed, count):
+    """Form-closure wrench sets of 4 or 5 fingers on a cube, a cylinder and a sphere (N <= 24)."""
+    rng = np.random.default_rng(seed)
+    objects = [object_from_mesh(trimesh.creation.box(extents=(4, 4, 4))),
+               object_from_mesh(trimesh.creation.cylinder(0.05, 0.2, sections=24)),   # metres
+               object_from_mesh(trimesh.creation.icosphere(2, radius=30.0))]          # millimetres
+    test = QualitativeTest()
+    found = []
+    while len(found) < count:
+        obj = objects[len(found) % len(objects)]
+        n = 4 + len(found) % 2
+        faces = [obj.face(int(i)) for i in rng.choice(len(obj.faces), n, replace=False)]
+        model = ContactWrenchModel(faces, 0.8, 4, obj.center_of_mass, 1.0 / obj.characteristic_length)
+        W = model.primitive_wrenches(random_points_on_faces(faces, rng))
+        if test(W).form_closure:
+            found.append(W)
+    return found
+
+
+@pytest.mark.parametrize('seed', [0, 1])
+def test_epsilon_equals_the_brute_force_hull(seed):
+    for W in _wrench_sets(seed, 8):
+        assert ferrari_canny_epsilon(W) == pytest.approx(brute_force_epsilon(W), rel=1e-9)
+
+
+def test_near_degenerate_sets_duplicates_and_a_flat_set():
+    W = _wrench_sets(5, 1)[0]
+    near_duplicates = np.vstack([W, W[:4] + 1e-13])          # qhull's Q0 refuses these
+    assert ferrari_canny_epsilon(near_duplicates) == pytest.approx(brute_force_epsilon(W), rel=1e-9)
+    flat = W.copy()
+    flat[:, 5] = 0.0                                          # a 5-dimensional hull: no ball in 6-D
+    assert ferrari_canny_epsilon(flat) == 0.0
+    assert ferrari_canny_epsilon(W + np.array([10.0, 0, 0, 0, 0, 0])) == 0.0  # origin outside
+
+
+def test_a_hull_with_an_invalid_facet_is_not_used(monkeypatch):
+    """A facet that points lie beyond (as qhull's Q0 can return) makes the hull be recomputed."""
+    W = _wrench_sets(3, 1)[0]
+    calls = []
+
+    class CorruptedQ0:
+        def __init__(self, points, qhull_options=None):
+            hull = QhullConvexHull(points, qhull_options=qhull_options)
+            self.equations = hull.equations.copy()
+            calls.append(qhull_options)
+            if qhull_options == 'Q0':
+                self.equations[0, -1] += 0.05 * np.abs(points).max()   # pulled in: points beyond it
+
+    monkeypatch.setattr(quality, 'ConvexHull', CorruptedQ0)
+    assert ferrari_canny_epsilon(W) == pytest.approx(brute_force_epsilon(W), rel=1e-9)
+    assert calls == ['Q0', None]
