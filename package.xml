@@ -25,6 +25,8 @@
   <exec_depend>python3-trimesh-pip</exec_depend>
   <exec_depend>python3-osqp-pip</exec_depend>
   <exec_depend>python3-highspy-pip</exec_depend>
+  <!-- used through trimesh.boolean (engine="manifold"), not imported by name -->
+  <exec_depend>python3-manifold3d-pip</exec_depend>
 
   <!-- Tests, and the optional parts the tests run: the CLI's figure (setup.py extra "plot") and the
        benchmarks (extra "benchmark"). -->

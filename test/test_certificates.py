@@ -17,19 +17,25 @@ from formclosure_ros.core.wrenches import ContactWrenchModel
 
 
 def pinwheel(r0=0.2, radius=1.0, length=1.0, thickness=0.02):
-    """Three thin blades around the x axis, 120 degrees apart, starting r0 from the axis."""
-    blades = []
+    """Three thin blades around the x axis, 120 degrees apart, starting r0 from the axis, held by a hub.
+
+    The hub (a 7-sided prism whose inscribed radius is a little above r0) makes it one object: its
+    union with the blades is what is grasped.
+    """
+    along_x = trimesh.transformations.rotation_matrix(np.pi / 2, (0, 1, 0))
+    parts = [trimesh.creation.cylinder(1.2 * r0, length, sections=7, transform=along_x)]
     for k in range(3):
         blade = trimesh.creation.box(extents=(length, radius, thickness))
         blade.apply_translation((0, r0 + radius / 2, 0))
         blade.apply_transform(trimesh.transformations.rotation_matrix(2 * np.pi * k / 3, (1, 0, 0)))
-        blades.append(blade)
-    return object_from_mesh(trimesh.util.concatenate(blades))
+        parts.append(blade)
+    return object_from_mesh(trimesh.util.concatenate(parts))
 
 
 def _face_with_normal(obj, normal):
+    """The largest face with this outward normal."""
     normal = np.asarray(normal, dtype=float)
-    return next(f.index for f in obj.faces if np.allclose(f.normal, normal, atol=1e-6))
+    return max((f for f in obj.faces if np.allclose(f.normal, normal, atol=1e-6)), key=lambda f: f.area).index
 
 
 def _sampling_finds_form_closure(obj, faces, mu, samples=400, seed=0):

@@ -28,6 +28,8 @@ MODULE_TO_KEY = {
     'highspy': 'python3-highspy-pip',
     'pytest': 'python3-pytest',
 }
+#: Run dependencies that a library of ours loads for us, not imported by name: key -> what loads it.
+INDIRECT = {'python3-manifold3d-pip': 'trimesh.boolean.union(engine="manifold") in core/surface.py'}
 PIP_NAMES = {'matplotlib': 'matplotlib', 'psutil': 'psutil', 'yaml': 'pyyaml', 'pytest': 'pytest'}
 
 
@@ -83,7 +85,7 @@ def test_run_dependencies_are_exactly_what_the_runtime_imports():
     exec_depends = _declared('depend', 'exec_depend')
     missing = {m: sorted(f) for m, f in imports.items() if MODULE_TO_KEY.get(m, m) not in exec_depends}
     assert not missing, f'imported at run time but not an exec_depend of package.xml: {missing}'
-    unused = exec_depends - _keys(imports)
+    unused = exec_depends - _keys(imports) - set(INDIRECT)
     assert not unused, f'exec_depend that nothing at run time imports (make it a test_depend?): {unused}'
 
 

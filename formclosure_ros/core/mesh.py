@@ -6,11 +6,19 @@ object's size.
 
 Loading
     :func:`load_object` reads any file trimesh reads as a mesh (STL, OBJ,
-    PLY, OFF, ...); :func:`object_from_mesh` takes a mesh already in memory.
-    A missing, unreadable or unparsable file, and a mesh without triangles,
+    PLY, OFF, ...), as it is in the file (trimesh's own processing would drop
+    a NaN vertex and the triangles that use it without a word);
+    :func:`object_from_mesh` takes a mesh already in memory.  A missing,
+    unreadable, unparsable or truncated file, and a mesh without triangles,
     with non-finite vertices or with zero extent, raise
     :class:`~formclosure_ros.core.exceptions.InvalidInputError` with a one-line
     message.
+
+The surface
+    :func:`formclosure_ros.core.surface.object_surface` cleans the triangles
+    (merged vertices, no degenerate or duplicate triangles) and replaces
+    several closed bodies by the boundary of their union; bodies that do not
+    touch are refused.  ``GraspObject.report`` says what was found and done.
 
 Outward normals
     For a watertight mesh the winding is made consistent and outward
@@ -37,6 +45,7 @@ import trimesh
 
 from formclosure_ros.core.exceptions import InvalidInputError
 from formclosure_ros.core.faces import Face, _frozen, check_mesh, extract_faces
+from formclosure_ros.core.surface import SurfaceReport, object_surface
 
 __all__ = [
     "GraspObject",
@@ -66,6 +75,8 @@ class GraspObject:
         invariant and proportional to the object's size.
     path : str or None
         File the mesh was loaded from.
+    report : SurfaceReport or None
+        What the clean-up found and did (bodies, union, triangles dropped, watertightness).
     """
 
     mesh: trimesh.Trimesh = field(repr=False)
@@ -74,6 +85,14 @@ class GraspObject:
     center_of_mass_source: str
     characteristic_length: float
     path: str | None = None
+    report: SurfaceReport | None = None
+
+    def summary(self) -> str:
+        """One line: faces, surface, centre of mass and size (for ``--list-faces`` and ``~/list_faces``)."""
+        c = ", ".join(f"{x:.6g}" for x in self.center_of_mass)
+        surface = f"{self.report.summary()}; " if self.report is not None else ""
+        return (f"{len(self.faces)} planar faces; {surface}centre of mass ({c}) from the "
+                f"{self.center_of_mass_source}; characteristic length {self.characteristic_length:.6g}")
 
     def face(self, index: int) -> Face:
         """Return the face with the given index.
@@ -139,8 +158,9 @@ def load_object(path: str | os.PathLike[str]) -> GraspObject:
             pass
     except OSError as exc:
         raise InvalidInputError(f"cannot read mesh file {name}: {exc.strerror or exc}") from None
+    _check_binary_stl(name)
     try:
-        mesh = trimesh.load(name, force="mesh")
+        mesh = trimesh.load(name, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for bad files
         raise InvalidInputError(f"cannot parse mesh file {name}: {_one_line(exc)}") from None
     if not isinstance(mesh, trimesh.Trimesh):
@@ -174,6 +194,7 @@ def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None) -> GraspObj
     """
     where = f" ({path})" if path else ""
     check_mesh(mesh, where)
+    mesh, report = object_surface(mesh, where)
     if mesh.is_watertight and (
         not mesh.is_winding_consistent or mesh.body_count > 1 or mesh.volume < 0
     ):
@@ -182,11 +203,26 @@ def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None) -> GraspObj
     center, source = _center_of_mass(mesh, where)
     length = _characteristic_length(mesh, center)
     faces = extract_faces(mesh, length, where)
-    return GraspObject(mesh, faces, _frozen(center), source, length, path)
+    return GraspObject(mesh, faces, _frozen(center), source, length, path, report)
 
 
 # --------------------------------------------------------------------------- #
 # validation and object properties
+
+
+def _check_binary_stl(name: str) -> None:
+    """Refuse a binary STL whose size does not match its triangle count (a truncated download, say)."""
+    if not name.lower().endswith(".stl"):
+        return
+    size = os.path.getsize(name)
+    with open(name, "rb") as f:
+        head = f.read(84)
+    if len(head) < 84 or head[:5].lower() == b"solid":
+        return  # too short for a binary STL, or ASCII: trimesh's parser reports it
+    count = int.from_bytes(head[80:84], "little")
+    if size != 84 + 50 * count:
+        raise InvalidInputError(f"mesh file {name} is not a complete binary STL: its header says {count} "
+                                f"triangles ({84 + 50 * count} bytes), the file has {size} bytes")
 
 
 def _one_line(exc: BaseException) -> str:

@@ -1,0 +1,240 @@
+"""The object's surface, from the triangles of a file: clean-up, bodies, and their union.
+
+What a manipulation stack sends is rarely one clean closed surface: convex decompositions (V-HACD,
+CoACD) hold several touching or overlapping pieces, exports repeat triangles or whole shells, and some
+triangles are degenerate.  :func:`object_surface` turns such a mesh into the surface fingertips can touch:
+
+1. vertices closer than trimesh's merge tolerance are merged;
+2. degenerate triangles (a repeated vertex, or no area) are dropped;
+3. exact duplicate triangles (the same three vertices, in either winding) are dropped, which also removes
+   a shell saved twice; the first occurrence stays, so face numbering follows the file;
+4. the bodies are found: sets of triangles connected through edges that exactly two triangles share (an
+   edge or a vertex where two pieces touch does not join them) or, when pieces touch along a plane, the
+   file's own vertex lists.  Several bodies that are all closed are replaced
+   by the boundary of their union, computed by manifold3d (through :func:`trimesh.boolean.union`): the
+   faces inside the solid, where one piece enters another, are gone, and the centre of mass is that of
+   the union.  Bodies that do not touch remain separate after the union: that is an error naming them,
+   never a grasp across two objects.  Several bodies of which some are open have no union: an error too.
+
+Nothing of the input mesh is modified; the report (:class:`SurfaceReport`) says what was found and done.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import ConvexHull, QhullError
+
+from formclosure_ros.core.exceptions import InvalidInputError
+
+__all__ = ["SurfaceReport", "object_surface"]
+
+#: Bodies listed by name in an error message, at most.
+_LISTED_BODIES = 4
+#: Convex pieces closer than this, relative to the object's size, touch (the parts of a convex
+#: decomposition are computed one by one and meet with gaps of about 1e-5 of the size).
+TOUCH_TOLERANCE = 1e-3
+
+
+@dataclass(frozen=True)
+class SurfaceReport:
+    """What :func:`object_surface` found in a mesh and what it did.
+
+    Attributes
+    ----------
+    triangles_in_file, triangles
+        Triangles read, and triangles of the surface used.
+    degenerate_removed, duplicates_removed
+        Triangles dropped as degenerate, and as exact duplicates of an earlier one.
+    bodies_in_file
+        Connected bodies after the clean-up (1 for an ordinary mesh).
+    union
+        True when several closed bodies were replaced by the boundary of their union.
+    watertight
+        The surface used is closed (it bounds a solid).
+    """
+
+    triangles_in_file: int
+    triangles: int
+    degenerate_removed: int
+    duplicates_removed: int
+    bodies_in_file: int
+    union: bool
+    watertight: bool
+
+    def summary(self) -> str:
+        """One line for messages, ``--list-faces`` and ``~/list_faces``."""
+        parts = [f"{self.triangles} triangles"]
+        if self.bodies_in_file > 1:
+            parts.append(f"the union of {self.bodies_in_file} closed bodies" if self.union
+                         else f"{self.bodies_in_file} bodies")
+        parts.append("closed" if self.watertight else "open (not watertight)")
+        removed = [f"{n} {what}" for n, what in ((self.duplicates_removed, "duplicate"),
+                                                 (self.degenerate_removed, "degenerate")) if n]
+        if removed:
+            parts.append(" and ".join(removed) + f" triangle(s) dropped of {self.triangles_in_file}")
+        return ", ".join(parts)
+
+    def to_dict(self) -> dict:
+        return {**self.__dict__, "summary": self.summary()}
+
+
+def object_surface(mesh: trimesh.Trimesh, where: str = "") -> tuple[trimesh.Trimesh, SurfaceReport]:
+    """The graspable surface of a mesh, and what was done to get it (see the module docstring).
+
+    Parameters
+    ----------
+    mesh
+        Triangle mesh with finite vertices (as :func:`formclosure_ros.core.faces.check_mesh` checks).
+    where
+        Text appended to error messages, e.g. ``" (part.stl)"``.
+
+    Raises
+    ------
+    InvalidInputError
+        For a mesh with nothing but degenerate triangles, bodies that do not touch, or several bodies
+        of which some are open.
+    """
+    surface, degenerate, duplicates = _cleaned(mesh, where)
+    pieces = _pieces(surface, _bodies(np.asarray(surface.faces)))
+    if len(pieces) > 1 and not all(piece.is_watertight for piece in pieces):
+        # Pieces that touch along a plane, triangulated differently on each side (as the parts of a convex
+        # decomposition are), share edges of three or more triangles; the file's own vertex lists (OBJ,
+        # PLY, OFF: one per piece) may still tell them apart.
+        closed = [_cleaned(piece, where)[0] for piece in _pieces(mesh, _file_pieces(np.asarray(mesh.faces)))]
+        if len(closed) > 1 and all(piece.is_watertight for piece in closed):
+            pieces = closed
+    if len(pieces) > 1:
+        surface = _union(pieces, where)
+    report = SurfaceReport(
+        triangles_in_file=len(mesh.faces), triangles=len(surface.faces), degenerate_removed=degenerate,
+        duplicates_removed=duplicates, bodies_in_file=len(pieces), union=len(pieces) > 1,
+        watertight=bool(surface.is_watertight))
+    return surface, report
+
+
+def _cleaned(mesh: trimesh.Trimesh, where: str) -> tuple[trimesh.Trimesh, int, int]:
+    """The mesh with vertices merged and degenerate and duplicate triangles dropped; how many of each."""
+    surface = trimesh.Trimesh(mesh.vertices.copy(), mesh.faces.copy(), process=False)
+    surface.merge_vertices()
+    T = np.asarray(surface.faces)
+    repeated = (T[:, 0] == T[:, 1]) | (T[:, 1] == T[:, 2]) | (T[:, 0] == T[:, 2])
+    degenerate = repeated | ~(surface.area_faces > 0)
+    if degenerate.all():
+        raise InvalidInputError(f"mesh has only degenerate triangles{where}")
+    kept = np.flatnonzero(~degenerate)
+    _, first = np.unique(np.sort(T[kept], axis=1), axis=0, return_index=True)
+    unique = kept[np.sort(first)]  # first occurrences, in file order
+    surface = trimesh.Trimesh(surface.vertices, T[unique], process=False)
+    surface.remove_unreferenced_vertices()
+    return surface, int(degenerate.sum()), len(kept) - len(unique)
+
+
+def _pieces(mesh: trimesh.Trimesh, labels: np.ndarray) -> list[trimesh.Trimesh]:
+    """One mesh per label of the triangles."""
+    return [mesh.submesh([np.flatnonzero(labels == k)], append=True) for k in range(labels.max() + 1)]
+
+
+def _file_pieces(T: np.ndarray) -> np.ndarray:
+    """Piece label of each triangle by the file's own vertex indices (triangles sharing a vertex index)."""
+    n = int(T.max()) + 1
+    rows = np.repeat(np.arange(len(T)), 3)
+    graph = coo_matrix((np.ones(rows.size), (rows, T.ravel() + len(T))), shape=(len(T) + n, len(T) + n))
+    return np.unique(connected_components(graph, directed=False)[1][:len(T)], return_inverse=True)[1]
+
+
+def _bodies(T: np.ndarray) -> np.ndarray:
+    """Body label of each triangle: components of the graph of triangles sharing a two-triangle edge."""
+    edges = np.sort(T[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    _, edge, count = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
+    edge = edge.ravel()
+    owner = np.repeat(np.arange(len(T)), 3)
+    order = np.argsort(edge, kind="stable")
+    manifold = count[edge[order]] == 2
+    pairs = owner[order][manifold].reshape(-1, 2)  # the two triangles of each two-triangle edge
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(T), len(T)))
+    return connected_components(graph, directed=False)[1]
+
+
+def _union(pieces: list[trimesh.Trimesh], where: str) -> trimesh.Trimesh:
+    """The boundary of the union of closed pieces; an error when they are not one object."""
+    open_pieces = [k for k, piece in enumerate(pieces) if not piece.is_watertight]
+    if open_pieces:
+        raise InvalidInputError(
+            f"mesh holds {len(pieces)} separate surfaces and {len(open_pieces)} of them are open (not "
+            f"watertight){where}: their union is not defined; give one closed or one open surface")
+    for piece in pieces:
+        trimesh.repair.fix_normals(piece)
+    union = trimesh.boolean.union(_closed_gaps(pieces), engine="manifold")
+    if union.body_count > 1:
+        parts = union.split(only_watertight=False)
+        listed = "; ".join(f"{len(p.faces)} triangles within {_bounds(p)}" for p in parts[:_LISTED_BODIES])
+        more = f"; and {len(parts) - _LISTED_BODIES} more" if len(parts) > _LISTED_BODIES else ""
+        raise InvalidInputError(
+            f"mesh holds {len(parts)} bodies that do not touch{where}: {listed}{more}; "
+            "a grasp must be on one object: give one body per request")
+    return union
+
+
+def _bounds(mesh: trimesh.Trimesh) -> str:
+    low, high = mesh.bounds
+    return "[" + ", ".join(f"{a:.4g}..{b:.4g}" for a, b in zip(low, high)) + "]"
+
+
+def _closed_gaps(pieces: list[trimesh.Trimesh]) -> list[trimesh.Trimesh]:
+    """The pieces, each convex one extended across the gap where another piece rests against it.
+
+    A facet plane of a convex piece is a contact plane for another piece when that piece lies beyond
+    the plane and some of its vertices lie on the facet, all within ``TOUCH_TOLERANCE`` of the object's
+    size (the cut planes of a convex decomposition).  Extending the piece by twice that out of its
+    contact facets makes the two overlap there, so that their union is one body; every facet that no
+    piece rests against (the outer surface) stays where it is.
+    """
+    scale = float(np.ptp(np.vstack([p.bounds for p in pieces]), axis=0).max())
+    tol = TOUCH_TOLERANCE * scale
+    out = []
+    for k, piece in enumerate(pieces):
+        low, high = piece.bounds - tol, piece.bounds + tol
+        near = [p.vertices for j, p in enumerate(pieces)
+                if j != k and np.all(p.bounds[0] <= high[1]) and np.all(low[0] <= p.bounds[1])]
+        grown = _grown_at_contacts(piece, near, tol) if near and piece.is_convex else None
+        out.append(piece if grown is None else grown)
+    return out
+
+
+def _grown_at_contacts(piece: trimesh.Trimesh, others: list[np.ndarray],
+                       tol: float) -> trimesh.Trimesh | None:
+    """The convex ``piece`` extended by ``2 tol`` out of its contact facets; None if it has none."""
+    try:
+        planes = ConvexHull(piece.vertices).equations  # n . x + c <= 0 inside, unit n
+    except QhullError:
+        return None
+    contact = np.zeros(len(planes), dtype=bool)
+    for vertices in others:
+        outside = vertices @ planes[:, :3].T + planes[:, 3]  # (vertex, plane)
+        beyond = outside.min(axis=0) >= -tol                  # the other piece is past the plane
+        on_a_facet = ((np.abs(outside) <= tol) & (outside.max(axis=1, keepdims=True) <= tol)).any(axis=0)
+        contact |= beyond & on_a_facet
+    if not contact.any():
+        return None
+    V = piece.vertices
+    on_plane = np.abs(V @ planes[contact, :3].T + planes[contact, 3]) <= tol  # (vertex, contact plane)
+    vertex, plane = np.nonzero(on_plane)
+    pushed = V[vertex] + 2.0 * tol * planes[contact][plane, :3]
+    return _hull(np.vstack([V, pushed]))
+
+
+def _hull(points: np.ndarray) -> trimesh.Trimesh:
+    """The convex hull as a closed, outward-wound mesh, straight from qhull (no vertex merging)."""
+    hull = ConvexHull(points, qhull_options="Qt")
+    faces = hull.simplices.copy()
+    tri = hull.points[faces]
+    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    inward = np.einsum("ij,ij->i", normals, hull.equations[:, :3]) < 0
+    faces[inward] = faces[inward][:, ::-1]
+    used, faces = np.unique(faces, return_inverse=True)
+    return trimesh.Trimesh(hull.points[used], faces.reshape(-1, 3), process=False)

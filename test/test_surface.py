@@ -1,0 +1,157 @@
+"""The object model: the surface of what is in the file (duplicates, degenerate triangles, several bodies)."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from formclosure_ros.beyond.request import plan_grasp
+from formclosure_ros.core.exceptions import InvalidInputError
+from formclosure_ros.core.mesh import load_object, object_from_mesh
+from formclosure_ros.core.options import PlanOptions
+
+
+def _box(extents, at=(0.0, 0.0, 0.0)):
+    box = trimesh.creation.box(extents=extents)
+    box.apply_translation(at)
+    return box
+
+
+def winding_number(mesh, points):
+    """Generalized winding number of a closed mesh at points (Van Oosterom and Strackee's solid angle):
+    1 inside, 0 outside, whatever the triangulation; independent of the planner and of trimesh's rays."""
+    a, b, c = (mesh.vertices[mesh.faces[:, k]][None] - np.asarray(points)[:, None] for k in range(3))
+    la, lb, lc = (np.linalg.norm(v, axis=2) for v in (a, b, c))
+    det = np.einsum('pti,pti->pt', a, np.cross(b, c))
+    den = la * lb * lc + np.einsum('pti,pti->pt', a, b) * lc + np.einsum('pti,pti->pt', b, c) * la \
+        + np.einsum('pti,pti->pt', c, a) * lb
+    return (2.0 * np.arctan2(det, den)).sum(axis=1) / (4.0 * np.pi)
+
+
+def _assert_on_the_outer_surface(obj, points, face_indices):
+    """A point just outside each contact is outside the solid, one just inside is inside it."""
+    step = 1e-4 * obj.characteristic_length
+    normals = np.array([obj.face(i).normal for i in face_indices])
+    np.testing.assert_allclose(winding_number(obj.mesh, points + step * normals), 0.0, atol=1e-6)
+    np.testing.assert_allclose(winding_number(obj.mesh, points - step * normals), 1.0, atol=1e-6)
+
+
+def test_a_surface_saved_twice_is_one_surface():
+    box = _box((3.0, 2.0, 1.0))
+    twice = trimesh.util.concatenate([box, box.copy()])      # vertex-disjoint copy: two coincident shells
+    obj = object_from_mesh(twice)
+    assert len(obj.faces) == 6 and obj.report.duplicates_removed == 12 and obj.report.bodies_in_file == 1
+    assert obj.center_of_mass_source == 'volume' and obj.report.watertight
+    np.testing.assert_allclose(obj.center_of_mass, 0.0, atol=1e-12)
+    result = plan_grasp(obj, options=PlanOptions(finger_count=5, friction_coefficient=0.5))
+    assert result.success
+    gaps = np.linalg.norm(result.contact_points[:, None] - result.contact_points[None], axis=2)
+    assert gaps[np.triu_indices(5, 1)].min() > 0  # no two fingers on one point
+
+
+def test_degenerate_triangles_are_dropped_and_counted():
+    box = _box((1.0, 1.0, 1.0))
+    faces = np.vstack([box.faces, [[0, 0, 1], [0, 1, 1]]])  # two triangles with a repeated vertex
+    obj = object_from_mesh(trimesh.Trimesh(box.vertices, faces, process=False))
+    assert obj.report.degenerate_removed == 2 and len(obj.faces) == 6 and obj.report.watertight
+
+
+def test_overlapping_pieces_are_their_union():
+    """An L made of two overlapping boxes (a convex decomposition): the faces inside the solid are gone."""
+    pieces = [_box((4.0, 1.0, 1.0), (2.0, 0.5, 0.5)), _box((1.0, 4.0, 1.0), (0.5, 2.0, 0.5))]
+    obj = object_from_mesh(trimesh.util.concatenate(pieces))
+    assert obj.report.union and obj.report.bodies_in_file == 2 and obj.report.watertight
+    assert len(obj.faces) == 8                               # an L prism: 6 sides, top and bottom
+    assert obj.mesh.volume == pytest.approx(7.0)             # not 8: the overlap counts once
+    # centre of mass of the L (two 4x1x1 bars sharing the 1x1x1 corner), not of the two pieces
+    np.testing.assert_allclose(obj.center_of_mass, [(4 * 2.0 + 3 * 0.5) / 7, (4 * 2.0 + 3 * 0.5) / 7, 0.5])
+    for face in obj.faces:                                   # every face is on the outer surface
+        inside_the_face = np.mean(face.region_vertices, axis=0)
+        _assert_on_the_outer_surface(obj, inside_the_face[None], [face.index])
+    result = plan_grasp(obj, options=PlanOptions(friction_coefficient=0.5))
+    assert result.success
+    _assert_on_the_outer_surface(obj, result.contact_points, result.face_indices)
+
+
+def test_touching_pieces_are_one_object():
+    pieces = [_box((1.0, 1.0, 1.0)), _box((1.0, 1.0, 1.0), (1.0, 0, 0))]
+    obj = object_from_mesh(trimesh.util.concatenate(pieces))
+    assert obj.report.union and len(obj.faces) == 6 and obj.mesh.volume == pytest.approx(2.0)
+
+
+def test_bodies_that_do_not_touch_are_refused_by_name():
+    apart = trimesh.util.concatenate([_box((1.0, 1.0, 1.0)), _box((1.0, 1.0, 1.0), (5.0, 0, 0))])
+    with pytest.raises(InvalidInputError, match='2 bodies that do not touch.*4.5..5.5'):
+        object_from_mesh(apart)
+
+
+def test_several_surfaces_of_which_some_are_open_are_refused():
+    open_box = _without_top(_box((1.0, 1.0, 1.0)))
+    with pytest.raises(InvalidInputError, match='open'):
+        object_from_mesh(trimesh.util.concatenate([open_box, _box((1.0, 1.0, 1.0), (3.0, 0, 0))]))
+
+
+def _without_top(box):
+    """The box with its +z side removed: an open shell."""
+    return trimesh.Trimesh(box.vertices, box.faces[box.face_normals[:, 2] < 0.5], process=False)
+
+
+def test_one_open_shell_is_an_object_with_a_surface_centroid():
+    shell = _without_top(_box((2.0, 2.0, 2.0)))
+    obj = object_from_mesh(shell)
+    assert not obj.report.watertight and obj.center_of_mass_source == 'surface' and len(obj.faces) == 5
+
+
+@pytest.mark.parametrize('name, content, words', [
+    ('nan.obj', 'v nan 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 3 4\nf 1 4 2\nf 2 4 3\n', 'non-finite'),
+    ('inf.obj', 'v 0 0 0\nv inf 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 3 4\nf 1 4 2\nf 2 4 3\n', 'non-finite'),
+])
+def test_non_finite_vertices_are_refused_not_dropped(tmp_path, name, content, words):
+    path = tmp_path / name
+    path.write_text(content)
+    with pytest.raises(InvalidInputError, match=words):
+        load_object(path)
+
+
+def test_a_truncated_binary_stl_is_refused_with_its_sizes(tmp_path):
+    path = tmp_path / 'box.stl'
+    _box((1.0, 1.0, 1.0)).export(path)
+    path.write_bytes(path.read_bytes()[:-30])
+    with pytest.raises(InvalidInputError, match='header says 12 triangles'):
+        load_object(path)
+
+
+MESHES = Path(__file__).resolve().parent / 'meshes'
+
+
+def _pieces_of(soup):
+    """The pieces of an OBJ with one vertex list per piece, by shared vertex indices (scipy, not ours)."""
+    rows = np.repeat(np.arange(len(soup.faces)), 3)
+    graph = coo_matrix((np.ones(rows.size), (rows, soup.faces.ravel())),
+                       shape=(len(soup.faces), len(soup.vertices)))
+    _, labels = connected_components(graph @ graph.T, directed=False)
+    return [soup.submesh([np.flatnonzero(labels == k)], append=True) for k in np.unique(labels)]
+
+
+@pytest.mark.parametrize('name, pieces', [('torus_coacd.obj', 11), ('torus_coacd.stl', 11),
+                                          ('bracket_coacd.obj', 3), ('bracket_coacd.stl', 3)])
+def test_a_convex_decomposition_is_grasped_on_its_outer_surface(name, pieces):
+    """CoACD pieces (tools/make_test_meshes.py) meet along cut planes with small gaps: one object, and no
+    fingertip on a cut plane inside it."""
+    obj = load_object(MESHES / name)
+    assert obj.report.union and obj.report.bodies_in_file == pieces and obj.report.watertight
+    soup = trimesh.load(MESHES / name.replace('.stl', '.obj'), force='mesh', process=False)
+    parts = _pieces_of(soup)
+    assert len(parts) == pieces
+    for fingers in (3, 4):
+        result = plan_grasp(obj, options=PlanOptions(finger_count=fingers, friction_coefficient=0.5))
+        assert result.success, result.message
+        _assert_on_the_outer_surface(obj, result.contact_points, result.face_indices)
+        step = 1e-4 * obj.characteristic_length
+        normals = np.array([obj.face(i).normal for i in result.face_indices])
+        for part in parts:  # just outside a contact is outside every piece of the file
+            outside = winding_number(part, result.contact_points + step * normals)
+            np.testing.assert_allclose(outside, 0.0, atol=1e-6)
