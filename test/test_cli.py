@@ -191,7 +191,7 @@ BAD_INPUTS = {
     'friction coefficient 0': (['{cube}', '--friction-coefficient', '0'], 'friction_coefficient'),
     'max planning time 0': (['{cube}', '--max-planning-time', '0'], 'max_planning_time'),
     'max time -1': (['{cube}', '--max-time', '-1'], 'max_planning_time'),
-    'max iterations 0': (['{cube}', '--max-iterations', '0'], 'max_iterations'),
+    'max iterations -1': (['{cube}', '--max-iterations', '-1'], 'max_iterations'),
     'boundary tol 0': (['{cube}', '--boundary-tol', '0'], 'boundary_tol'),
     'unknown preset': (['{cube}', '--preset', 'fast'], '--preset'),
     'unknown reading': (['{cube}', '--constraint11', 'maybe'], 'constraint11'),
@@ -253,6 +253,15 @@ def test_plot_writes_png(capsys, tmp_path, CUBE):
     data = png.read_bytes()
     assert data[:8] == b'\x89PNG\r\n\x1a\n'
     assert len(data) > 20_000
+
+
+def test_plot_without_matplotlib_is_bad_input_before_planning(capsys, tmp_path, CUBE, monkeypatch):
+    import importlib.util
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, 'find_spec',
+                        lambda name, *args: None if name == 'matplotlib' else real(name, *args))
+    code, out, err = _run(capsys, CUBE, '--plot', tmp_path / 'x.png')
+    assert code == 2 and out == '' and 'needs matplotlib' in err and not (tmp_path / 'x.png').exists()
 
 
 def test_plot_of_infeasible_plan(capsys, tmp_path, CUBE):

@@ -32,8 +32,10 @@ def _module_name(path):
 
 def _is_ros(name):
     top = name.split('.')[0]
-    return (top in ('rclpy', 'rcl_interfaces', 'ament_index_python', 'builtin_interfaces')
-            or top.startswith('rosidl') or top.endswith(('_msgs', '_interfaces', '_srvs'))
+    return (top in ('rclpy', 'rcl', 'rcl_interfaces', 'rcutils', 'rpyutils', 'builtin_interfaces',
+                    'ament_index_python', 'launch', 'launch_ros', 'message_filters')
+            or top.startswith(('rosidl', 'rmw', 'tf2', 'ros2'))
+            or top.endswith(('_msgs', '_interfaces', '_srvs'))
             or name.startswith('formclosure_ros.ros'))
 
 

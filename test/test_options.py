@@ -1,13 +1,15 @@
 """The option spec: one declaration per option, checks, aliases, presets, and immutable results."""
 
+import copy
 import dataclasses
+import pickle
 
 import numpy as np
 import pytest
 
 from formclosure_ros.beyond.request import plan_grasp
 from formclosure_ros.core.exceptions import InvalidInputError
-from formclosure_ros.core.options import PLAN_OPTIONS, PRESETS, PlanOptions, markdown_table
+from formclosure_ros.core.options import PLAN_OPTIONS, PRESETS, Option, PlanOptions, markdown_table
 from formclosure_ros.core.outcomes import PlanStatus, Termination
 
 
@@ -38,6 +40,10 @@ def test_older_names_are_aliases_and_unknown_names_are_refused():
     assert PlanOptions.from_mapping({'cone_edges': 6}, base=base) == dataclasses.replace(base, cone_edges=6)
     with pytest.raises(InvalidInputError, match="unknown option 'friction'"):
         PlanOptions.from_mapping({'friction': 0.3})
+    with pytest.raises(InvalidInputError, match='search_method given twice'):
+        PlanOptions.from_mapping({'method': 'adaptive', 'search_method': 'paper'})
+    with pytest.raises(InvalidInputError, match='indices must be a list'):  # not a numpy error
+        Option('indices', (), 'Doc.').check([[3], [4, 5]])
 
 
 def test_the_paper_preset_and_overrides_on_top_of_it():
@@ -72,6 +78,14 @@ def test_results_are_immutable(cube, paper_faces):
     with pytest.raises(TypeError):
         result.timings['solve'] = 0.0
     assert isinstance(result.history, tuple) and isinstance(result.fingertip_poses, tuple)
+    # Pickled and copied, it stays what it was: equal figures, read-only arrays.
+    for again in (pickle.loads(pickle.dumps(result)), copy.deepcopy(result)):
+        np.testing.assert_array_equal(again.contact_points, result.contact_points)
+        assert again.timings == result.timings and again.status is PlanStatus.FORM_CLOSURE
+        with pytest.raises(ValueError):
+            again.contact_points[0, 0] = 0.0
+        with pytest.raises(ValueError):
+            again.history[0].points[0, 0] = 0.0
     # A new result is built instead, and checked like the first.
     edited = dataclasses.replace(result, message='another')
     assert edited.message == 'another' and result.message != 'another'

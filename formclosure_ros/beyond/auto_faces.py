@@ -80,12 +80,20 @@ def plan_automatic_faces(obj: GraspObject, finger_count: int | None = None,
         ``iterations``, ``starts_used`` and ``history`` cover every face set tried (each record names
         its faces).  ``INFEASIBLE`` when every ranked set examined failed a certificate.
     """
+    return choose_and_plan(obj, finger_count, options, callback, max_sets, max_candidate_faces, deadline)[0]
+
+
+def choose_and_plan(obj: GraspObject, finger_count: int | None = None,
+                    options: PlanOptions = PlanOptions(), callback: IterationCallback | None = None,
+                    max_sets: int = 6, max_candidate_faces: int = 12,
+                    deadline: float | None = None) -> tuple[PlanResult, GraspPlanner | None]:
+    """:func:`plan_automatic_faces`, and the planner of the chosen face set (None when none was chosen)."""
     finger_count = options.finger_count if finger_count is None else finger_count
     t_start = time.perf_counter()
     if deadline is None:
         deadline = t_start + options.max_planning_time
     ranked = rank_face_sets(obj, finger_count, max_candidate_faces)
-    results: list[PlanResult] = []
+    results: list[tuple[PlanResult, GraspPlanner]] = []
     certified = 0
     for face_set in ranked:
         if len(results) >= max_sets or time.perf_counter() >= deadline:
@@ -94,27 +102,28 @@ def plan_automatic_faces(obj: GraspObject, finger_count: int | None = None,
         if planner.infeasibility() is not None:
             certified += 1
             continue
-        results.append(planner.plan(callback=callback, deadline=deadline))
+        results.append((planner.plan(callback=callback, deadline=deadline), planner))
     elapsed = time.perf_counter() - t_start
     if not results:
         if certified:
             reason = (f"every one of the {certified} face sets of {finger_count} faces examined is "
                       "certified infeasible")
             return PlanResult(PlanStatus.INFEASIBLE, reason, Termination.INFEASIBLE,
-                              timings={"solve": elapsed})
+                              timings={"solve": elapsed}), None
         return PlanResult(PlanStatus.NOT_FOUND, "no face set could be planned within the time budget",
-                          Termination.TIME_LIMIT, timings={"solve": elapsed})
-    best = results[0]
-    for result in results[1:]:
+                          Termination.TIME_LIMIT, timings={"solve": elapsed}), None
+    best, best_planner = results[0]
+    for result, planner in results[1:]:
         if _better(result, best):
-            best = result
+            best, best_planner = result, planner
+    plans = [r for r, _ in results]
     # Totals over every face set tried; the grasp and its figures are the best set's.
     return dataclasses.replace(
-        best, iterations=sum(r.iterations for r in results), starts_used=sum(r.starts_used for r in results),
-        history=tuple(record for r in results for record in r.history),
+        best, iterations=sum(r.iterations for r in plans), starts_used=sum(r.starts_used for r in plans),
+        history=tuple(record for r in plans for record in r.history),
         timings={"solve": elapsed, "quality": best.timings.get("quality", 0.0)},
-        message=(f"faces {list(best.face_indices)} chosen automatically ({len(results)} set(s) planned, "
-                 f"{certified} certified infeasible): {best.message}"))
+        message=(f"faces {list(best.face_indices)} chosen automatically ({len(plans)} set(s) planned, "
+                 f"{certified} certified infeasible): {best.message}")), best_planner
 
 
 def _better(a: PlanResult, b: PlanResult) -> bool:

@@ -32,7 +32,8 @@ def refine_grasp(planner: GraspPlanner, result: PlanResult, deadline: float,
     ``planner`` is the planner of ``result``'s faces; its options give the evaluations
     (``refine_evaluations``) and the seed.  A result that is not form closure, or no evaluations,
     gives ``result`` itself.  The refined grasp is tested again and recorded in the history
-    (``qp_status`` ``"epsilon refinement"``); a grasp that is not form closure is never returned.
+    (``qp_status`` ``"epsilon refinement"``, as the next step of the start that found the grasp); a grasp
+    that is not form closure is never returned.
     """
     evaluations = planner.options.refine_evaluations
     if not result.success or evaluations == 0:
@@ -44,7 +45,7 @@ def refine_grasp(planner: GraspPlanner, result: PlanResult, deadline: float,
     if not test.form_closure:  # cannot happen with epsilon > 0; never trade closure for it
         points, epsilon = result.contact_points, result.epsilon
         test = planner.test(planner.model.primitive_wrenches(points))
-    last = result.history[-1]
+    last = next(r for r in reversed(result.history) if r.face_indices == result.face_indices)
     record = planner.record(test, points, k=last.k + 1, start=last.start, qp_status="epsilon refinement")
     if callback is not None:
         callback(record)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from typing import Sequence
 
-from formclosure_ros.beyond.auto_faces import plan_automatic_faces
+from formclosure_ros.beyond.auto_faces import choose_and_plan
 from formclosure_ros.beyond.refine import refine_grasp
 from formclosure_ros.core.exceptions import InvalidInputError
 from formclosure_ros.core.mesh import GraspObject
@@ -54,10 +54,9 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
         if initial_points is not None:
             raise InvalidInputError("initial_points need face_indices (one point per face, in face order): "
                                     "without face_indices the faces are chosen automatically")
-        result = plan_automatic_faces(obj, options=options, callback=callback, deadline=deadline)
-        if not result.success or options.refine_evaluations == 0:
+        result, planner = choose_and_plan(obj, options=options, callback=callback, deadline=deadline)
+        if planner is None:
             return result
-        planner = GraspPlanner(obj, result.face_indices, options)
     else:
         planner = GraspPlanner(obj, face_indices, options)
         result = planner.plan(initial_points, callback, deadline=deadline)

@@ -21,6 +21,7 @@ or ``infeasible``), 2 bad input (one line on stderr).
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import math
 import os
@@ -291,6 +292,9 @@ def _check_plot_path(path: str) -> None:
         raise InvalidInputError(f"cannot write plot file {path}: it is a directory")
     if not path.lower().endswith(".png"):
         raise InvalidInputError(f"plot file must end in .png, got {path}")
+    if importlib.util.find_spec("matplotlib") is None:
+        raise InvalidInputError("--plot needs matplotlib (the 'plot' extra: "
+                                "pip install 'formclosure_ros[plot]')")
 
 
 if __name__ == "__main__":

@@ -101,6 +101,13 @@ class Option:
 
     def check(self, value: Any) -> Any:
         """``value`` as this option's type, or InvalidInputError naming the option and its range."""
+        try:
+            return self._checked(value)
+        except (TypeError, ValueError, OverflowError):  # a huge int, a ragged array, ...
+            pass
+        raise InvalidInputError(f"{self.name} must be {self._expected()}, got {value!r}")
+
+    def _checked(self, value: Any) -> Any:
         if self.type is bool:
             if isinstance(value, (bool, np.bool_)):
                 return bool(value)
@@ -118,7 +125,7 @@ class Option:
                 return tuple(int(i) for i in value)
         elif isinstance(value, str) and value and (not self.choices or value in self.choices):
             return value
-        raise InvalidInputError(f"{self.name} must be {self._expected()}, got {value!r}")
+        raise ValueError(value)
 
     def _in_range(self, value) -> bool:
         if self.low is not None and (value <= self.low if self.low_open else value < self.low):
@@ -170,7 +177,8 @@ class PlanOptions:
     step_size: float = option(
         0.5, "Step alpha of eq. (9) along the unit facet normal e; the initial step of the adaptive search.",
         unit="wrench space", low=0.0, low_open=True)
-    max_iterations: int = option(100, "Search steps allowed per start.", low=1, high=1_000_000)
+    max_iterations: int = option(
+        100, "Search steps allowed per start (0: test the initial grasp only).", low=0, high=1_000_000)
     max_planning_time: float = option(
         5.0, "Wall-clock limit of one plan (all starts and face sets).", unit="s", low=0.0, low_open=True,
         high=3600.0, aliases=("max_time",))
@@ -214,7 +222,10 @@ class PlanOptions:
         for key, value in values.items():
             if key not in _BY_NAME:
                 raise InvalidInputError(f"unknown option {key!r}")
-            changes[_BY_NAME[key].name] = value
+            name = _BY_NAME[key].name
+            if name in changes:
+                raise InvalidInputError(f"option {name} given twice (as {key!r} and under another name)")
+            changes[name] = value
         return dataclasses.replace(base or cls(), **changes)
 
     @classmethod
@@ -223,10 +234,6 @@ class PlanOptions:
         if name not in PRESETS:
             raise InvalidInputError(f"unknown preset {name!r}: use one of {', '.join(PRESETS)}")
         return cls.from_mapping({**PRESETS[name], **overrides})
-
-    def validated(self) -> "PlanOptions":
-        """Self: a ``PlanOptions`` is checked when made."""
-        return self
 
     def torque_scale_for(self, length: float) -> float:
         """The torque scale in use for an object of characteristic length ``length`` (0 = ``1 / length``)."""

@@ -6,8 +6,7 @@ faces, refinement) builds a new one with :func:`dataclasses.replace` instead of 
 
 from __future__ import annotations
 
-import types
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Mapping
 
 import numpy as np
@@ -15,8 +14,15 @@ import numpy as np
 from formclosure_ros.core.outcomes import ClosureStatus, PlanStatus, Termination
 
 
+class _Checked:
+    """Unpickled and copied through ``__init__``, so that the checks and read-only arrays hold again."""
+
+    def __reduce__(self):
+        return (type(self), tuple(getattr(self, f.name) for f in fields(self)))
+
+
 @dataclass(frozen=True)
-class FingertipPose:
+class FingertipPose(_Checked):
     """A fingertip pose in the mesh frame.
 
     ``position`` is the contact point.  ``orientation`` is a unit quaternion
@@ -38,7 +44,7 @@ class FingertipPose:
 
 
 @dataclass(frozen=True)
-class IterationRecord:
+class IterationRecord(_Checked):
     """One iteration of the search: the grasp tested and the qualitative test's figures.
 
     ``k`` counts accepted search steps (0 is the initial grasp) within start
@@ -61,15 +67,20 @@ class IterationRecord:
     form_closure: bool
     points: np.ndarray
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "face_indices", tuple(int(i) for i in self.face_indices))
+        object.__setattr__(self, "closure_status", ClosureStatus(self.closure_status))
+        object.__setattr__(self, "points", _read_only(self.points))
+
     @classmethod
     def of_test(cls, test, *, k: int, start: int, face_indices, step_size: float, qp_status: str,
                 points) -> "IterationRecord":
         """The record of the grasp ``points``, whose qualitative test (``ClosureTest``) is ``test``."""
-        return cls(k=k, start=start, face_indices=tuple(int(i) for i in face_indices),
+        return cls(k=k, start=start, face_indices=face_indices,
                    distance_difference=float(test.distance_difference), po=float(test.po),
                    pq=float(test.pq), lp_value=float(test.lp_value), step_size=float(step_size),
                    qp_status=str(qp_status), closure_status=test.status,
-                   form_closure=bool(test.form_closure), points=_read_only(points))
+                   form_closure=bool(test.form_closure), points=points)
 
     def to_dict(self) -> dict:
         d = {k: getattr(self, k) for k in ("k", "start", "distance_difference", "po", "pq", "lp_value",
@@ -79,6 +90,19 @@ class IterationRecord:
         return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in d.items()}
 
 
+class Timings(dict):
+    """A read-only ``{name: seconds}`` dict (it pickles and copies like a dict; it cannot be edited)."""
+
+    def _refuse(self, *args, **kwargs):
+        raise TypeError("a result's timings are read-only: build a new result instead")
+
+    __setitem__ = __delitem__ = clear = pop = popitem = setdefault = update = _refuse
+    __ior__ = _refuse
+
+    def __reduce__(self):
+        return (Timings, (dict(self),))
+
+
 def _read_only(array) -> np.ndarray:
     out = np.array(array, dtype=float)
     out.flags.writeable = False
@@ -86,7 +110,7 @@ def _read_only(array) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class PlanResult:
+class PlanResult(_Checked):
     """Result of a plan (:meth:`formclosure_ros.core.planner.GraspPlanner.plan`,
     :func:`formclosure_ros.beyond.request.plan_grasp`); immutable.
 
@@ -152,7 +176,7 @@ class PlanResult:
         set_(self, "center_of_mass", _read_only(self.center_of_mass))
         set_(self, "fingertip_poses", tuple(self.fingertip_poses))
         set_(self, "history", tuple(self.history))
-        set_(self, "timings", types.MappingProxyType(dict(self.timings)))
+        set_(self, "timings", Timings(self.timings))
 
     @property
     def success(self) -> bool:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Sequence
-
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
@@ -36,8 +34,8 @@ def diagnostic_array(name: str, hardware_id: str, level, message: str, pairs, st
     return array
 
 
-def iteration_diagnostics(record: IterationRecord, iteration: int, face_indices: Sequence[int], name: str,
-                          hardware_id: str, stamp) -> DiagnosticArray:
+def iteration_diagnostics(record: IterationRecord, iteration: int, name: str, hardware_id: str,
+                          stamp) -> DiagnosticArray:
     """The OK message of one search iteration.
 
     ``iteration`` counts the records of this plan from 0 (over all starts and,
@@ -47,7 +45,7 @@ def iteration_diagnostics(record: IterationRecord, iteration: int, face_indices:
     """
     pairs = [('final', False), ('iteration', iteration)]
     pairs += [(key, getattr(record, key)) for key in ITERATION_KEYS]
-    pairs.append(('face_indices', [int(i) for i in face_indices]))
+    pairs.append(('face_indices', list(record.face_indices)))
     message = (f'iteration {iteration} (start {record.start}, k {record.k}): |PO| - |PQ| = '
                f'{record.distance_difference:.6g}' + (', form closure' if record.form_closure else ''))
     return diagnostic_array(name, hardware_id, DiagnosticStatus.OK, message, pairs, stamp)

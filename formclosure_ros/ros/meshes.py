@@ -22,7 +22,10 @@ def resolve_mesh_uri(uri: str) -> str:
     """
     if not isinstance(uri, str) or not uri.strip():
         raise InvalidInputError('mesh path is empty: give a file path, file:// or package:// URI')
-    parsed = urllib.parse.urlparse(uri)
+    try:
+        parsed = urllib.parse.urlparse(uri)
+    except ValueError as exc:  # e.g. "file://[x": an unclosed IPv6 bracket
+        raise InvalidInputError(f'cannot parse mesh URI {uri!r}: {exc}') from None
     if parsed.scheme == 'package':
         package, rel = parsed.netloc, urllib.parse.unquote(parsed.path).lstrip('/')
         if not package or not rel:

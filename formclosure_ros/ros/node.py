@@ -143,7 +143,7 @@ class GraspPlannerNode(Node):
                     self._warn_unresolvable(candidate.mesh_path)
                 else:
                     resolve_mesh_uri(candidate.mesh_path)
-        except InvalidInputError as exc:
+        except (InvalidInputError, TypeError, ValueError) as exc:  # never let a set take the node down
             return SetParametersResult(successful=False, reason=f'{", ".join(changes)}: {exc}')
         return SetParametersResult(successful=True)
 
@@ -242,7 +242,7 @@ class _IterationPublisher:
         poses = convert.pose_array_msg(record.points, orientations, self.frame_id, stamp)
         self.node._poses_pub.publish(poses)
         self.node._diagnostics_pub.publish(diagnostics.iteration_diagnostics(
-            record, self.count, record.face_indices, DIAGNOSTIC_NAME, self.hardware_id, stamp))
+            record, self.count, DIAGNOSTIC_NAME, self.hardware_id, stamp))
         self.count += 1
 
     def _orientation(self, index: int):

@@ -227,7 +227,8 @@ def test_parameters_good_values_are_accepted_and_used(ros, cube, cube_path, pape
     ('cone_edges', 2, 'cone_edges'),
     ('step_size', 0.0, 'step_size'),
     ('step_size', math.inf, 'step_size'),
-    ('max_iterations', 0, 'max_iterations'),
+    ('max_iterations', -1, 'max_iterations'),
+    ('mesh_path', 'file://[unclosed/x.obj', 'mesh_path'),
     ('max_planning_time', 0.0, 'max_planning_time'),
     ('torque_scale', -1.0, 'torque'),
     ('search_method', 'x', 'search_method'),
@@ -278,6 +279,12 @@ def test_parameters_are_the_option_spec_and_match_the_yaml(ros):
     assert by_name['cone_edges'].integer_range[0].from_value == 3
 
 
+def test_the_paper_preset_file_is_the_preset():
+    with open(ROOT / 'config' / 'paper_preset.yaml') as f:
+        values = yaml.safe_load(f)['grasp_planner']['ros__parameters']
+    assert values == PRESETS['paper']
+
+
 def test_the_readme_parameter_table_is_the_spec():
     text = (ROOT / 'README.md').read_text()
     begin = text.index('<!-- parameters: begin')
@@ -295,6 +302,7 @@ BAD_REQUESTS = {
     'not a mesh': (dict(mesh_path='{tmp}/notes.stl'), 'notes.stl'),
     'directory': (dict(mesh_path='{tmp}'), 'directory'),
     'unknown package': (dict(mesh_path='package://no_such_package_here/cube.obj'), 'no_such_package_here'),
+    'unparsable URI': (dict(mesh_path='file://[unclosed/x.obj'), 'cannot parse mesh URI'),
     'face out of range': (dict(face_indices=[0, 1, 2, 9]), 'face index 9 out of range'),
     'negative face': (dict(face_indices=[0, 1, -1]), 'face_indices'),
     'two faces': (dict(face_indices=[0, 1]), 'at least 3'),
