@@ -22,3 +22,4 @@ grasp_planner:
     certificates: true
     refine_evaluations: 0
     finger_count: 4
+    min_contact_distance: 0.02   # x characteristic length

@@ -8,3 +8,4 @@ grasp_planner:
     step_size: 0.5
     friction_coefficient: 0.1
     cone_edges: 8
+    min_contact_distance: 0.0

@@ -136,17 +136,27 @@ def test_automatic_faces_on_a_random_polyhedron():
         np.testing.assert_array_equal(again.contact_points, result.contact_points)
 
 
-def test_automatic_faces_reports_infeasible_when_every_set_is_certified(cube):
-    # With only the three largest faces as candidates (ties by index: +x, +y, +z, a corner),
-    # the single face set is certified infeasible at low friction ...
-    result = plan_automatic_faces(cube, 3, PlanOptions(friction_coefficient=0.3), max_candidate_faces=3)
-    assert result.status is PlanStatus.INFEASIBLE and result.iterations == 0
-    assert "certified infeasible" in result.message
-    # ... and with all six faces, a set with opposed faces is found instead.
+def test_automatic_faces_are_infeasible_only_for_the_whole_object(cube):
+    # The open corner of a box (faces +x, +y, +z only): at mu 0.3 every force pushes into the negative
+    # octant, whatever faces and points: INFEASIBLE, for the whole object.
+    box = trimesh.creation.box(extents=(2.0, 2.0, 2.0))
+    corner = trimesh.Trimesh(box.vertices, box.faces[(box.face_normals > 0.5).any(axis=1)], process=False)
+    result = plan_automatic_faces(object_from_mesh(corner), 3, PlanOptions(friction_coefficient=0.3))
+    assert result.status is PlanStatus.INFEASIBLE and 'whole object' in result.message
+    # The cube at mu 0.3: the three faces of a corner are certified, but that says nothing of the
+    # cube; a set with opposed faces is found.
     result = plan_automatic_faces(cube, 3, PlanOptions(friction_coefficient=0.3))
     assert result.success
     normals = np.array([cube.face(i).normal for i in result.face_indices])
     assert np.min(normals @ normals.T) < -0.99  # two of the faces are opposite
+
+
+def test_no_grasp_among_the_sets_examined_is_not_found_and_says_how_many(cube):
+    # No time to plan any set: nothing was proved about the cube, so the verdict is NOT_FOUND, with
+    # what was examined.
+    result = plan_automatic_faces(cube, 3, PlanOptions(max_planning_time=1e-6))
+    assert result.status is PlanStatus.NOT_FOUND and result.termination == 'time_limit', result.message
+    assert 'of 20 possible' in result.message and 'random grasps over the whole surface' in result.message
 
 
 def test_rank_face_sets_refuses_too_few_fingers(cube):

@@ -142,7 +142,8 @@ def test_list_faces_json(capsys, CUBE):
 def test_list_faces_text(capsys, CUBE):
     code, out, _ = _run(capsys, CUBE, '--list-faces')
     assert code == 0
-    assert '6 faces' in out and len(out.splitlines()) == 8  # summary, header, one line per face
+    assert '6 faces' in out and len(out.splitlines()) == 9  # summary, surface, header, one line per face
+    assert 'surface: 12 triangles, closed' in out
 
 
 def test_refine_raises_epsilon(capsys, CUBE):

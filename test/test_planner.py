@@ -292,3 +292,19 @@ def test_epsilon_refinement_raises_quality_and_keeps_form_closure(cube, paper_fa
     # Refinement built a new result: the plain one, planned the same way, is what it was.
     assert plain.history[-1].qp_status != "epsilon refinement"
     assert len(refined.history) == len(plain.history) + 1
+
+
+def test_two_fingers_on_one_face_are_kept_apart(cube):
+    def closest(result):
+        gaps = np.linalg.norm(result.contact_points[:, None] - result.contact_points[None], axis=2)
+        return gaps[np.triu_indices(len(gaps), 1)].min()
+
+    faces = [0, 0, 1, 3, 4]  # two fingers on face 0: eq. (14) puts both at its centre
+    together = plan_grasp(cube, faces, PlanOptions(min_contact_distance=0.0))
+    assert together.success and closest(together) < 1e-9
+    apart = plan_grasp(cube, faces, PlanOptions())  # the default: 0.02 of the characteristic length
+    assert apart.success and closest(apart) >= 0.02 * cube.characteristic_length
+    assert apart.history[0].form_closure and apart.starts_used >= 2  # the first start was refused
+    refused = plan_grasp(cube, faces, PlanOptions(max_restarts=0))
+    assert refused.status is PlanStatus.NOT_FOUND and refused.termination is Termination.CONTACTS_TOO_CLOSE
+    assert 'min_contact_distance' in refused.message and refused.epsilon == 0.0

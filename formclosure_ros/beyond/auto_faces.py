@@ -1,33 +1,46 @@
-"""Automatic choice of contact faces (beyond the paper).
+"""Automatic choice of contact faces over the whole surface (beyond the paper).
 
-When no faces are given, candidate face sets of the requested finger count
-are ranked by cheap tests and the search runs on the best ones:
+When no faces are given, candidate face sets of ``finger_count`` faces come from two sources, and the
+paper's search (with restarts) runs on the most promising ones, within one time budget:
 
-1. the ``max_candidate_faces`` largest faces are the candidates (a fingertip
-   needs room; on a finely tessellated mesh this bounds the combinations);
-2. each set of ``finger_count`` distinct candidates gets a score: the
-   distance of the mean inward normal from zero (the force part of the
-   wrench centroid of eq. 14, which no choice of points can change; opposed
-   normals score best), with the smallest face area as a tie-break;
-3. the best-scored sets that pass the infeasibility certificates are
-   planned in turn, within the options' time budget, and the form-closure
-   grasp with the highest Ferrari-Canny epsilon wins.
+1. **the whole surface** (:mod:`formclosure_ros.beyond.surface_sampling`): contacts drawn uniformly by
+   area over every face, tested for closure; the face sets of the form-closure draws, best epsilon first.
+   This is what finds grasps on curved objects of thousands of small faces;
+2. **normal opposition** among the ``max_candidate_faces`` largest faces: each set scored by the distance
+   of its mean inward normal from zero (the force part of the eq. 14 centroid, which no choice of
+   points changes; opposed normals score best), the smallest area breaking ties.  This finds the
+   symmetric grasps of boxes and prisms at once.
+
+The two lists are interleaved; each set that passes the infeasibility certificates is planned from eq.
+(14) (and, if that search fails, from the sampled form-closure points), and the form-closure grasp with
+the highest Ferrari-Canny epsilon wins.
+
+Verdicts say what was examined: ``INFEASIBLE`` only when a certificate holds for the whole object (the
+corner wrenches of every face together do not positively span R^6, so no choice of faces and points can
+be form closure); otherwise ``NOT_FOUND``, with the sets planned and the random draws made.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 import time
 
 import numpy as np
 
+from formclosure_ros.beyond.surface_sampling import Sampling, sample_face_sets
+from formclosure_ros.core.certificates import infeasibility_reason
 from formclosure_ros.core.exceptions import InvalidInputError
 from formclosure_ros.core.mesh import GraspObject
 from formclosure_ros.core.options import PlanOptions
 from formclosure_ros.core.outcomes import PlanStatus, Termination
 from formclosure_ros.core.planner import GraspPlanner, IterationCallback, check_finger_count
 from formclosure_ros.core.result import PlanResult
+from formclosure_ros.core.wrenches import ContactWrenchModel
+
+#: Share of the time budget the sampling may use.
+SAMPLING_SHARE = 0.3
 
 
 def rank_face_sets(obj: GraspObject, finger_count: int,
@@ -54,7 +67,7 @@ def plan_automatic_faces(obj: GraspObject, finger_count: int | None = None,
                          options: PlanOptions = PlanOptions(), callback: IterationCallback | None = None,
                          max_sets: int = 6, max_candidate_faces: int = 12,
                          deadline: float | None = None) -> PlanResult:
-    """Choose faces and plan: the best form-closure grasp over the top-ranked face sets.
+    """Choose faces and plan: the best form-closure grasp over the most promising face sets.
 
     Parameters
     ----------
@@ -63,13 +76,13 @@ def plan_automatic_faces(obj: GraspObject, finger_count: int | None = None,
     finger_count
         Fingers, one face each (>= 3); None for ``options.finger_count``.
     options
-        Plan options; ``max_planning_time`` bounds the whole choice.
+        Plan options; ``max_planning_time`` bounds the whole choice, ``seed`` seeds the sampling.
     callback
         Per-iteration callback, as for :meth:`GraspPlanner.plan`.
     max_sets
         Face sets planned at most (after the certificates).
     max_candidate_faces
-        Largest faces considered.
+        Largest faces considered for the normal-opposition ranking.
     deadline
         ``time.perf_counter()`` value at which to stop (default: now plus ``max_planning_time``).
 
@@ -77,8 +90,8 @@ def plan_automatic_faces(obj: GraspObject, finger_count: int | None = None,
     -------
     PlanResult
         A new result: the grasp with the highest epsilon, ``face_indices`` saying which faces it uses;
-        ``iterations``, ``starts_used`` and ``history`` cover every face set tried (each record names
-        its faces).  ``INFEASIBLE`` when every ranked set examined failed a certificate.
+        ``iterations``, ``starts_used`` and ``history`` cover every face set planned (each record names
+        its faces).
     """
     return choose_and_plan(obj, finger_count, options, callback, max_sets, max_candidate_faces, deadline)[0]
 
@@ -92,29 +105,31 @@ def choose_and_plan(obj: GraspObject, finger_count: int | None = None,
     t_start = time.perf_counter()
     if deadline is None:
         deadline = t_start + options.max_planning_time
-    ranked = rank_face_sets(obj, finger_count, max_candidate_faces)
+    opposed = rank_face_sets(obj, finger_count, max_candidate_faces)
+    rng = np.random.default_rng(options.seed)
+    sampling = sample_face_sets(obj, finger_count, options, rng,
+                                t_start + SAMPLING_SHARE * (deadline - t_start))
     results: list[tuple[PlanResult, GraspPlanner]] = []
-    certified = 0
-    for face_set in ranked:
+    examined = certified = 0
+    for face_set, points in _interleaved(sampling, opposed):
         if len(results) >= max_sets or time.perf_counter() >= deadline:
             break
+        examined += 1
         planner = GraspPlanner(obj, face_set, options)
         if planner.infeasibility() is not None:
             certified += 1
             continue
-        results.append((planner.plan(callback=callback, deadline=deadline), planner))
+        result = planner.plan(callback=callback, deadline=deadline)
+        if not result.success and points is not None and time.perf_counter() < deadline:
+            result = planner.plan(points, callback=callback, deadline=deadline)
+        results.append((result, planner))
     elapsed = time.perf_counter() - t_start
-    if not results:
-        if certified:
-            reason = (f"every one of the {certified} face sets of {finger_count} faces examined is "
-                      "certified infeasible")
-            return PlanResult(PlanStatus.INFEASIBLE, reason, Termination.INFEASIBLE,
-                              timings={"solve": elapsed}), None
-        return PlanResult(PlanStatus.NOT_FOUND, "no face set could be planned within the time budget",
-                          Termination.TIME_LIMIT, timings={"solve": elapsed}), None
-    best, best_planner = results[0]
-    for result, planner in results[1:]:
-        if _better(result, best):
+    found = [(r, p) for r, p in results if r.success]
+    if not found:
+        return _no_grasp(obj, finger_count, options, results, examined, certified, sampling, elapsed), None
+    best, best_planner = found[0]
+    for result, planner in found[1:]:
+        if result.epsilon > best.epsilon:
             best, best_planner = result, planner
     plans = [r for r, _ in results]
     # Totals over every face set tried; the grasp and its figures are the best set's.
@@ -123,12 +138,39 @@ def choose_and_plan(obj: GraspObject, finger_count: int | None = None,
         history=tuple(record for r in plans for record in r.history),
         timings={"solve": elapsed, "quality": best.timings.get("quality", 0.0)},
         message=(f"faces {list(best.face_indices)} chosen automatically ({len(plans)} set(s) planned, "
-                 f"{certified} certified infeasible): {best.message}")), best_planner
+                 f"{certified} certified infeasible; {sampling.draws} random grasps over the surface, "
+                 f"{len(sampling.sets)} face set(s) form closure): {best.message}")), best_planner
 
 
-def _better(a: PlanResult, b: PlanResult) -> bool:
-    if a.success != b.success:
-        return a.success
-    if a.success:
-        return a.epsilon > b.epsilon
-    return a.distance_difference < b.distance_difference
+def _interleaved(sampling: Sampling, opposed: list[tuple[int, ...]]):
+    """Face sets from the sampling and from normal opposition, alternately, each once."""
+    seen = set()
+    sampled = [(s.face_indices, s.points) for s in sampling.sets]
+    ranked = [(tuple(f), None) for f in opposed]
+    for pair in itertools.chain.from_iterable(itertools.zip_longest(sampled, ranked)):
+        if pair is not None and pair[0] not in seen:
+            seen.add(pair[0])
+            yield pair
+
+
+def _no_grasp(obj, finger_count, options, results, examined, certified, sampling, elapsed) -> PlanResult:
+    """The honest verdict when no face set gave a grasp: INFEASIBLE only for the whole object."""
+    everything = ContactWrenchModel(obj.faces, options.friction_coefficient, options.cone_edges,
+                                    obj.center_of_mass, options.torque_scale_for(obj.characteristic_length))
+    reason = infeasibility_reason(everything)
+    if reason is not None:
+        return PlanResult(PlanStatus.INFEASIBLE, f"infeasible for the whole object, any faces: {reason}",
+                          Termination.INFEASIBLE, timings={"solve": elapsed})
+    total = math.comb(len(obj.faces), finger_count)
+    plans = [r for r, _ in results]
+    termination = plans[-1].termination if plans else Termination.TIME_LIMIT
+    message = (f"no form-closure grasp found: {len(plans)} face set(s) of {finger_count} planned and "
+               f"{certified} certified infeasible, of {total} possible; {sampling.draws} random grasps over "
+               f"the whole surface, none form closure" + ("" if plans else " (time budget spent)"))
+    best = min(plans, key=lambda r: r.distance_difference, default=None)
+    if best is None:
+        return PlanResult(PlanStatus.NOT_FOUND, message, termination, timings={"solve": elapsed})
+    return dataclasses.replace(
+        best, status=PlanStatus.NOT_FOUND, message=message, iterations=sum(r.iterations for r in plans),
+        starts_used=sum(r.starts_used for r in plans), timings={"solve": elapsed},
+        history=tuple(record for r in plans for record in r.history))

@@ -188,6 +188,7 @@ def list_faces(args: argparse.Namespace) -> int:
         return EXIT_FORM_CLOSURE
     print(f"{args.mesh}: {len(faces)} faces, centre of mass {_vec(obj.center_of_mass)} "
           f"({obj.center_of_mass_source}), characteristic length {obj.characteristic_length:.6g}")
+    print(f"surface: {obj.report.summary()}")
     print(f"{'index':>5}  {'outward normal':<26}  {'offset':>10}  {'area':>10}  {'centroid':<32}  "
           f"{'vertices':>8}  convex")
     for f in faces:
@@ -214,6 +215,7 @@ def plan(args: argparse.Namespace) -> int:
     if args.json:
         out = result.to_dict()
         out["mesh"] = args.mesh
+        out["surface"] = obj.report.to_dict()
         out["options"] = dict(options.as_dict(), initial_points=args.initial and
                               [list(p) for p in args.initial])
         print(json.dumps(_finite(out), allow_nan=False))

@@ -210,6 +210,10 @@ class PlanOptions:
         "form-closure grasp).", low=0, high=100_000, aliases=("refine",))
     finger_count: int = option(
         4, "Fingers when the faces are chosen automatically.", low=3, high=32, aliases=("fingers",))
+    min_contact_distance: float = option(
+        0.02, "Smallest distance between two contacts, as a fraction of the characteristic length; a "
+        "form-closure grasp with two contacts closer is not returned.", unit="characteristic length",
+        low=0.0, high=1.0)
 
     def __post_init__(self) -> None:
         for opt in PLAN_OPTIONS:
@@ -250,7 +254,7 @@ _BY_NAME = {n: opt for opt in PLAN_OPTIONS for n in (opt.name, *opt.aliases)}
 #: Named settings: ``paper`` is the method exactly as the paper runs it (Example 1's settings).
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": dict(search_method="paper", torque_scale=1.0, max_restarts=0, step_size=0.5,
-                  friction_coefficient=0.1, cone_edges=8),
+                  friction_coefficient=0.1, cone_edges=8, min_contact_distance=0.0),
 }
 
 

@@ -126,6 +126,7 @@ class GraspPlanner:
         self.step_qp = SearchStepQP(self.model, length, options.constraint11)
         self.test = QualitativeTest(boundary_tol=options.boundary_tol)
         self._length = length
+        self._min_distance = options.min_contact_distance * length
         self._infeasibility: str | None | object = _UNCHECKED
         self._setup_time = time.perf_counter() - t0
 
@@ -165,6 +166,13 @@ class GraspPlanner:
         if self._infeasibility is _UNCHECKED:
             self._infeasibility = infeasibility_reason(self.model, self.test)
         return self._infeasibility
+
+    def separated(self, points: np.ndarray) -> bool:
+        """No two contacts closer than ``min_contact_distance`` (times the characteristic length)."""
+        if self._min_distance <= 0.0:
+            return True
+        gaps = np.linalg.norm(points[:, None] - points[None], axis=2)
+        return bool(gaps[np.triu_indices(len(points), 1)].min() >= self._min_distance)
 
     def poses(self, points: np.ndarray) -> tuple[FingertipPose, ...]:
         """The fingertip pose of each finger at ``points``."""
@@ -223,8 +231,9 @@ class GraspPlanner:
             termination = outcome.termination
             iterations += outcome.iterations
             qp_solves += outcome.qp_solves
-            if best is None or outcome.test.distance_difference < best.test.distance_difference \
-                    or outcome.test.form_closure:
+            accepted = outcome.termination is Termination.FORM_CLOSURE
+            if best is None or accepted or (best.termination is not Termination.FORM_CLOSURE and
+                                            outcome.test.distance_difference < best.test.distance_difference):
                 best = outcome
             if termination in _FINAL:
                 break
@@ -244,10 +253,14 @@ class GraspPlanner:
             return PlanResult(PlanStatus.NOT_FOUND, "no initial grasp could be computed on these faces",
                               termination, timings=clock, **common)
         test, points = best.test, best.points
-        if not test.form_closure:
+        if best.termination is not Termination.FORM_CLOSURE:
             near = ""
             if test.status is ClosureStatus.NEAR_BOUNDARY:
                 near = " (the best grasp is on the boundary of form closure: not claimed)"
+            elif test.form_closure:
+                near = (" (the best grasp is form closure with two contacts closer than min_contact_distance "
+                        f"= {self._min_distance:.4g}: not returned as one)")
+                termination = best.termination
             message = (f"no form-closure grasp found ({termination.replace('_', ' ')}) after {iterations} "
                        f"iteration(s) from {starts} start(s); best |PO| - |PQ| = "
                        f"{test.distance_difference:.4g}{near}")
@@ -306,7 +319,9 @@ class GraspPlanner:
         best, since_best, turns, last_delta = test.distance_difference, 0, [], 0.0
         while True:
             if test.form_closure:
-                return stop(Termination.FORM_CLOSURE)
+                if self.separated(points):
+                    return stop(Termination.FORM_CLOSURE)
+                return stop(Termination.CONTACTS_TOO_CLOSE)
             if k >= opts.max_iterations:
                 return stop(Termination.ITERATION_LIMIT)
             if time.perf_counter() >= deadline:

@@ -13,12 +13,13 @@ inward surface normal (see :class:`formclosure_ros.core.result.FingertipPose`).
 from __future__ import annotations
 
 import math
-from typing import Iterable, Sequence
+from typing import Sequence
 
 import numpy as np
 from formclosure_interfaces.srv import PlanGrasp
 from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion, Vector3
 
+from formclosure_ros.core.mesh import GraspObject
 from formclosure_ros.core.outcomes import PlanStatus, Termination
 from formclosure_ros.core.result import PlanResult
 from formclosure_ros.ros.parameters import NodeSettings, settings_with
@@ -134,9 +135,20 @@ def fill_plan_response(response, result: PlanResult, frame_id: str, stamp, plann
     return response
 
 
-def fill_faces_response(response, faces: Iterable):
-    """Fill the arrays of a ListFaces response from :class:`formclosure_ros.core.faces.Face` objects."""
-    faces = list(faces)
+def fill_faces_response(response, obj: GraspObject):
+    """Fill a ListFaces response from an object: its faces and what the clean-up found and did."""
+    faces = list(obj.faces)
+    report = obj.report
+    response.surface_summary = report.summary()
+    response.triangles_in_file = report.triangles_in_file
+    response.triangles = report.triangles
+    response.bodies_in_file = report.bodies_in_file
+    response.bodies_merged = report.union
+    response.watertight = report.watertight
+    response.triangles_dropped = report.degenerate_removed + report.duplicates_removed
+    response.center_of_mass = point_msg(obj.center_of_mass)
+    response.center_of_mass_source = obj.center_of_mass_source
+    response.characteristic_length = float(obj.characteristic_length)
     response.indices = [int(f.index) for f in faces]
     response.normals = [vector3_msg(f.normal) for f in faces]
     response.centroids = [point_msg(f.centroid) for f in faces]

@@ -191,8 +191,8 @@ class GraspPlannerNode(Node):
         except Exception as exc:
             response.success, response.message = False, self._internal_error('list_faces', exc)
             return response
-        convert.fill_faces_response(response, obj.faces)
-        response.success, response.message = True, f'{len(obj.faces)} planar faces in {path}'
+        convert.fill_faces_response(response, obj)
+        response.success, response.message = True, f'{path}: {obj.summary()}'
         return response
 
     def _internal_error(self, service: str, exc: Exception) -> str:

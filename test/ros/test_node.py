@@ -415,6 +415,26 @@ def test_list_faces_of_the_cube(ros, cube_path):
         np.testing.assert_allclose(centroids, 2.0 * np.array(CUBE_NORMALS), atol=1e-12)
         np.testing.assert_allclose(response.areas, [16.0] * 6)
         assert list(response.vertex_counts) == [4] * 6
+        assert response.triangles == response.triangles_in_file == 12 and response.triangles_dropped == 0
+        assert response.bodies_in_file == 1 and not response.bodies_merged and response.watertight
+        assert response.center_of_mass_source == 'volume' and response.characteristic_length > 0
+        assert '12 triangles, closed' in response.surface_summary and 'closed' in response.message
+
+
+def test_list_faces_reports_a_union_and_dropped_triangles(ros, tmp_path):
+    """Two overlapping boxes and a duplicated triangle: the union, and what was dropped, are reported."""
+    import trimesh
+    first = trimesh.creation.box(extents=(2.0, 1.0, 1.0))
+    second = trimesh.creation.box(extents=(1.0, 2.0, 1.0))
+    pieces = trimesh.util.concatenate([first, second])
+    pieces = trimesh.Trimesh(pieces.vertices, np.vstack([pieces.faces, pieces.faces[:1]]), process=False)
+    path = tmp_path / 'cross.obj'
+    pieces.export(path)
+    response = ros.list_faces(str(path))
+    assert response.success, response.message
+    assert response.bodies_in_file == 2 and response.bodies_merged and response.watertight
+    assert response.triangles_in_file == 25 and response.triangles_dropped == 1
+    assert 'union of 2 closed bodies' in response.surface_summary
 
 
 def test_list_faces_of_a_missing_file(ros, tmp_path):

@@ -1,0 +1,127 @@
+"""Random contacts over the whole surface: which face sets the object itself says can hold it.
+
+A curved object meshed with thousands of triangles has thousands of small faces, and its largest faces
+may all lie on one flat base; ranking a few large faces then says nothing about the object.  Here the
+contacts are drawn uniformly over the whole surface instead: each finger on a point drawn with
+probability proportional to area over the contact regions of every face, the fingers on distinct faces
+(and at least ``min_contact_distance`` apart), and each draw's primitive wrenches go through Liu's
+qualitative test (eqs. 5-8), after a screen against separating directions found by earlier draws
+(a draw that some known direction ``d`` puts entirely on one side, ``d . w < 0`` for every wrench, is
+not form closure: the screen only skips LPs the test would answer "outside").  The form-closure draws
+name face sets, ranked by the best epsilon found on them.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from formclosure_ros.core.closure import QualitativeTest
+from formclosure_ros.core.mesh import GraspObject
+from formclosure_ros.core.options import PlanOptions
+from formclosure_ros.core.quality import ferrari_canny_epsilon
+from formclosure_ros.core.wrenches import friction_cone_edges
+
+#: Separating directions kept for the screen.
+_BANK_SIZE = 32
+
+
+@dataclass(frozen=True)
+class SampledSet:
+    """A face set on which a random draw was form closure: its faces, that draw's points and epsilon."""
+
+    face_indices: tuple[int, ...]
+    points: np.ndarray
+    epsilon: float
+
+
+@dataclass(frozen=True)
+class Sampling:
+    """What a sampling run found: face sets (best epsilon first), draws made and LPs solved."""
+
+    sets: tuple[SampledSet, ...]
+    draws: int
+    tests: int
+
+
+class SurfaceSampler:
+    """Uniform random grasps over every face of an object, as wrench sets (see the module docstring)."""
+
+    def __init__(self, obj: GraspObject, options: PlanOptions) -> None:
+        faces = obj.faces
+        fans = [_fan(np.asarray(f.region_vertices, dtype=float)) for f in faces]
+        self.triangles = np.concatenate(fans)                                   # (T, 3, 3)
+        self.triangle_face = np.repeat(np.arange(len(faces)), [len(t) for t in fans])
+        a, b, c = self.triangles[:, 0], self.triangles[:, 1], self.triangles[:, 2]
+        area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+        self.probability = area / area.sum()
+        self.edges = np.stack([friction_cone_edges(f, options.friction_coefficient, options.cone_edges)
+                               for f in faces])                                 # (F, m, 3)
+        self.center = obj.center_of_mass
+        self.torque_scale = options.torque_scale_for(obj.characteristic_length)
+        self.min_distance = options.min_contact_distance * obj.characteristic_length
+
+    def draw(self, rng: np.random.Generator, count: int, fingers: int) -> tuple[np.ndarray, np.ndarray]:
+        """Up to ``count`` grasps of ``fingers`` contacts on distinct faces: ``(faces, points)``."""
+        tri = rng.choice(len(self.triangles), size=(count, fingers), p=self.probability)
+        faces = self.triangle_face[tri]
+        ab = rng.random((count, fingers, 2))
+        flip = ab.sum(axis=2) > 1.0
+        ab[flip] = 1.0 - ab[flip]
+        t = self.triangles[tri]
+        a = t[..., 0, :]
+        points = a + ab[..., :1] * (t[..., 1, :] - a) + ab[..., 1:] * (t[..., 2, :] - a)
+        sorted_faces = np.sort(faces, axis=1)
+        keep = (np.diff(sorted_faces, axis=1) > 0).all(axis=1)
+        if self.min_distance > 0:
+            gaps = np.linalg.norm(points[:, :, None] - points[:, None], axis=3)
+            gaps[:, np.arange(fingers), np.arange(fingers)] = np.inf
+            keep &= gaps.min(axis=(1, 2)) >= self.min_distance
+        return faces[keep], points[keep]
+
+    def wrenches(self, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """``(S, n m, 6)`` primitive wrenches (eqs. 2-3) of ``S`` grasps, fingers in the given order."""
+        s = self.edges[faces]                                                   # (S, n, m, 3)
+        torques = self.torque_scale * np.cross((points - self.center)[:, :, None, :], s)
+        return np.concatenate([s, torques], axis=3).reshape(len(faces), -1, 6)
+
+
+def sample_face_sets(obj: GraspObject, fingers: int, options: PlanOptions, rng: np.random.Generator,
+                     deadline: float, max_draws: int = 1500, wanted: int = 6, chunk: int = 250) -> Sampling:
+    """Draw grasps over the whole surface until ``wanted`` face sets were form closure, ``max_draws``
+    draws were made, or ``deadline`` (a ``time.perf_counter()`` value) passed."""
+    sampler = SurfaceSampler(obj, options)
+    test = QualitativeTest(boundary_tol=options.boundary_tol)
+    bank = np.zeros((6, 0))
+    found: dict[tuple[int, ...], SampledSet] = {}
+    draws = tests = 0
+    while draws < max_draws and len(found) < wanted and time.perf_counter() < deadline:
+        faces, points = sampler.draw(rng, chunk, fingers)
+        draws += chunk
+        for f, p, W in zip(faces, points, sampler.wrenches(faces, points)):
+            if bank.shape[1] and (W @ bank).max(axis=0).min() < 0.0:
+                continue
+            result = test(W)
+            tests += 1
+            if result.form_closure:
+                order = np.argsort(f)
+                key = tuple(int(i) for i in f[order])
+                epsilon = ferrari_canny_epsilon(W)
+                if key not in found or epsilon > found[key].epsilon:
+                    found[key] = SampledSet(key, p[order], epsilon)
+                if len(found) >= wanted:
+                    break
+            elif (W @ result.direction).max() < 0.0:
+                bank = np.column_stack([result.direction, bank])[:, :_BANK_SIZE]
+            if time.perf_counter() >= deadline:
+                break
+    ranked = sorted(found.values(), key=lambda s: -s.epsilon)
+    return Sampling(tuple(ranked), min(draws, max_draws), tests)
+
+
+def _fan(vertices: np.ndarray) -> np.ndarray:
+    """The fan triangles of a convex polygon, ``(k - 2, 3, 3)``."""
+    return np.stack([np.repeat(vertices[:1], len(vertices) - 2, axis=0), vertices[1:-1], vertices[2:]],
+                    axis=1)
