@@ -8,6 +8,7 @@ import trimesh
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from formclosure_ros.benchmarks import checks
 from formclosure_ros.beyond.request import plan_grasp
 from formclosure_ros.core.exceptions import InvalidInputError
 from formclosure_ros.core.mesh import load_object, object_from_mesh
@@ -21,14 +22,7 @@ def _box(extents, at=(0.0, 0.0, 0.0)):
 
 
 def winding_number(mesh, points):
-    """Generalized winding number of a closed mesh at points (Van Oosterom and Strackee's solid angle):
-    1 inside, 0 outside, whatever the triangulation; independent of the planner and of trimesh's rays."""
-    a, b, c = (mesh.vertices[mesh.faces[:, k]][None] - np.asarray(points)[:, None] for k in range(3))
-    la, lb, lc = (np.linalg.norm(v, axis=2) for v in (a, b, c))
-    det = np.einsum('pti,pti->pt', a, np.cross(b, c))
-    den = la * lb * lc + np.einsum('pti,pti->pt', a, b) * lc + np.einsum('pti,pti->pt', b, c) * la \
-        + np.einsum('pti,pti->pt', c, a) * lb
-    return (2.0 * np.arctan2(det, den)).sum(axis=1) / (4.0 * np.pi)
+    return checks.winding_number(np.asarray(mesh.vertices), np.asarray(mesh.faces), points)
 
 
 def _assert_on_the_outer_surface(obj, points, face_indices):

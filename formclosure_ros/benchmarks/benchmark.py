@@ -245,6 +245,10 @@ def _print_report(results: dict) -> None:
         from formclosure_ros.benchmarks.suite import text_report
         print()
         print(text_report(results["suite"]))
+    if "real_objects" in results:
+        from formclosure_ros.benchmarks import real_objects
+        print()
+        print(real_objects.text_report(results["real_objects"]))
 
 
 def main(argv=None) -> int:
@@ -253,6 +257,7 @@ def main(argv=None) -> int:
                                      description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats, smaller meshes, quick suite")
     parser.add_argument("--no-suite", action="store_true", help="skip the method comparison suite")
+    parser.add_argument("--no-real", action="store_true", help="skip the real-object benchmark")
     parser.add_argument("--json", default="benchmark_results.json", help="output file")
     parser.add_argument("--mesh", type=Path, help="Example 1 cube (default: the installed one)")
     args = parser.parse_args(argv)
@@ -268,6 +273,9 @@ def main(argv=None) -> int:
     if not args.no_suite:
         from formclosure_ros.benchmarks.suite import run_suite
         results["suite"] = run_suite(quick=args.quick)
+    if not args.no_real:
+        from formclosure_ros.benchmarks.real_objects import run
+        results["real_objects"] = run(quick=args.quick)
     _print_report(results)
     Path(args.json).write_text(json.dumps(results, indent=1))
     print(f"\nwritten: {args.json}")

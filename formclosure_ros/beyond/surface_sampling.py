@@ -13,7 +13,9 @@ name face sets, ranked by the best epsilon found on them.
 
 from __future__ import annotations
 
+import threading
 import time
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,7 +24,7 @@ from formclosure_ros.core.closure import QualitativeTest
 from formclosure_ros.core.mesh import GraspObject
 from formclosure_ros.core.options import PlanOptions
 from formclosure_ros.core.quality import ferrari_canny_epsilon
-from formclosure_ros.core.wrenches import friction_cone_edges
+from formclosure_ros.core.wrenches import cone_edges_of_frames, tangent_frames
 
 #: Separating directions kept for the screen.
 _BANK_SIZE = 32
@@ -50,15 +52,10 @@ class SurfaceSampler:
     """Uniform random grasps over every face of an object, as wrench sets (see the module docstring)."""
 
     def __init__(self, obj: GraspObject, options: PlanOptions) -> None:
-        faces = obj.faces
-        fans = [_fan(np.asarray(f.region_vertices, dtype=float)) for f in faces]
-        self.triangles = np.concatenate(fans)                                   # (T, 3, 3)
-        self.triangle_face = np.repeat(np.arange(len(faces)), [len(t) for t in fans])
-        a, b, c = self.triangles[:, 0], self.triangles[:, 1], self.triangles[:, 2]
-        area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
-        self.probability = area / area.sum()
-        self.edges = np.stack([friction_cone_edges(f, options.friction_coefficient, options.cone_edges)
-                               for f in faces])                                 # (F, m, 3)
+        geometry = _geometry(obj)
+        self.triangles, self.triangle_face, self.probability = geometry.triangles, geometry.face, geometry.p
+        self.edges = cone_edges_of_frames(geometry.frames, options.friction_coefficient,
+                                          options.cone_edges)                   # (F, m, 3)
         self.center = obj.center_of_mass
         self.torque_scale = options.torque_scale_for(obj.characteristic_length)
         self.min_distance = options.min_contact_distance * obj.characteristic_length
@@ -121,7 +118,39 @@ def sample_face_sets(obj: GraspObject, fingers: int, options: PlanOptions, rng: 
     return Sampling(tuple(ranked), min(draws, max_draws), tests)
 
 
-def _fan(vertices: np.ndarray) -> np.ndarray:
-    """The fan triangles of a convex polygon, ``(k - 2, 3, 3)``."""
-    return np.stack([np.repeat(vertices[:1], len(vertices) - 2, axis=0), vertices[1:-1], vertices[2:]],
-                    axis=1)
+@dataclass(frozen=True)
+class _Geometry:
+    """What sampling needs of an object whatever the options: the contact regions as fan triangles (their
+    face and their probability, by area) and the faces' tangent frames."""
+
+    triangles: np.ndarray
+    face: np.ndarray
+    p: np.ndarray
+    frames: np.ndarray
+
+
+_GEOMETRY: "weakref.WeakKeyDictionary[GraspObject, _Geometry]" = weakref.WeakKeyDictionary()
+_GEOMETRY_LOCK = threading.Lock()
+
+
+def _geometry(obj: GraspObject) -> _Geometry:
+    """The sampling geometry of an object, computed once per object (the node plans many times on one)."""
+    with _GEOMETRY_LOCK:
+        if obj in _GEOMETRY:
+            return _GEOMETRY[obj]
+    regions = [np.asarray(f.region_vertices, dtype=float) for f in obj.faces]
+    counts = np.array([len(r) for r in regions])
+    triangles, face = [], []
+    for k in np.unique(counts):  # polygons of k corners together: k - 2 fan triangles each
+        ids = np.flatnonzero(counts == k)
+        v = np.stack([regions[i] for i in ids])                               # (faces, k, 3)
+        fan = np.stack([np.repeat(v[:, :1], k - 2, axis=1), v[:, 1:-1], v[:, 2:]], axis=2)
+        triangles.append(fan.reshape(-1, 3, 3))
+        face.append(np.repeat(ids, k - 2))
+    triangles, face = np.concatenate(triangles), np.concatenate(face)
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    geometry = _Geometry(triangles, face, area / area.sum(), tangent_frames(obj.faces))
+    with _GEOMETRY_LOCK:
+        _GEOMETRY[obj] = geometry
+    return geometry

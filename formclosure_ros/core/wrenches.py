@@ -48,6 +48,22 @@ def tangent_basis(face: Face) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return t1, t2, n_in
 
 
+def tangent_frames(faces: Sequence[Face]) -> np.ndarray:
+    """``(F, 3, 3)`` rows ``(t1, t2, n_in)`` of :func:`tangent_basis` for many faces at once."""
+    n_in = -np.array([f.normal for f in faces], dtype=float)
+    edge = np.array([f.vertices[1] - f.vertices[0] for f in faces], dtype=float)
+    t1 = edge - np.einsum("ij,ij->i", edge, n_in)[:, None] * n_in
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    return np.stack([t1, np.cross(n_in, t1), n_in], axis=1)
+
+
+def cone_edges_of_frames(frames: np.ndarray, mu: float, m: int) -> np.ndarray:
+    """``(F, m, 3)`` friction-cone edges (eq. 1) of faces given by their :func:`tangent_frames`."""
+    theta = 2.0 * np.pi * np.arange(m) / m
+    cos, sin = np.cos(theta)[None, :, None], np.sin(theta)[None, :, None]
+    return frames[:, None, 2] + mu * (cos * frames[:, None, 0] + sin * frames[:, None, 1])
+
+
 def friction_cone_edges(face: Face, mu: float, m: int) -> np.ndarray:
     """Edges ``s_jl`` of the linearized friction cone on a face (eq. 1).
 

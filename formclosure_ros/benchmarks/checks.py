@@ -1,0 +1,69 @@
+"""Independent checks of a claimed grasp, for the tests and the benchmarks (the planner never calls them).
+
+* closure: the wrenches are rebuilt from the returned points and checked with the margin LP of
+  :func:`formclosure_ros.core.closure.positive_combination_margin` (another formulation, through SciPy),
+  with the rank of ``W - mean`` computed here;
+* the contacts are on the outer surface: a point just outside each contact (along its face's outward
+  normal, from a point moved a thousandth of the way into the contact region, so that a contact on
+  an edge of its face is probed on that face) has winding number 0 with respect to the object's closed
+  surface and one just inside has 1, by Van Oosterom and Strackee's solid angle formula, independent of
+  the face extraction and of trimesh's ray tests; an open surface bounds no solid and its winding number
+  is fractional: there a point counts as outside below 1/2;
+* no two contacts are closer than the options' ``min_contact_distance``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from formclosure_ros.core.closure import positive_combination_margin
+from formclosure_ros.core.mesh import GraspObject
+from formclosure_ros.core.options import PlanOptions
+from formclosure_ros.core.result import PlanResult
+from formclosure_ros.core.wrenches import ContactWrenchModel
+
+#: How far off the surface the inside/outside probes are, relative to the characteristic length.
+PROBE = 1e-4
+
+
+def winding_number(vertices: np.ndarray, triangles: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Generalized winding number of a triangle surface at ``points`` (closed: 1 inside, 0 outside)."""
+    p = np.asarray(points, dtype=float)[:, None]
+    a, b, c = (vertices[triangles[:, k]][None] - p for k in range(3))
+    la, lb, lc = (np.linalg.norm(v, axis=2) for v in (a, b, c))
+    det = np.einsum("pti,pti->pt", a, np.cross(b, c))
+    den = (la * lb * lc + np.einsum("pti,pti->pt", a, b) * lc + np.einsum("pti,pti->pt", b, c) * la
+           + np.einsum("pti,pti->pt", c, a) * lb)
+    return (2.0 * np.arctan2(det, den)).sum(axis=1) / (4.0 * np.pi)
+
+
+def grasp_problems(obj: GraspObject, result: PlanResult, options: PlanOptions) -> list[str]:
+    """What is wrong with a claimed form-closure grasp (empty: nothing found)."""
+    if not result.success:
+        return []
+    problems = []
+    points = np.asarray(result.contact_points)
+    faces = [obj.face(i) for i in result.face_indices]
+    model = ContactWrenchModel(faces, options.friction_coefficient, options.cone_edges, obj.center_of_mass,
+                               result.torque_scale)
+    W = model.primitive_wrenches(points)
+    singular = np.linalg.svd(W - W.mean(axis=0), compute_uv=False)
+    if not (singular[-1] > 1e-9 * singular[0] and positive_combination_margin(W) > 0):
+        problems.append("not form closure by the margin LP")
+    step = PROBE * obj.characteristic_length
+    normals = np.array([f.normal for f in faces])
+    centres = np.array([np.mean(f.region_vertices, axis=0) for f in faces])
+    probed = points + 1e-3 * (centres - points)
+    V, T = np.asarray(obj.mesh.vertices), np.asarray(obj.mesh.faces)
+    closed = obj.report is not None and obj.report.watertight
+    outside = np.abs(winding_number(V, T, probed + step * normals)).max()
+    if outside > (1e-6 if closed else 0.5):
+        problems.append(f"a contact is inside the solid (winding number {outside:.3g} just outside)")
+    if closed:
+        inside = winding_number(V, T, probed - step * normals)
+        if np.abs(inside - 1.0).max() > 1e-6:
+            problems.append("a contact is not on the solid's surface (winding number just inside is not 1)")
+    gaps = np.linalg.norm(points[:, None] - points[None], axis=2)[np.triu_indices(len(points), 1)]
+    if gaps.min() < options.min_contact_distance * obj.characteristic_length:
+        problems.append(f"two contacts {gaps.min():.3g} apart, below min_contact_distance")
+    return problems
