@@ -210,6 +210,10 @@ class PlanOptions:
         "form-closure grasp).", low=0, high=100_000, aliases=("refine",))
     finger_count: int = option(
         4, "Fingers when the faces are chosen automatically.", low=3, high=32, aliases=("fingers",))
+    max_quality_wrenches: int = option(
+        128, "Largest wrench set (fingers x cone edges) whose epsilon is computed; above it epsilon is "
+        "reported as 0 and the message says so (qhull's cost grows steeply: about 0.5 s at 128 and 5 s at "
+        "256 wrenches).", low=0, high=100_000)
     min_contact_distance: float = option(
         0.02, "Smallest distance between two contacts, as a fraction of the characteristic length; a "
         "form-closure grasp with two contacts closer is not returned.", unit="characteristic length",

@@ -174,6 +174,15 @@ class GraspPlanner:
         gaps = np.linalg.norm(points[:, None] - points[None], axis=2)
         return bool(gaps[np.triu_indices(len(points), 1)].min() >= self._min_distance)
 
+    def computes_quality(self) -> bool:
+        """Whether epsilon is computed on this face set (``n m`` within ``max_quality_wrenches``)."""
+        return self.model.n_wrenches <= self.options.max_quality_wrenches
+
+    def quality_text(self) -> str:
+        """Why epsilon is not computed, for messages."""
+        return (f"epsilon not computed ({self.model.n_wrenches} wrenches > max_quality_wrenches = "
+                f"{self.options.max_quality_wrenches})")
+
     def poses(self, points: np.ndarray) -> tuple[FingertipPose, ...]:
         """The fingertip pose of each finger at ``points``."""
         return tuple(fingertip_pose(f, p) for f, p in zip(self.faces, points))
@@ -268,10 +277,13 @@ class GraspPlanner:
                               fingertip_poses=self.poses(points),
                               distance_difference=float(test.distance_difference), timings=clock, **common)
         t0 = time.perf_counter()
-        epsilon = ferrari_canny_epsilon(self.model.primitive_wrenches(points))
+        epsilon, quality = 0.0, self.quality_text()
+        if self.computes_quality():
+            epsilon = ferrari_canny_epsilon(self.model.primitive_wrenches(points))
+            quality = f"epsilon = {epsilon:.4g}"
         clock["quality"] = time.perf_counter() - t0
         message = (f"form closure after {iterations} iteration(s) from {starts} start(s): "
-                   f"|PO| - |PQ| = {test.distance_difference:.4g}, epsilon = {epsilon:.4g}")
+                   f"|PO| - |PQ| = {test.distance_difference:.4g}, {quality}")
         return PlanResult(PlanStatus.FORM_CLOSURE, message, Termination.FORM_CLOSURE, contact_points=points,
                           fingertip_poses=self.poses(points),
                           distance_difference=float(test.distance_difference),
