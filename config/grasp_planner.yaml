@@ -22,5 +22,5 @@ grasp_planner:
     certificates: true
     refine_evaluations: 0
     finger_count: 4
-    max_quality_wrenches: 128
+    max_wrenches: 128
     min_contact_distance: 0.02   # x characteristic length

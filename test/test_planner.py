@@ -310,11 +310,10 @@ def test_two_fingers_on_one_face_are_kept_apart(cube):
     assert 'min_contact_distance' in refused.message and refused.epsilon == 0.0
 
 
-def test_epsilon_of_a_wrench_set_above_the_limit_is_not_computed_and_said_so(cube, paper_faces):
-    result = plan_grasp(cube, paper_faces, PlanOptions(cone_edges=40, max_quality_wrenches=128))
-    assert result.success and result.epsilon == 0.0
-    assert 'epsilon not computed (160 wrenches > max_quality_wrenches = 128)' in result.message
-    refined = plan_grasp(cube, paper_faces, PlanOptions(cone_edges=40, refine_evaluations=10))
-    assert refined.success and 'not refined' in refined.message
-    computed = plan_grasp(cube, paper_faces, PlanOptions(cone_edges=16))
-    assert computed.epsilon > 0 and 'epsilon = ' in computed.message
+def test_a_wrench_set_above_the_limit_is_refused_before_any_work(cube, paper_faces):
+    with pytest.raises(InvalidInputError, match='4 fingers x 40 cone edges = 160 primitive wrenches'):
+        plan_grasp(cube, paper_faces, PlanOptions(cone_edges=40))
+    with pytest.raises(InvalidInputError, match='max_wrenches'):
+        plan_grasp(cube, None, PlanOptions(cone_edges=40))          # automatic faces too
+    raised = plan_grasp(cube, paper_faces, PlanOptions(cone_edges=40, max_wrenches=160))
+    assert raised.success and raised.epsilon > 0

@@ -102,6 +102,7 @@ def choose_and_plan(obj: GraspObject, finger_count: int | None = None,
                     deadline: float | None = None) -> tuple[PlanResult, GraspPlanner | None]:
     """:func:`plan_automatic_faces`, and the planner of the chosen face set (None when none was chosen)."""
     finger_count = options.finger_count if finger_count is None else finger_count
+    options.check_wrench_count(finger_count)
     t_start = time.perf_counter()
     if deadline is None:
         deadline = t_start + options.max_planning_time

@@ -38,8 +38,6 @@ def refine_grasp(planner: GraspPlanner, result: PlanResult, deadline: float,
     evaluations = planner.options.refine_evaluations
     if not result.success or evaluations == 0:
         return result
-    if not planner.computes_quality():
-        return dataclasses.replace(result, message=f"{result.message}; not refined: {planner.quality_text()}")
     t0 = time.perf_counter()
     rng = np.random.default_rng(planner.options.seed)
     points, epsilon, used = raise_epsilon(planner.model, result.contact_points, evaluations, rng, deadline)

@@ -105,7 +105,7 @@ def sample_face_sets(obj: GraspObject, fingers: int, options: PlanOptions, rng: 
             if result.form_closure:
                 order = np.argsort(f)
                 key = tuple(int(i) for i in f[order])
-                epsilon = ferrari_canny_epsilon(W) if len(W) <= options.max_quality_wrenches else 0.0
+                epsilon = ferrari_canny_epsilon(W)
                 if key not in found or epsilon > found[key].epsilon:
                     found[key] = SampledSet(key, p[order], epsilon)
                 if len(found) >= wanted:

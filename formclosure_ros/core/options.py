@@ -210,10 +210,9 @@ class PlanOptions:
         "form-closure grasp).", low=0, high=100_000, aliases=("refine",))
     finger_count: int = option(
         4, "Fingers when the faces are chosen automatically.", low=3, high=32, aliases=("fingers",))
-    max_quality_wrenches: int = option(
-        128, "Largest wrench set (fingers x cone edges) whose epsilon is computed; above it epsilon is "
-        "reported as 0 and the message says so (qhull's cost grows steeply: about 0.5 s at 128 and 5 s at "
-        "256 wrenches).", low=0, high=100_000)
+    max_wrenches: int = option(
+        128, "Largest set of primitive wrenches (fingers x cone edges) a plan accepts: the epsilon's hull "
+        "costs about 0.5 s at 128 wrenches and 5 s at 256.", low=3, high=100_000)
     min_contact_distance: float = option(
         0.02, "Smallest distance between two contacts, as a fraction of the characteristic length; a "
         "form-closure grasp with two contacts closer is not returned.", unit="characteristic length",
@@ -242,6 +241,15 @@ class PlanOptions:
         if name not in PRESETS:
             raise InvalidInputError(f"unknown preset {name!r}: use one of {', '.join(PRESETS)}")
         return cls.from_mapping({**PRESETS[name], **overrides})
+
+    def check_wrench_count(self, fingers: int) -> None:
+        """Refuse a plan of more than ``max_wrenches`` primitive wrenches, before any work."""
+        n = fingers * self.cone_edges
+        if n > self.max_wrenches:
+            raise InvalidInputError(
+                f"{fingers} fingers x {self.cone_edges} cone edges = {n} primitive wrenches, more than "
+                f"max_wrenches = {self.max_wrenches} (the hull behind epsilon costs about 0.5 s at 128 and "
+                "5 s at 256): use fewer cone edges or fingers, or raise max_wrenches")
 
     def torque_scale_for(self, length: float) -> float:
         """The torque scale in use for an object of characteristic length ``length`` (0 = ``1 / length``)."""

@@ -111,6 +111,7 @@ class GraspPlanner:
         t0 = time.perf_counter()
         indices = list(face_indices)
         check_finger_count(len(indices))
+        options.check_wrench_count(len(indices))
         for i in indices:
             if not is_integer(i):
                 raise InvalidInputError(f"face index must be an integer, got {i!r}")
@@ -173,15 +174,6 @@ class GraspPlanner:
             return True
         gaps = np.linalg.norm(points[:, None] - points[None], axis=2)
         return bool(gaps[np.triu_indices(len(points), 1)].min() >= self._min_distance)
-
-    def computes_quality(self) -> bool:
-        """Whether epsilon is computed on this face set (``n m`` within ``max_quality_wrenches``)."""
-        return self.model.n_wrenches <= self.options.max_quality_wrenches
-
-    def quality_text(self) -> str:
-        """Why epsilon is not computed, for messages."""
-        return (f"epsilon not computed ({self.model.n_wrenches} wrenches > max_quality_wrenches = "
-                f"{self.options.max_quality_wrenches})")
 
     def poses(self, points: np.ndarray) -> tuple[FingertipPose, ...]:
         """The fingertip pose of each finger at ``points``."""
@@ -277,13 +269,10 @@ class GraspPlanner:
                               fingertip_poses=self.poses(points),
                               distance_difference=float(test.distance_difference), timings=clock, **common)
         t0 = time.perf_counter()
-        epsilon, quality = 0.0, self.quality_text()
-        if self.computes_quality():
-            epsilon = ferrari_canny_epsilon(self.model.primitive_wrenches(points))
-            quality = f"epsilon = {epsilon:.4g}"
+        epsilon = ferrari_canny_epsilon(self.model.primitive_wrenches(points))
         clock["quality"] = time.perf_counter() - t0
         message = (f"form closure after {iterations} iteration(s) from {starts} start(s): "
-                   f"|PO| - |PQ| = {test.distance_difference:.4g}, {quality}")
+                   f"|PO| - |PQ| = {test.distance_difference:.4g}, epsilon = {epsilon:.4g}")
         return PlanResult(PlanStatus.FORM_CLOSURE, message, Termination.FORM_CLOSURE, contact_points=points,
                           fingertip_poses=self.poses(points),
                           distance_difference=float(test.distance_difference),
