@@ -27,6 +27,9 @@
   <exec_depend>python3-highspy-pip</exec_depend>
   <!-- used through trimesh.boolean (engine="manifold"), not imported by name -->
   <exec_depend>python3-manifold3d-pip</exec_depend>
+  <!-- used by trimesh: fix_normals (winding of closed meshes), text decoding of ASCII mesh files -->
+  <exec_depend>python3-networkx</exec_depend>
+  <exec_depend>python3-charset-normalizer</exec_depend>
 
   <!-- Tests, and the optional parts the tests run: the CLI's figure (setup.py extra "plot") and the
        benchmarks (extra "benchmark"). -->

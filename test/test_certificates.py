@@ -136,13 +136,43 @@ def test_automatic_faces_on_a_random_polyhedron():
         np.testing.assert_array_equal(again.contact_points, result.contact_points)
 
 
+def _creased_corner():
+    """The sides +x, +y, +z of a unit cube, each a 2 x 2 grid whose centre is raised by 0.5%."""
+    vertices, triangles = [], []
+    for axis in range(3):
+        u, v = [a for a in range(3) if a != axis]
+        grid = np.zeros((3, 3, 3))
+        for i in range(3):
+            for j in range(3):
+                grid[i, j, axis] = 1.0 + (0.005 if i == j == 1 else 0.0)
+                grid[i, j, u], grid[i, j, v] = i / 2, j / 2
+        base = len(vertices)
+        vertices += list(grid.reshape(-1, 3))
+        for i in range(2):
+            for j in range(2):
+                a, b, c, d = (base + 3 * i + j, base + 3 * (i + 1) + j, base + 3 * (i + 1) + j + 1,
+                              base + 3 * i + j + 1)
+                triangles += [(a, b, c), (a, c, d)]
+    mesh = trimesh.Trimesh(np.array(vertices), np.array(triangles))
+    mesh.fix_normals()
+    if mesh.face_normals.sum() < 0:  # outward: away from the cube's inside
+        mesh.invert()
+    return mesh
+
+
 def test_automatic_faces_are_infeasible_only_for_the_whole_object(cube):
     # The open corner of a box (faces +x, +y, +z only): at mu 0.3 every force pushes into the negative
     # octant, whatever faces and points: INFEASIBLE, for the whole object.
     box = trimesh.creation.box(extents=(2.0, 2.0, 2.0))
     corner = trimesh.Trimesh(box.vertices, box.faces[(box.face_normals > 0.5).any(axis=1)], process=False)
     result = plan_automatic_faces(object_from_mesh(corner), 3, PlanOptions(friction_coefficient=0.3))
-    assert result.status is PlanStatus.INFEASIBLE and 'whole object' in result.message
+    assert result.status is PlanStatus.INFEASIBLE and 'every one of the 1 face sets' in result.message
+    # Each side creased into 8 faces (24 faces, 2024 sets of 3): with only 4 sets examined, it is the
+    # certificate of the whole object that says INFEASIBLE.
+    creased = object_from_mesh(_creased_corner())
+    assert len(creased.faces) == 24
+    result = plan_automatic_faces(creased, 3, PlanOptions(friction_coefficient=0.3), max_candidate_faces=4)
+    assert result.status is PlanStatus.INFEASIBLE and 'whole object' in result.message, result.message
     # The cube at mu 0.3: the three faces of a corner are certified, but that says nothing of the
     # cube; a set with opposed faces is found.
     result = plan_automatic_faces(cube, 3, PlanOptions(friction_coefficient=0.3))

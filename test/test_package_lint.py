@@ -29,7 +29,9 @@ MODULE_TO_KEY = {
     'pytest': 'python3-pytest',
 }
 #: Run dependencies that a library of ours loads for us, not imported by name: key -> what loads it.
-INDIRECT = {'python3-manifold3d-pip': 'trimesh.boolean.union(engine="manifold") in core/surface.py'}
+INDIRECT = {'python3-manifold3d-pip': 'trimesh.boolean.union(engine="manifold") in core/surface.py',
+            'python3-networkx': 'trimesh.repair.fix_normals in core/mesh.py and core/surface.py',
+            'python3-charset-normalizer': "trimesh's parsers of text mesh files (ASCII STL, OBJ)"}
 PIP_NAMES = {'matplotlib': 'matplotlib', 'psutil': 'psutil', 'yaml': 'pyyaml', 'pytest': 'pytest'}
 
 

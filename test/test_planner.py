@@ -317,3 +317,12 @@ def test_a_wrench_set_above_the_limit_is_refused_before_any_work(cube, paper_fac
         plan_grasp(cube, None, PlanOptions(cone_edges=40))          # automatic faces too
     raised = plan_grasp(cube, paper_faces, PlanOptions(cone_edges=40, max_wrenches=160))
     assert raised.success and raised.epsilon > 0
+
+
+def test_refinement_keeps_the_contacts_apart():
+    box = object_from_mesh(trimesh.creation.box(extents=(1.0, 0.6, 0.3)))
+    options = PlanOptions(friction_coefficient=0.6, min_contact_distance=0.6, refine_evaluations=300, seed=8)
+    result = plan_grasp(box, [3, 4, 1, 5], options)
+    assert result.success and 'epsilon raised' in result.message
+    gaps = np.linalg.norm(result.contact_points[:, None] - result.contact_points[None], axis=2)
+    assert gaps[np.triu_indices(4, 1)].min() >= 0.6 * box.characteristic_length

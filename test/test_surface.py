@@ -149,3 +149,64 @@ def test_a_convex_decomposition_is_grasped_on_its_outer_surface(name, pieces):
         for part in parts:  # just outside a contact is outside every piece of the file
             outside = winding_number(part, result.contact_points + step * normals)
             np.testing.assert_allclose(outside, 0.0, atol=1e-6)
+
+
+def test_a_box_resting_on_a_box_keeps_its_exposed_faces_exact():
+    """Exactly touching pieces are united as they are: nothing is moved to close a gap that is not there."""
+    low = _box((1.0, 1.0, 1.0), (0.5, 0.5, 0.5))
+    high = _box((0.5, 0.5, 0.5), (0.5, 0.5, 1.25))
+    obj = object_from_mesh(trimesh.util.concatenate([low, high]))
+    assert obj.report.union and obj.mesh.volume == pytest.approx(1.125, rel=1e-12)
+    np.testing.assert_allclose(np.abs(obj.mesh.vertices - np.round(obj.mesh.vertices * 4) / 4).max(), 0.0,
+                               atol=1e-12)  # every vertex where the boxes have theirs
+
+
+def test_pieces_across_a_small_gap_move_by_the_gap_only():
+    """A box resting on another across a gap of 1e-5: one object, its exposed faces within the gap."""
+    low = _box((1.0, 1.0, 1.0), (0.5, 0.5, 0.5))
+    high = _box((0.5, 0.5, 0.5), (0.5, 0.5, 1.25 + 1e-5))
+    obj = object_from_mesh(trimesh.util.concatenate([low, high]))
+    assert obj.report.union and obj.report.watertight
+    top_of_low = [f for f in obj.faces if f.normal[2] > 0.99 and abs(f.offset - 1.0) < 1e-3]
+    assert top_of_low and all(abs(f.offset - 1.0) <= 1.1e-5 for f in top_of_low)
+
+
+@pytest.mark.parametrize('second, words', [
+    (_box((1.0, 1.0, 1.0), (1.5, 1.5, 1.5)), 'do not touch'),    # corner to corner
+    (_box((1.0, 1.0, 1.0), (1.5, 1.5, 0.5)), 'do not touch'),    # along an edge
+    (_box((1.0, 1.0, 1.0), (1.5005, 0.5, 0.5)), 'do not touch'),  # a gap of 2.5e-4 of the size
+])
+def test_boxes_meeting_at_a_point_or_an_edge_are_two_objects(second, words):
+    first = _box((1.0, 1.0, 1.0), (0.5, 0.5, 0.5))
+    with pytest.raises(InvalidInputError, match=words):
+        object_from_mesh(trimesh.util.concatenate([first, second]))
+
+
+def test_meshes_that_are_no_object_are_refused_by_name():
+    flat = _box((1.0, 1.0, 1.0))
+    flat.vertices[:, 2] = 0.0
+    with pytest.raises(InvalidInputError, match='no volume|degenerate'):
+        object_from_mesh(trimesh.util.concatenate([flat, _box((1.0, 1.0, 1.0), (3.0, 0, 0))]))
+    huge = _box((1.0, 1.0, 1.0))
+    huge.apply_scale(1e12)
+    with pytest.raises(InvalidInputError, match='beyond 1e\\+09'):
+        object_from_mesh(huge)
+
+
+def test_a_closed_mesh_with_a_flipped_triangle_is_mended():
+    box = _box((2.0, 1.0, 1.0))
+    faces = box.faces.copy()
+    faces[0] = faces[0][::-1]
+    obj = object_from_mesh(trimesh.Trimesh(box.vertices, faces, process=False))
+    assert len(obj.faces) == 6 and obj.center_of_mass_source == 'volume'
+    assert obj.mesh.volume == pytest.approx(2.0)
+
+
+def test_a_truncated_binary_stl_whose_header_says_solid_is_refused(tmp_path):
+    path = tmp_path / 'solidworks.stl'
+    _box((1.0, 1.0, 1.0)).export(path)
+    data = bytearray(path.read_bytes())
+    data[:5] = b'solid'
+    path.write_bytes(bytes(data[:-30]))
+    with pytest.raises(InvalidInputError, match='header says 12 triangles'):
+        load_object(path)

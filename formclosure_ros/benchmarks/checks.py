@@ -9,6 +9,9 @@
   surface and one just inside has 1, by Van Oosterom and Strackee's solid angle formula, independent of
   the face extraction and of trimesh's ray tests; an open surface bounds no solid and its winding number
   is fractional: there a point counts as outside below 1/2;
+* the same against the triangles of the file itself (``original``: a convex decomposition's pieces, a
+  shell saved twice), so that the object model cannot vouch for itself: the winding number of the file's
+  closed pieces counts the pieces around a point, 0 just outside a true contact and at least 1 just inside;
 * no two contacts are closer than the options' ``min_contact_distance``.
 """
 
@@ -37,8 +40,12 @@ def winding_number(vertices: np.ndarray, triangles: np.ndarray, points: np.ndarr
     return (2.0 * np.arctan2(det, den)).sum(axis=1) / (4.0 * np.pi)
 
 
-def grasp_problems(obj: GraspObject, result: PlanResult, options: PlanOptions) -> list[str]:
-    """What is wrong with a claimed form-closure grasp (empty: nothing found)."""
+def grasp_problems(obj: GraspObject, result: PlanResult, options: PlanOptions,
+                   original: tuple[np.ndarray, np.ndarray] | None = None) -> list[str]:
+    """What is wrong with a claimed form-closure grasp (empty: nothing found).
+
+    ``original`` is ``(vertices, triangles)`` of the file as it was read, closed pieces wound outward.
+    """
     if not result.success:
         return []
     problems = []
@@ -63,6 +70,12 @@ def grasp_problems(obj: GraspObject, result: PlanResult, options: PlanOptions) -
         inside = winding_number(V, T, probed - step * normals)
         if np.abs(inside - 1.0).max() > 1e-6:
             problems.append("a contact is not on the solid's surface (winding number just inside is not 1)")
+    if original is not None:
+        out = np.abs(winding_number(*original, probed + step * normals)).max()
+        inside = winding_number(*original, probed - step * normals).min()
+        if out > 0.5 or inside < 0.5:
+            problems.append(f"off the file's own surface: winding numbers {out:.3g} just outside, "
+                            f"{inside:.3g} just inside a contact")
     gaps = np.linalg.norm(points[:, None] - points[None], axis=2)[np.triu_indices(len(points), 1)]
     if gaps.min() < options.min_contact_distance * obj.characteristic_length:
         problems.append(f"two contacts {gaps.min():.3g} apart, below min_contact_distance")

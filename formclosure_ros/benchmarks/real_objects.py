@@ -7,7 +7,8 @@ decompositions made with CoACD (``test/meshes``, by ``tools/make_test_meshes.py`
 an open shell.  Per object: loading with faces (the ``list_faces`` time); then, for 3, 4 and 5 fingers at
 mu 0.5 and 1.0, the default automatic-face plan (success, solve time, epsilon), every claimed grasp checked
 by :mod:`formclosure_ros.benchmarks.checks` (the margin LP on rebuilt wrenches, contacts on the outer
-surface by winding numbers, contact distance), and uniform random sampling of contacts over the whole
+surface by winding numbers, against the model and against the file's own triangles, contact distance),
+and uniform random sampling of contacts over the whole
 surface (up to 2000 draws) as the baseline of coverage: the target is a verified grasp on at least 95% of
 the cases where sampling finds one, median solve under 0.2 s, and no false claim.
 """
@@ -69,16 +70,21 @@ def objects(quick: bool = False) -> list[tuple[str, object]]:
 
 
 def _load(source):
+    """The object, its load time, and the file's own triangles (for checks against them)."""
     t0 = time.perf_counter()
     obj = load_object(source) if isinstance(source, Path) else object_from_mesh(source)
-    return obj, time.perf_counter() - t0
+    elapsed = time.perf_counter() - t0
+    raw = trimesh.load(source, force="mesh", process=False) if isinstance(source, Path) else source
+    if not obj.report.watertight:
+        return obj, elapsed, None
+    return obj, elapsed, (np.asarray(raw.vertices, dtype=float), np.asarray(raw.faces))
 
 
 def run(quick: bool = False, seed: int = 0) -> dict:
     """Run every object and case; returns the rows and the summary."""
     rows, loads = [], []
     for name, source in objects(quick):
-        obj, load_s = _load(source)
+        obj, load_s, original = _load(source)
         loads.append({"object": name, "triangles": obj.report.triangles_in_file, "faces": len(obj.faces),
                       "surface": obj.report.summary(), "load_and_faces_s": load_s})
         for fingers in FINGERS:
@@ -87,7 +93,7 @@ def run(quick: bool = False, seed: int = 0) -> dict:
                 t0 = time.perf_counter()
                 result = plan_grasp(obj, options=options)
                 solve = time.perf_counter() - t0
-                problems = grasp_problems(obj, result, options)
+                problems = grasp_problems(obj, result, options, original)
                 baseline = sample_face_sets(obj, fingers, options, np.random.default_rng(seed + 1),
                                             time.perf_counter() + 30.0, max_draws=BASELINE_DRAWS, wanted=1)
                 rows.append({"object": name, "fingers": fingers, "mu": mu, "status": str(result.status),

@@ -41,6 +41,9 @@ from formclosure_ros.core.wrenches import ContactWrenchModel
 
 #: Share of the time budget the sampling may use.
 SAMPLING_SHARE = 0.3
+#: The whole-object certificate (one LP over the corner wrenches of every face) is run up to this many
+#: rows: beyond, it costs seconds (9 s for 20k faces) and is skipped, which the message says.
+WHOLE_OBJECT_ROWS = 20_000
 
 
 def rank_face_sets(obj: GraspObject, finger_count: int,
@@ -111,13 +114,13 @@ def choose_and_plan(obj: GraspObject, finger_count: int | None = None,
     sampling = sample_face_sets(obj, finger_count, options, rng,
                                 t_start + SAMPLING_SHARE * (deadline - t_start))
     results: list[tuple[PlanResult, GraspPlanner]] = []
-    examined = certified = 0
+    certified = 0
     for face_set, points in _interleaved(sampling, opposed):
         if len(results) >= max_sets or time.perf_counter() >= deadline:
             break
-        examined += 1
         planner = GraspPlanner(obj, face_set, options)
-        if planner.infeasibility() is not None:
+        # a sampled set is form closure at its points: no certificate can hold for it
+        if points is None and planner.infeasibility() is not None:
             certified += 1
             continue
         result = planner.plan(callback=callback, deadline=deadline)
@@ -127,7 +130,7 @@ def choose_and_plan(obj: GraspObject, finger_count: int | None = None,
     elapsed = time.perf_counter() - t_start
     found = [(r, p) for r, p in results if r.success]
     if not found:
-        return _no_grasp(obj, finger_count, options, results, examined, certified, sampling, elapsed), None
+        return _no_grasp(obj, finger_count, options, results, certified, sampling, elapsed, deadline), None
     best, best_planner = found[0]
     for result, planner in found[1:]:
         if result.epsilon > best.epsilon:
@@ -154,20 +157,34 @@ def _interleaved(sampling: Sampling, opposed: list[tuple[int, ...]]):
             yield pair
 
 
-def _no_grasp(obj, finger_count, options, results, examined, certified, sampling, elapsed) -> PlanResult:
+def _no_grasp(obj, finger_count, options, results, certified, sampling, elapsed, deadline) -> PlanResult:
     """The honest verdict when no face set gave a grasp: INFEASIBLE only for the whole object."""
-    everything = ContactWrenchModel(obj.faces, options.friction_coefficient, options.cone_edges,
-                                    obj.center_of_mass, options.torque_scale_for(obj.characteristic_length))
-    reason = infeasibility_reason(everything)
+    total = math.comb(len(obj.faces), finger_count)
+    if certified == total:
+        return PlanResult(PlanStatus.INFEASIBLE, f"infeasible: every one of the {total} face sets of "
+                          f"{finger_count} faces is certified infeasible", Termination.INFEASIBLE,
+                          timings={"solve": elapsed})
+    reason, note = None, ""
+    rows = sum(len(f.region_vertices) for f in obj.faces) * options.cone_edges
+    if rows > WHOLE_OBJECT_ROWS:
+        note = f"; the whole-object certificate was not run ({rows} corner wrenches)"
+    elif time.perf_counter() >= deadline:
+        note = "; the whole-object certificate was not run (time budget spent)"
+    else:
+        scale = options.torque_scale_for(obj.characteristic_length)
+        everything = ContactWrenchModel(obj.faces, options.friction_coefficient, options.cone_edges,
+                                        obj.center_of_mass, scale)
+        reason = infeasibility_reason(everything)
     if reason is not None:
         return PlanResult(PlanStatus.INFEASIBLE, f"infeasible for the whole object, any faces: {reason}",
                           Termination.INFEASIBLE, timings={"solve": elapsed})
-    total = math.comb(len(obj.faces), finger_count)
     plans = [r for r, _ in results]
     termination = plans[-1].termination if plans else Termination.TIME_LIMIT
+    found = (f"{len(sampling.sets)} face set(s) form closure, not all planned in time" if sampling.sets
+             else "none form closure")
     message = (f"no form-closure grasp found: {len(plans)} face set(s) of {finger_count} planned and "
                f"{certified} certified infeasible, of {total} possible; {sampling.draws} random grasps over "
-               f"the whole surface, none form closure" + ("" if plans else " (time budget spent)"))
+               f"the whole surface, {found}" + ("" if plans else " (time budget spent)") + note)
     best = min(plans, key=lambda r: r.distance_difference, default=None)
     if best is None:
         return PlanResult(PlanStatus.NOT_FOUND, message, termination, timings={"solve": elapsed})

@@ -40,7 +40,8 @@ def refine_grasp(planner: GraspPlanner, result: PlanResult, deadline: float,
         return result
     t0 = time.perf_counter()
     rng = np.random.default_rng(planner.options.seed)
-    points, epsilon, used = raise_epsilon(planner.model, result.contact_points, evaluations, rng, deadline)
+    points, epsilon, used = raise_epsilon(planner.model, result.contact_points, evaluations, rng, deadline,
+                                          allowed=planner.separated)
     test = planner.test(planner.model.primitive_wrenches(points))
     if not test.form_closure:  # cannot happen with epsilon > 0; never trade closure for it
         points, epsilon = result.contact_points, result.epsilon
@@ -58,7 +59,8 @@ def refine_grasp(planner: GraspPlanner, result: PlanResult, deadline: float,
 
 
 def raise_epsilon(model: ContactWrenchModel, points: np.ndarray, evaluations: int,
-                  rng: np.random.Generator, deadline: float) -> tuple[np.ndarray, float, int]:
+                  rng: np.random.Generator, deadline: float,
+                  allowed=lambda points: True) -> tuple[np.ndarray, float, int]:
     """Hill-climb the epsilon of a form-closure grasp.
 
     Parameters
@@ -73,6 +75,9 @@ def raise_epsilon(model: ContactWrenchModel, points: np.ndarray, evaluations: in
         Seeded generator: the same inputs give the same grasp.
     deadline
         ``time.perf_counter()`` value at which to stop.
+    allowed
+        Whether a candidate grasp may be taken (the planner's ``separated``: no two contacts closer than
+        ``min_contact_distance``); a refused one counts as an evaluation that did not improve.
 
     Returns
     -------
@@ -92,7 +97,7 @@ def raise_epsilon(model: ContactWrenchModel, points: np.ndarray, evaluations: in
         a, b = rng.normal(size=2) * steps[j]
         candidate = best.copy()
         candidate[j] = faces[j].project(best[j] + a * t1 + b * t2)
-        eps = ferrari_canny_epsilon(model.primitive_wrenches(candidate))
+        eps = ferrari_canny_epsilon(model.primitive_wrenches(candidate)) if allowed(candidate) else -1.0
         used += 1
         if eps > best_eps:
             best, best_eps, failures = candidate, eps, 0

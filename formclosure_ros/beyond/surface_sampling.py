@@ -41,11 +41,10 @@ class SampledSet:
 
 @dataclass(frozen=True)
 class Sampling:
-    """What a sampling run found: face sets (best epsilon first), draws made and LPs solved."""
+    """What a sampling run found: face sets (best epsilon first) and the grasps drawn."""
 
     sets: tuple[SampledSet, ...]
     draws: int
-    tests: int
 
 
 class SurfaceSampler:
@@ -86,22 +85,24 @@ class SurfaceSampler:
 
 
 def sample_face_sets(obj: GraspObject, fingers: int, options: PlanOptions, rng: np.random.Generator,
-                     deadline: float, max_draws: int = 1500, wanted: int = 6, chunk: int = 250) -> Sampling:
-    """Draw grasps over the whole surface until ``wanted`` face sets were form closure, ``max_draws``
-    draws were made, or ``deadline`` (a ``time.perf_counter()`` value) passed."""
+                     deadline: float, max_draws: int = 20_000, wanted: int = 6, enough: int = 1500,
+                     chunk: int = 250) -> Sampling:
+    """Draw grasps over the whole surface until ``wanted`` face sets were form closure, or ``enough``
+    draws found at least one, or ``max_draws`` draws were made, or ``deadline`` (a
+    ``time.perf_counter()`` value) passed: while nothing is found, the sampling goes on to the deadline."""
     sampler = SurfaceSampler(obj, options)
     test = QualitativeTest(boundary_tol=options.boundary_tol)
     bank = np.zeros((6, 0))
     found: dict[tuple[int, ...], SampledSet] = {}
-    draws = tests = 0
-    while draws < max_draws and len(found) < wanted and time.perf_counter() < deadline:
+    draws = 0
+    while (draws < max_draws and len(found) < wanted and time.perf_counter() < deadline
+           and not (found and draws >= enough)):
         faces, points = sampler.draw(rng, chunk, fingers)
-        draws += chunk
         for f, p, W in zip(faces, points, sampler.wrenches(faces, points)):
+            draws += 1
             if bank.shape[1] and (W @ bank).max(axis=0).min() < 0.0:
                 continue
             result = test(W)
-            tests += 1
             if result.form_closure:
                 order = np.argsort(f)
                 key = tuple(int(i) for i in f[order])
@@ -115,7 +116,7 @@ def sample_face_sets(obj: GraspObject, fingers: int, options: PlanOptions, rng: 
             if time.perf_counter() >= deadline:
                 break
     ranked = sorted(found.values(), key=lambda s: -s.epsilon)
-    return Sampling(tuple(ranked), min(draws, max_draws), tests)
+    return Sampling(tuple(ranked), draws)
 
 
 @dataclass(frozen=True)

@@ -90,6 +90,9 @@ __all__ = [
 ANGLE_TOLERANCE: float = 2e-4
 #: Largest out-of-plane distance of a face vertex, relative to the object size.
 DISTANCE_TOLERANCE: float = 5e-7
+#: Largest vertex coordinate accepted, in mesh units (1e9 um = 1 km): beyond it float64 geometry and
+#: trimesh's vertex merging lose the object.
+MAX_COORDINATE: float = 1e9
 #: Faces with at most this many boundary edges are built in vectorized batches.
 _BATCH_MAX_EDGES = 16
 
@@ -246,6 +249,9 @@ def check_mesh(mesh: object, where: str = "") -> None:
     corners = mesh.vertices[mesh.faces.ravel()]
     if not np.all(np.isfinite(corners)):
         raise InvalidInputError(f"mesh has non-finite vertex coordinates{where}")
+    if np.abs(corners).max() > MAX_COORDINATE:
+        raise InvalidInputError(f"mesh has vertex coordinates beyond {MAX_COORDINATE:g} (mesh units){where}: "
+                                "not a mesh of an object to grasp, or in the wrong units")
     if np.ptp(corners, axis=0).max() == 0:
         raise InvalidInputError(f"mesh has zero extent (all vertices coincide){where}")
 

@@ -217,10 +217,15 @@ def _check_binary_stl(name: str) -> None:
     size = os.path.getsize(name)
     with open(name, "rb") as f:
         head = f.read(84)
-    if len(head) < 84 or head[:5].lower() == b"solid":
-        return  # too short for a binary STL, or ASCII: trimesh's parser reports it
+    if len(head) < 84:
+        return  # too short for a binary STL: trimesh's parser reports it
     count = int.from_bytes(head[80:84], "little")
-    if size != 84 + 50 * count:
+    if size == 84 + 50 * count:
+        return
+    with open(name, "rb") as f:
+        text = f.read(4096).lower()
+    ascii_stl = text.startswith(b"solid") and b"facet" in text and all(b < 128 for b in text)
+    if not ascii_stl:  # some binary STLs begin their header with "solid" too
         raise InvalidInputError(f"mesh file {name} is not a complete binary STL: its header says {count} "
                                 f"triangles ({84 + 50 * count} bytes), the file has {size} bytes")
 

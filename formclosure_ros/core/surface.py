@@ -35,9 +35,10 @@ __all__ = ["SurfaceReport", "object_surface"]
 
 #: Bodies listed by name in an error message, at most.
 _LISTED_BODIES = 4
-#: Convex pieces closer than this, relative to the object's size, touch (the parts of a convex
-#: decomposition are computed one by one and meet with gaps of about 1e-5 of the size).
-TOUCH_TOLERANCE = 1e-3
+#: Convex pieces closer than this, relative to the object's size, rest on each other (the parts of a
+#: convex decomposition are computed one by one and meet with gaps of about 1e-5 of the size; the CoACD
+#: test meshes are still one object at 3e-5).
+TOUCH_TOLERANCE = 1e-4
 
 
 @dataclass(frozen=True)
@@ -167,9 +168,14 @@ def _union(pieces: list[trimesh.Trimesh], where: str) -> trimesh.Trimesh:
         raise InvalidInputError(
             f"mesh holds {len(pieces)} separate surfaces and {len(open_pieces)} of them are open (not "
             f"watertight){where}: their union is not defined; give one closed or one open surface")
-    for piece in pieces:
+    for k, piece in enumerate(pieces):
         trimesh.repair.fix_normals(piece)
-    union = trimesh.boolean.union(_closed_gaps(pieces), engine="manifold")
+        if not piece.is_volume:
+            raise InvalidInputError(f"piece {k} of the mesh ({len(piece.faces)} triangles within "
+                                    f"{_bounds(piece)}) is closed but bounds no volume{where}")
+    union = trimesh.boolean.union(pieces, engine="manifold")
+    if union.body_count > 1:  # pieces that rest on each other across a small gap (a decomposition's)
+        union = trimesh.boolean.union(_closed_gaps(pieces), engine="manifold")
     if union.body_count > 1:
         parts = union.split(only_watertight=False)
         listed = "; ".join(f"{len(p.faces)} triangles within {_bounds(p)}" for p in parts[:_LISTED_BODIES])
@@ -188,11 +194,13 @@ def _bounds(mesh: trimesh.Trimesh) -> str:
 def _closed_gaps(pieces: list[trimesh.Trimesh]) -> list[trimesh.Trimesh]:
     """The pieces, each convex one extended across the gap where another piece rests against it.
 
-    A facet plane of a convex piece is a contact plane for another piece when that piece lies beyond
-    the plane and some of its vertices lie on the facet, all within ``TOUCH_TOLERANCE`` of the object's
-    size (the cut planes of a convex decomposition).  Extending the piece by twice that out of its
-    contact facets makes the two overlap there, so that their union is one body; every facet that no
-    piece rests against (the outer surface) stays where it is.
+    A facet plane of a convex piece is a contact plane for another piece when that piece lies beyond the
+    plane and at least three of its vertices, not on one line, lie on the facet within ``TOUCH_TOLERANCE``
+    of the object's size (the cut planes of a convex decomposition; pieces that meet at a point or along
+    an edge do not rest on each other).  The piece is extended out of that facet by the gap measured
+    there and a hair more, so that the two overlap and their union is one body; the facets that nothing
+    rests on stay where they are, and the extended facet moves by the gap only (about 1e-5 of the size
+    for CoACD's pieces).
     """
     scale = float(np.ptp(np.vstack([p.bounds for p in pieces]), axis=0).max())
     tol = TOUCH_TOLERANCE * scale
@@ -201,31 +209,35 @@ def _closed_gaps(pieces: list[trimesh.Trimesh]) -> list[trimesh.Trimesh]:
         low, high = piece.bounds - tol, piece.bounds + tol
         near = [p.vertices for j, p in enumerate(pieces)
                 if j != k and np.all(p.bounds[0] <= high[1]) and np.all(low[0] <= p.bounds[1])]
-        grown = _grown_at_contacts(piece, near, tol) if near and piece.is_convex else None
+        grown = _grown_at_contacts(piece, near, tol, 1e-7 * scale) if near and piece.is_convex else None
         out.append(piece if grown is None else grown)
     return out
 
 
-def _grown_at_contacts(piece: trimesh.Trimesh, others: list[np.ndarray],
-                       tol: float) -> trimesh.Trimesh | None:
-    """The convex ``piece`` extended by ``2 tol`` out of its contact facets; None if it has none."""
+def _grown_at_contacts(piece: trimesh.Trimesh, others: list[np.ndarray], tol: float,
+                       overlap: float) -> trimesh.Trimesh | None:
+    """The convex ``piece`` extended out of its contact facets by their gaps; None if it has none."""
     try:
         planes = ConvexHull(piece.vertices).equations  # n . x + c <= 0 inside, unit n
     except QhullError:
         return None
-    contact = np.zeros(len(planes), dtype=bool)
+    push = np.zeros(len(planes))
     for vertices in others:
         outside = vertices @ planes[:, :3].T + planes[:, 3]  # (vertex, plane)
         beyond = outside.min(axis=0) >= -tol                  # the other piece is past the plane
-        on_a_facet = ((np.abs(outside) <= tol) & (outside.max(axis=1, keepdims=True) <= tol)).any(axis=0)
-        contact |= beyond & on_a_facet
+        on_facet = (np.abs(outside) <= tol) & (outside.max(axis=1, keepdims=True) <= tol)
+        for plane in np.flatnonzero(beyond & on_facet.any(axis=0)):
+            resting = vertices[on_facet[:, plane]]
+            if len(resting) >= 3 and np.linalg.matrix_rank(resting - resting[0], tol=1e-3 * tol) >= 2:
+                push[plane] = max(push[plane], outside[on_facet[:, plane], plane].max() + overlap)
+    contact = push > 0
     if not contact.any():
         return None
     V = piece.vertices
     on_plane = np.abs(V @ planes[contact, :3].T + planes[contact, 3]) <= tol  # (vertex, contact plane)
     vertex, plane = np.nonzero(on_plane)
-    pushed = V[vertex] + 2.0 * tol * planes[contact][plane, :3]
-    return _hull(np.vstack([V, pushed]))
+    moved = V[vertex] + push[contact][plane, None] * planes[contact][plane, :3]
+    return _hull(np.vstack([V, moved]))
 
 
 def _hull(points: np.ndarray) -> trimesh.Trimesh:
