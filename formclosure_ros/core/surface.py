@@ -101,7 +101,8 @@ def object_surface(mesh: trimesh.Trimesh, where: str = "") -> tuple[trimesh.Trim
         of which some are open.
     """
     surface, degenerate, duplicates = _cleaned(mesh, where)
-    pieces = _pieces(surface, _bodies(np.asarray(surface.faces)))
+    labels = _bodies(np.asarray(surface.faces))
+    pieces = [surface] if labels.max() == 0 else _pieces(surface, labels)
     if len(pieces) > 1 and not all(piece.is_watertight for piece in pieces):
         # Pieces that touch along a plane, triangulated differently on each side (as the parts of a convex
         # decomposition are), share edges of three or more triangles; the file's own vertex lists (OBJ,
@@ -128,11 +129,23 @@ def _cleaned(mesh: trimesh.Trimesh, where: str) -> tuple[trimesh.Trimesh, int, i
     if degenerate.all():
         raise InvalidInputError(f"mesh has only degenerate triangles{where}")
     kept = np.flatnonzero(~degenerate)
-    _, first = np.unique(np.sort(T[kept], axis=1), axis=0, return_index=True)
+    _, first = np.unique(_row_keys(np.sort(T[kept], axis=1)), return_index=True)
     unique = kept[np.sort(first)]  # first occurrences, in file order
     surface = trimesh.Trimesh(surface.vertices, T[unique], process=False)
     surface.remove_unreferenced_vertices()
     return surface, int(degenerate.sum()), len(kept) - len(unique)
+
+
+def _row_keys(rows: np.ndarray) -> np.ndarray:
+    """One int64 per row of small non-negative integers (vertex indices), equal exactly for equal rows."""
+    rows = np.asarray(rows, dtype=np.int64)
+    bits = max(int(rows.max(initial=0)).bit_length(), 1)
+    if bits * rows.shape[1] > 63:  # too many vertices to pack: compare whole rows
+        return np.unique(rows, axis=0, return_inverse=True)[1].ravel()
+    key = np.zeros(len(rows), dtype=np.int64)
+    for column in rows.T:
+        key = (key << bits) | column
+    return key
 
 
 def _pieces(mesh: trimesh.Trimesh, labels: np.ndarray) -> list[trimesh.Trimesh]:
@@ -151,7 +164,7 @@ def _file_pieces(T: np.ndarray) -> np.ndarray:
 def _bodies(T: np.ndarray) -> np.ndarray:
     """Body label of each triangle: components of the graph of triangles sharing a two-triangle edge."""
     edges = np.sort(T[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    _, edge, count = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
+    _, edge, count = np.unique(_row_keys(edges), return_inverse=True, return_counts=True)
     edge = edge.ravel()
     owner = np.repeat(np.arange(len(T)), 3)
     order = np.argsort(edge, kind="stable")
