@@ -6,6 +6,9 @@ grasp_planner:
     mesh_path: "package://formclosure_ros/meshes/example1_cube.obj"
     face_indices: []             # empty: finger_count faces chosen automatically
     frame_id: "grasped_object"
+    max_mesh_bytes: 67108864     # 64 MiB
+    max_triangles: 500000
+    mesh_cache_bytes: 536870912  # 512 MiB
     # plan options (the library's PlanOptions and the CLI's flags, same names)
     friction_coefficient: 0.1
     cone_edges: 8
@@ -22,5 +25,6 @@ grasp_planner:
     certificates: true
     refine_evaluations: 0
     finger_count: 4
+    max_fingers: 32
     max_wrenches: 128
     min_contact_distance: 0.02   # x characteristic length

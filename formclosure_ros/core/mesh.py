@@ -36,8 +36,10 @@ Frame
 
 from __future__ import annotations
 
+import io
 import operator
 import os
+import stat
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -126,13 +128,25 @@ class GraspObject:
         return self.faces[i]
 
 
-def load_object(path: str | os.PathLike[str]) -> GraspObject:
+#: Compressed and archive formats are refused: a few kilobytes can hold gigabytes.
+COMPRESSED_SUFFIXES = (".zip", ".gz", ".bz2", ".xz", ".lzma", ".zst", ".7z", ".tar", ".tgz", ".tbz2")
+
+
+def load_object(path: str | os.PathLike[str], max_bytes: int | None = None,
+                max_triangles: int | None = None) -> GraspObject:
     """Load a mesh file (STL, OBJ, PLY, OFF, ...) as a grasp object.
+
+    Only a regular file is read (a FIFO, a device or a socket is refused without blocking on it), in one
+    read of at most ``max_bytes``; compressed and archive files are refused.
 
     Parameters
     ----------
     path : str or os.PathLike
-        Mesh file, read with ``trimesh.load(path, force="mesh")``.
+        Mesh file, parsed with ``trimesh.load(..., file_type=<its suffix>, process=False)``.
+    max_bytes, max_triangles : int, optional
+        Limits (the node's ``max_mesh_bytes`` and ``max_triangles``): a larger file, or a mesh with more
+        triangles, is refused before it is parsed where the format says how many (binary STL), else
+        after.
 
     Returns
     -------
@@ -142,30 +156,64 @@ def load_object(path: str | os.PathLike[str]) -> GraspObject:
     Raises
     ------
     InvalidInputError
-        If the file is missing, a directory, unreadable, not a mesh, has no
-        triangles or has zero extent.
+        If the file is missing, not a regular file, unreadable, compressed, over a limit, not a mesh, has
+        no triangles or has zero extent.
     """
     try:
         name = os.fspath(path)
     except TypeError:
         raise InvalidInputError(f"mesh path must be a string or path, got {path!r}") from None
-    if not os.path.exists(name):
-        raise InvalidInputError(f"mesh file not found: {name}")
-    if os.path.isdir(name):
-        raise InvalidInputError(f"mesh path is a directory, not a file: {name}")
+    if name.lower().endswith(COMPRESSED_SUFFIXES):
+        raise InvalidInputError(f"compressed and archive mesh files are not read: {name}")
+    data = _read_regular_file(name, max_bytes)
+    _check_binary_stl(name, data, max_triangles)
+    suffix = os.path.splitext(name)[1].lower().lstrip(".")
     try:
-        with open(name, "rb"):
-            pass
-    except OSError as exc:
-        raise InvalidInputError(f"cannot read mesh file {name}: {exc.strerror or exc}") from None
-    _check_binary_stl(name)
-    try:
-        mesh = trimesh.load(name, force="mesh", process=False)
+        mesh = trimesh.load(io.BytesIO(data), file_type=suffix, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for bad files
         raise InvalidInputError(f"cannot parse mesh file {name}: {_one_line(exc)}") from None
     if not isinstance(mesh, trimesh.Trimesh):
         raise InvalidInputError(f"mesh file {name} does not contain a triangle mesh")
+    if max_triangles is not None and len(mesh.faces) > max_triangles:
+        raise InvalidInputError(f"mesh file {name} has {len(mesh.faces)} triangles, more than "
+                                f"max_triangles = {max_triangles}")
     return object_from_mesh(mesh, path=name)
+
+
+def _read_regular_file(name: str, max_bytes: int | None) -> bytes:
+    """The bytes of a regular file, opened without blocking (a FIFO swapped in is refused, not waited on)."""
+    try:
+        st = os.stat(name)
+    except FileNotFoundError:
+        raise InvalidInputError(f"mesh file not found: {name}") from None
+    except OSError as exc:
+        raise InvalidInputError(f"cannot read mesh file {name}: {exc.strerror or exc}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise InvalidInputError(f"mesh path is a directory, not a file: {name}")
+    if not stat.S_ISREG(st.st_mode):
+        raise InvalidInputError(f"mesh path is not a regular file ({_kind(st.st_mode)}): {name}")
+    if max_bytes is not None and st.st_size > max_bytes:
+        raise InvalidInputError(f"mesh file {name} has {st.st_size} bytes, more than max_mesh_bytes = "
+                                f"{max_bytes}")
+    try:
+        fd = os.open(name, os.O_RDONLY | os.O_NONBLOCK)
+    except OSError as exc:
+        raise InvalidInputError(f"cannot read mesh file {name}: {exc.strerror or exc}") from None
+    with os.fdopen(fd, "rb") as f:
+        if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
+            raise InvalidInputError(f"mesh path is not a regular file: {name}")
+        data = f.read(-1 if max_bytes is None else max_bytes + 1)
+    if max_bytes is not None and len(data) > max_bytes:
+        raise InvalidInputError(f"mesh file {name} has more than max_mesh_bytes = {max_bytes} bytes")
+    return data
+
+
+def _kind(mode: int) -> str:
+    for test, kind in ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return kind
+    return "not a file"
 
 
 def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None) -> GraspObject:
@@ -210,24 +258,21 @@ def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None) -> GraspObj
 # validation and object properties
 
 
-def _check_binary_stl(name: str) -> None:
-    """Refuse a binary STL whose size does not match its triangle count (a truncated download, say)."""
-    if not name.lower().endswith(".stl"):
-        return
-    size = os.path.getsize(name)
-    with open(name, "rb") as f:
-        head = f.read(84)
-    if len(head) < 84:
+def _check_binary_stl(name: str, data: bytes, max_triangles: int | None) -> None:
+    """Refuse a binary STL whose size does not match its triangle count (a truncated download, say), or
+    that holds more than ``max_triangles``, before parsing it."""
+    if not name.lower().endswith(".stl") or len(data) < 84:
         return  # too short for a binary STL: trimesh's parser reports it
-    count = int.from_bytes(head[80:84], "little")
-    if size == 84 + 50 * count:
-        return
-    with open(name, "rb") as f:
-        text = f.read(4096).lower()
-    ascii_stl = text.startswith(b"solid") and b"facet" in text and all(b < 128 for b in text)
-    if not ascii_stl:  # some binary STLs begin their header with "solid" too
+    count = int.from_bytes(data[80:84], "little")
+    text = data[:4096].lower()
+    if text.startswith(b"solid") and b"facet" in text and all(b < 128 for b in text):
+        return  # ASCII (some binary STLs begin their header with "solid" too, hence the other tests)
+    if len(data) != 84 + 50 * count:
         raise InvalidInputError(f"mesh file {name} is not a complete binary STL: its header says {count} "
-                                f"triangles ({84 + 50 * count} bytes), the file has {size} bytes")
+                                f"triangles ({84 + 50 * count} bytes), the file has {len(data)} bytes")
+    if max_triangles is not None and count > max_triangles:
+        raise InvalidInputError(f"mesh file {name} has {count} triangles, more than "
+                                f"max_triangles = {max_triangles}")
 
 
 def _one_line(exc: BaseException) -> str:

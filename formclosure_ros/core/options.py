@@ -210,6 +210,8 @@ class PlanOptions:
         "form-closure grasp).", low=0, high=100_000, aliases=("refine",))
     finger_count: int = option(
         4, "Fingers when the faces are chosen automatically.", low=3, high=32, aliases=("fingers",))
+    max_fingers: int = option(
+        32, "Most fingers (faces) one plan accepts, checked before any work.", low=3, high=1000)
     max_wrenches: int = option(
         128, "Largest set of primitive wrenches (fingers x cone edges) a plan accepts: the epsilon's hull "
         "costs about 0.5 s at 128 wrenches and 5 s at 256.", low=3, high=100_000)
@@ -243,7 +245,9 @@ class PlanOptions:
         return cls.from_mapping({**PRESETS[name], **overrides})
 
     def check_wrench_count(self, fingers: int) -> None:
-        """Refuse a plan of more than ``max_wrenches`` primitive wrenches, before any work."""
+        """Refuse more than ``max_fingers`` fingers or ``max_wrenches`` wrenches, before any work."""
+        if fingers > self.max_fingers:
+            raise InvalidInputError(f"{fingers} fingers, more than max_fingers = {self.max_fingers}")
         n = fingers * self.cone_edges
         if n > self.max_wrenches:
             raise InvalidInputError(

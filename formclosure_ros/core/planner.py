@@ -109,9 +109,9 @@ class GraspPlanner:
     def __init__(self, obj: GraspObject, face_indices: Sequence[int],
                  options: PlanOptions = PlanOptions()) -> None:
         t0 = time.perf_counter()
+        options.check_wrench_count(len(face_indices))  # first: a huge list costs nothing more
         indices = list(face_indices)
         check_finger_count(len(indices))
-        options.check_wrench_count(len(indices))
         for i in indices:
             if not is_integer(i):
                 raise InvalidInputError(f"face index must be an integer, got {i!r}")

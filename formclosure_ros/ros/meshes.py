@@ -31,11 +31,14 @@ def resolve_mesh_uri(uri: str) -> str:
         if not package or not rel:
             raise InvalidInputError(f'package URI must be package://<package>/<path>, got {uri!r}')
         try:
-            share = get_package_share_directory(package)
+            share = os.path.realpath(get_package_share_directory(package))
         except (PackageNotFoundError, ValueError):
             raise InvalidInputError(f'cannot resolve {uri!r}: package {package!r} not found in the ament '
                                     'index (is its install space sourced?)') from None
-        return os.path.join(share, rel)
+        path = os.path.realpath(os.path.join(share, rel))
+        if os.path.commonpath([share, path]) != share:
+            raise InvalidInputError(f'{uri!r} leaves the share directory of package {package!r}')
+        return path
     if parsed.scheme == 'file':
         if parsed.netloc not in ('', 'localhost'):
             raise InvalidInputError(f'file URI must name a local file (file:///path), got {uri!r}')
@@ -49,40 +52,66 @@ def resolve_mesh_uri(uri: str) -> str:
 
 
 class MeshCache:
-    """A bounded LRU cache of loaded meshes keyed on (real path, mtime_ns, size); thread safe.
+    """An LRU cache of loaded meshes, bounded by the memory they hold; thread safe.
 
+    The key is the file's identity and state: real path, device, inode, size, and modification and
+    status-change times in ns (a file replaced by ``cp -p`` or ``rsync -t`` keeps its mtime but not its
+    ctime or inode), so a changed file is always loaded again.  ``capacity_bytes`` bounds the estimated
+    memory of the cached objects (:func:`object_bytes`); an object larger than it is not cached.
     ``loads`` counts the files actually loaded, ``hits`` the lookups answered from the cache.
     """
 
-    def __init__(self, capacity: int = 8, loader=load_object) -> None:
-        self.capacity = capacity
+    def __init__(self, capacity_bytes: int = 512 * 2 ** 20, loader=load_object) -> None:
+        self.capacity_bytes = capacity_bytes
         self.loads = 0
         self.hits = 0
         self._loader = loader
-        self._entries: collections.OrderedDict = collections.OrderedDict()
+        self._entries: collections.OrderedDict = collections.OrderedDict()  # key -> (object, bytes)
+        self._bytes = 0
         self._lock = threading.Lock()
 
     def __len__(self) -> int:
         return len(self._entries)
 
-    def get(self, path: str) -> GraspObject:
-        """The object of a mesh file; raises InvalidInputError for a missing or bad file."""
+    @property
+    def bytes(self) -> int:
+        """Estimated memory of the cached objects."""
+        return self._bytes
+
+    def get(self, path: str, **limits) -> GraspObject:
+        """The object of a mesh file; raises InvalidInputError for a missing or bad file.
+
+        ``limits`` (``max_bytes``, ``max_triangles``) go to the loader.
+        """
         try:
             st = os.stat(path)
         except OSError:
-            return self._loader(path)  # raises the solver's message (missing, unreadable, ...)
-        key = (os.path.realpath(path), st.st_mtime_ns, st.st_size)
+            return self._loader(path, **limits)  # raises the solver's message (missing, unreadable, ...)
+        key = (os.path.realpath(path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
         with self._lock:
             if key in self._entries:
                 self._entries.move_to_end(key)
                 self.hits += 1
-                return self._entries[key]
-        obj = self._loader(path)  # outside the lock: a slow load does not block other lookups
+                return self._entries[key][0]
+        obj = self._loader(path, **limits)  # outside the lock: a slow load does not block other lookups
+        size = object_bytes(obj)
         with self._lock:
-            for old in [k for k in self._entries if k[0] == key[0]]:
-                del self._entries[old]  # an older version of the same file
-            self._entries[key] = obj
             self.loads += 1
-            while len(self._entries) > self.capacity:
-                self._entries.popitem(last=False)
+            for old in [k for k in self._entries if k[0] == key[0]]:
+                self._bytes -= self._entries.pop(old)[1]  # an older version of the same file
+            if size <= self.capacity_bytes:
+                self._entries[key] = (obj, size)
+                self._bytes += size
+            while self._bytes > self.capacity_bytes:
+                self._bytes -= self._entries.popitem(last=False)[1][1]
         return obj
+
+
+def object_bytes(obj) -> int:
+    """Estimated memory of a loaded object: its mesh arrays and its faces' polygons."""
+    mesh = getattr(obj, 'mesh', None)
+    if mesh is None:
+        return 0
+    arrays = mesh.vertices.nbytes + mesh.faces.nbytes
+    faces = sum(f.vertices.nbytes + f.region_vertices.nbytes + 512 for f in obj.faces)
+    return int(3 * arrays + faces)  # trimesh caches normals, adjacency, ... beside the arrays

@@ -68,7 +68,7 @@ class GraspPlannerNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        self.meshes = MeshCache(capacity=8)
+        self.meshes = MeshCache()
         # Fingertip orientation of each face of each cached object: {GraspObject: {face index: xyzw}}.
         self.face_orientations: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self._settings = NodeSettings()
@@ -167,9 +167,8 @@ class GraspPlannerNode(Node):
         planning_time = 0.0
         try:
             settings = convert.apply_plan_request(settings, request)
-            path = resolve_mesh_uri(settings.mesh_path)
+            path, obj = self._load(settings.mesh_path, settings)
             hardware_id = path
-            obj = self.meshes.get(path)
             started = time.perf_counter()
             result = self._plan(obj, settings, convert.initial_points(request), hardware_id)
             planning_time = time.perf_counter() - started
@@ -182,9 +181,9 @@ class GraspPlannerNode(Node):
         return convert.fill_plan_response(response, result, settings.frame_id, self._now(), planning_time)
 
     def _on_list_faces(self, request: ListFaces.Request, response: ListFaces.Response) -> ListFaces.Response:
+        uri = request.mesh_path or self.settings().mesh_path
         try:
-            path = resolve_mesh_uri(request.mesh_path or self.settings().mesh_path)
-            obj = self.meshes.get(path)
+            _, obj = self._load(uri, self.settings())
         except InvalidInputError as exc:
             response.success, response.message = False, ' '.join(str(exc).split())
             return response
@@ -192,8 +191,19 @@ class GraspPlannerNode(Node):
             response.success, response.message = False, self._internal_error('list_faces', exc)
             return response
         convert.fill_faces_response(response, obj)
-        response.success, response.message = True, f'{path}: {obj.summary()}'
+        response.success, response.message = True, f'{uri}: {obj.summary()}'
         return response
+
+    def _load(self, uri: str, settings: NodeSettings) -> tuple[str, GraspObject]:
+        """The file path of a mesh URI and its object, within the loading limits; the messages name the
+        URI as the request gave it, not the path it resolved to (no install paths in answers)."""
+        path = resolve_mesh_uri(uri)
+        self.meshes.capacity_bytes = settings.mesh_cache_bytes
+        try:
+            return path, self.meshes.get(path, max_bytes=settings.max_mesh_bytes,
+                                         max_triangles=settings.max_triangles)
+        except InvalidInputError as exc:
+            raise InvalidInputError(str(exc).replace(path, uri)) from None
 
     def _internal_error(self, service: str, exc: Exception) -> str:
         """Log an unexpected exception with its traceback; return the text for the response."""

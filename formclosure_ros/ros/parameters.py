@@ -38,6 +38,16 @@ class NodeSettings:
     frame_id: str = option(
         'grasped_object', "header.frame_id of the published and returned poses (the mesh file's frame).",
         cli=None)
+    max_mesh_bytes: int = option(
+        64 * 2 ** 20, 'Largest mesh file read, checked before reading it (compressed files are never read).',
+        unit='bytes', low=84, high=2 ** 40, cli=None)
+    max_triangles: int = option(
+        500_000, 'Most triangles of a mesh, checked before parsing a binary STL, after parsing other formats '
+        '(a loaded mesh costs about 2 kB of memory a triangle).', low=1, high=100_000_000, cli=None)
+    mesh_cache_bytes: int = option(
+        512 * 2 ** 20, 'Memory the cache of loaded meshes may hold (estimated from their arrays); '
+        '0 = no cache.',
+        unit='bytes', low=0, high=2 ** 40, cli=None)
     plan: PlanOptions = field(default_factory=PlanOptions)
 
     def __post_init__(self) -> None:

@@ -32,7 +32,7 @@ from formclosure_ros.core.options import PLAN_OPTIONS, PRESETS, PlanOptions
 from formclosure_ros.core.outcomes import PlanStatus, Termination
 from formclosure_ros.ros import convert
 from formclosure_ros.ros.diagnostics import key_values_dict
-from formclosure_ros.ros.meshes import MeshCache, resolve_mesh_uri
+from formclosure_ros.ros.meshes import MeshCache, object_bytes, resolve_mesh_uri
 from formclosure_ros.ros.node import POSES_QOS
 from formclosure_ros.ros.parameters import NODE_OPTIONS, PARAMETERS, parameter_defaults, readme_table
 
@@ -303,6 +303,12 @@ BAD_REQUESTS = {
     'directory': (dict(mesh_path='{tmp}'), 'directory'),
     'unknown package': (dict(mesh_path='package://no_such_package_here/cube.obj'), 'no_such_package_here'),
     'unparsable URI': (dict(mesh_path='file://[unclosed/x.obj'), 'cannot parse mesh URI'),
+    'a FIFO': (dict(mesh_path='{tmp}/fifo.stl'), 'not a regular file (a FIFO)'),
+    'compressed': (dict(mesh_path='{tmp}/part.stl.bz2'), 'compressed'),
+    'out of the share directory': (dict(mesh_path='package://formclosure_ros/../../../../etc/passwd'),
+                                   'leaves the share directory'),
+    '10,000 fingers': (dict(face_indices=list(range(10_000))), 'max_fingers = 32'),
+    'too many wrenches': (dict(cone_edges=64), 'max_wrenches'),
     'face out of range': (dict(face_indices=[0, 1, 2, 9]), 'face index 9 out of range'),
     'negative face': (dict(face_indices=[0, 1, -1]), 'face_indices'),
     'two faces': (dict(face_indices=[0, 1]), 'at least 3'),
@@ -321,12 +327,15 @@ BAD_REQUESTS = {
 @pytest.mark.parametrize('case', sorted(BAD_REQUESTS))
 def test_a_bad_request_is_answered_and_the_next_one_served(ros, tmp_path, case):
     (tmp_path / 'notes.stl').write_text('this is not a mesh\n')
+    (tmp_path / 'part.stl.bz2').write_bytes(b'BZh9')
+    os.mkfifo(tmp_path / 'fifo.stl')  # a read of it would block forever
     fields, words = BAD_REQUESTS[case]
     if 'mesh_path' in fields:
         fields = dict(fields, mesh_path=fields['mesh_path'].format(tmp=tmp_path))
     response = ros.plan(**fields)
     assert response.status == INVALID_REQUEST and not response.success, response.message
     assert words in response.message, response.message
+    assert str(ROOT / 'install') not in response.message  # no install paths in answers
     assert response.termination_reason == 'invalid_request'
     assert response.iterations == 0 and len(response.fingertip_poses.poses) == 0
     assert all(math.isfinite(x) for x in (response.distance_difference, response.epsilon,
@@ -364,7 +373,7 @@ def test_automatic_faces(ros):
 
 
 def test_an_unexpected_exception_is_answered_and_logged(ros):
-    def broken_loader(path):
+    def broken_loader(path, **limits):
         raise RuntimeError('disk on fire')
 
     ros.node.meshes = MeshCache(loader=broken_loader)
@@ -485,28 +494,44 @@ def test_a_mesh_used_again_is_not_loaded_again(ros, tmp_path, cube_path):
     assert sum(1 for key in cache._entries if key[0] == os.path.realpath(mesh)) == 1  # old version dropped
 
 
-def test_the_mesh_cache_is_a_bounded_lru(tmp_path):
-    loaded = []
-
-    def loader(path):
-        loaded.append(path)
-        return object()
-
-    cache = MeshCache(capacity=3, loader=loader)
+def test_the_mesh_cache_is_bounded_by_memory(tmp_path):
+    import trimesh
     paths = []
-    for i in range(5):
-        paths.append(str(tmp_path / f'm{i}.obj'))
-        pathlib.Path(paths[-1]).write_text(f'# {i}\n')
-    for p in paths[:3]:
+    for i in range(4):
+        paths.append(str(tmp_path / f'm{i}.stl'))
+        trimesh.creation.icosphere(3).export(paths[-1])            # 1280 triangles each
+    one = object_bytes(load_object(paths[0]))
+    cache = MeshCache(capacity_bytes=int(2.5 * one))
+    for p in paths[:2]:
         cache.get(p)
     cache.get(paths[0])          # most recently used now
-    cache.get(paths[3])          # evicts paths[1]
-    assert len(cache) == 3 and cache.loads == 4
+    cache.get(paths[2])          # evicts paths[1]: three would not fit
+    assert len(cache) == 2 and cache.loads == 3 and cache.bytes <= cache.capacity_bytes
     cache.get(paths[0])
-    cache.get(paths[1])          # reloaded
-    assert cache.loads == 5 and loaded[-1] == paths[1]
+    assert cache.hits == 2
+    cache.get(paths[1])          # loaded again
+    assert cache.loads == 4
+    tiny = MeshCache(capacity_bytes=one // 2)
+    tiny.get(paths[3])
+    assert len(tiny) == 0 and tiny.bytes == 0  # larger than the whole cache: not kept
     with pytest.raises(InvalidInputError, match='not found'):
         MeshCache().get(str(tmp_path / 'nothing.obj'))
+
+
+def test_a_replaced_file_with_its_old_mtime_is_loaded_again(ros, tmp_path, cube_path):
+    """cp -p / rsync -t keep the mtime and the size; the key has the inode and the ctime too."""
+    import trimesh
+    mesh = tmp_path / 'part.stl'
+    trimesh.creation.box(extents=(1.0, 1.0, 1.0)).export(mesh)
+    first = ros.list_faces(str(mesh))
+    st = mesh.stat()
+    other = tmp_path / 'other.stl'
+    trimesh.creation.box(extents=(3.0, 1.0, 1.0)).export(other)   # same size, other geometry
+    assert other.stat().st_size == st.st_size
+    os.replace(other, mesh)
+    os.utime(mesh, ns=(st.st_atime_ns, st.st_mtime_ns))
+    second = ros.list_faces(str(mesh))
+    assert sorted(first.areas) != sorted(second.areas)  # not the stale object
 
 
 # -- conversions -------------------------------------------------------------------------------------------
