@@ -1,6 +1,7 @@
 """The solver end to end (no ROS): the paper's Example 1, invariance, options, bad input."""
 
 import dataclasses
+import time
 
 import numpy as np
 import pytest
@@ -326,3 +327,19 @@ def test_refinement_keeps_the_contacts_apart():
     assert result.success and 'epsilon raised' in result.message
     gaps = np.linalg.norm(result.contact_points[:, None] - result.contact_points[None], axis=2)
     assert gaps[np.triu_indices(4, 1)].min() >= 0.6 * box.characteristic_length
+
+
+def test_a_cancelled_plan_stops_within_an_iteration(cube, paper_faces, paper_random_start, paper_options):
+    import threading
+    cancel = threading.Event()
+    options = paper_options(step_size=1e-4, max_iterations=10 ** 6, max_planning_time=60.0,
+                            stall_window=10 ** 4, certificates=False)
+    timer = threading.Timer(0.3, cancel.set)
+    timer.start()
+    t0 = time.perf_counter()
+    result = plan_grasp(cube, paper_faces, options, paper_random_start, cancel=cancel)
+    elapsed = time.perf_counter() - t0
+    timer.cancel()
+    assert result.status is PlanStatus.NOT_FOUND and result.termination is Termination.CANCELLED
+    assert len(result.contact_points) == 4   # the best grasp found so far comes back
+    assert elapsed < 10.0                    # far below the 60 s limit (a generous bound)

@@ -28,6 +28,7 @@ import trimesh
 from formclosure_ros.beyond.request import plan_grasp
 from formclosure_ros.beyond.surface_sampling import sample_face_sets
 from formclosure_ros.benchmarks.checks import grasp_problems
+from formclosure_ros.core.budget import Budget
 from formclosure_ros.core.mesh import load_object, object_from_mesh
 from formclosure_ros.core.options import PlanOptions
 
@@ -95,7 +96,7 @@ def run(quick: bool = False, seed: int = 0) -> dict:
                 solve = time.perf_counter() - t0
                 problems = grasp_problems(obj, result, options, original)
                 baseline = sample_face_sets(obj, fingers, options, np.random.default_rng(seed + 1),
-                                            time.perf_counter() + 30.0, max_draws=BASELINE_DRAWS, wanted=1)
+                                            Budget(30.0), max_draws=BASELINE_DRAWS, wanted=1)
                 rows.append({"object": name, "fingers": fingers, "mu": mu, "status": str(result.status),
                              "solve_s": solve, "epsilon": float(result.epsilon),
                              "verified": result.success and not problems, "problems": problems,

@@ -30,6 +30,7 @@ import time
 import numpy as np
 
 from formclosure_ros.beyond.surface_sampling import Sampling, sample_face_sets
+from formclosure_ros.core.budget import Budget
 from formclosure_ros.core.certificates import infeasibility_reason
 from formclosure_ros.core.exceptions import InvalidInputError
 from formclosure_ros.core.mesh import GraspObject
@@ -69,7 +70,7 @@ def rank_face_sets(obj: GraspObject, finger_count: int,
 def plan_automatic_faces(obj: GraspObject, finger_count: int | None = None,
                          options: PlanOptions = PlanOptions(), callback: IterationCallback | None = None,
                          max_sets: int = 6, max_candidate_faces: int = 12,
-                         deadline: float | None = None) -> PlanResult:
+                         deadline: Budget | float | None = None) -> PlanResult:
     """Choose faces and plan: the best form-closure grasp over the most promising face sets.
 
     Parameters
@@ -87,7 +88,8 @@ def plan_automatic_faces(obj: GraspObject, finger_count: int | None = None,
     max_candidate_faces
         Largest faces considered for the normal-opposition ranking.
     deadline
-        ``time.perf_counter()`` value at which to stop (default: now plus ``max_planning_time``).
+        A :class:`~formclosure_ros.core.budget.Budget` or a ``time.perf_counter()`` value at which to
+        stop (default: now plus ``max_planning_time``).
 
     Returns
     -------
@@ -102,35 +104,33 @@ def plan_automatic_faces(obj: GraspObject, finger_count: int | None = None,
 def choose_and_plan(obj: GraspObject, finger_count: int | None = None,
                     options: PlanOptions = PlanOptions(), callback: IterationCallback | None = None,
                     max_sets: int = 6, max_candidate_faces: int = 12,
-                    deadline: float | None = None) -> tuple[PlanResult, GraspPlanner | None]:
+                    deadline: Budget | float | None = None) -> tuple[PlanResult, GraspPlanner | None]:
     """:func:`plan_automatic_faces`, and the planner of the chosen face set (None when none was chosen)."""
     finger_count = options.finger_count if finger_count is None else finger_count
     options.check_wrench_count(finger_count)
     t_start = time.perf_counter()
-    if deadline is None:
-        deadline = t_start + options.max_planning_time
+    budget = Budget.of(deadline, options.max_planning_time)
     opposed = rank_face_sets(obj, finger_count, max_candidate_faces)
     rng = np.random.default_rng(options.seed)
-    sampling = sample_face_sets(obj, finger_count, options, rng,
-                                t_start + SAMPLING_SHARE * (deadline - t_start))
+    sampling = sample_face_sets(obj, finger_count, options, rng, budget.share(SAMPLING_SHARE))
     results: list[tuple[PlanResult, GraspPlanner]] = []
     certified = 0
     for face_set, points in _interleaved(sampling, opposed):
-        if len(results) >= max_sets or time.perf_counter() >= deadline:
+        if len(results) >= max_sets or budget.expired():
             break
         planner = GraspPlanner(obj, face_set, options)
         # a sampled set is form closure at its points: no certificate can hold for it
         if points is None and planner.infeasibility() is not None:
             certified += 1
             continue
-        result = planner.plan(callback=callback, deadline=deadline)
-        if not result.success and points is not None and time.perf_counter() < deadline:
-            result = planner.plan(points, callback=callback, deadline=deadline)
+        result = planner.plan(callback=callback, deadline=budget)
+        if not result.success and points is not None and not budget.expired():
+            result = planner.plan(points, callback=callback, deadline=budget)
         results.append((result, planner))
     elapsed = time.perf_counter() - t_start
     found = [(r, p) for r, p in results if r.success]
     if not found:
-        return _no_grasp(obj, finger_count, options, results, certified, sampling, elapsed, deadline), None
+        return _no_grasp(obj, finger_count, options, results, certified, sampling, elapsed, budget), None
     best, best_planner = found[0]
     for result, planner in found[1:]:
         if result.epsilon > best.epsilon:
@@ -157,7 +157,7 @@ def _interleaved(sampling: Sampling, opposed: list[tuple[int, ...]]):
             yield pair
 
 
-def _no_grasp(obj, finger_count, options, results, certified, sampling, elapsed, deadline) -> PlanResult:
+def _no_grasp(obj, finger_count, options, results, certified, sampling, elapsed, budget) -> PlanResult:
     """The honest verdict when no face set gave a grasp: INFEASIBLE only for the whole object."""
     total = math.comb(len(obj.faces), finger_count)
     if certified == total:
@@ -168,8 +168,8 @@ def _no_grasp(obj, finger_count, options, results, certified, sampling, elapsed,
     rows = sum(len(f.region_vertices) for f in obj.faces) * options.cone_edges
     if rows > WHOLE_OBJECT_ROWS:
         note = f"; the whole-object certificate was not run ({rows} corner wrenches)"
-    elif time.perf_counter() >= deadline:
-        note = "; the whole-object certificate was not run (time budget spent)"
+    elif budget.expired():
+        note = f"; the whole-object certificate was not run ({budget.why().replace('_', ' ')})"
     else:
         scale = options.torque_scale_for(obj.characteristic_length)
         everything = ContactWrenchModel(obj.faces, options.friction_coefficient, options.cone_edges,
@@ -179,7 +179,7 @@ def _no_grasp(obj, finger_count, options, results, certified, sampling, elapsed,
         return PlanResult(PlanStatus.INFEASIBLE, f"infeasible for the whole object, any faces: {reason}",
                           Termination.INFEASIBLE, timings={"solve": elapsed})
     plans = [r for r, _ in results]
-    termination = plans[-1].termination if plans else Termination.TIME_LIMIT
+    termination = plans[-1].termination if plans else budget.why()
     found = (f"{len(sampling.sets)} face set(s) form closure, not all planned in time" if sampling.sets
              else "none form closure")
     message = (f"no form-closure grasp found: {len(plans)} face set(s) of {finger_count} planned and "

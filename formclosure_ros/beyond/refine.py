@@ -19,13 +19,14 @@ import time
 
 import numpy as np
 
+from formclosure_ros.core.budget import Budget
 from formclosure_ros.core.planner import GraspPlanner, IterationCallback
 from formclosure_ros.core.quality import ferrari_canny_epsilon
 from formclosure_ros.core.result import PlanResult
 from formclosure_ros.core.wrenches import ContactWrenchModel, tangent_basis
 
 
-def refine_grasp(planner: GraspPlanner, result: PlanResult, deadline: float,
+def refine_grasp(planner: GraspPlanner, result: PlanResult, deadline: Budget,
                  callback: IterationCallback | None = None) -> PlanResult:
     """A new result with the epsilon of ``result``'s grasp raised by :func:`raise_epsilon`.
 
@@ -59,7 +60,7 @@ def refine_grasp(planner: GraspPlanner, result: PlanResult, deadline: float,
 
 
 def raise_epsilon(model: ContactWrenchModel, points: np.ndarray, evaluations: int,
-                  rng: np.random.Generator, deadline: float,
+                  rng: np.random.Generator, deadline: Budget,
                   allowed=lambda points: True) -> tuple[np.ndarray, float, int]:
     """Hill-climb the epsilon of a form-closure grasp.
 
@@ -74,7 +75,7 @@ def raise_epsilon(model: ContactWrenchModel, points: np.ndarray, evaluations: in
     rng
         Seeded generator: the same inputs give the same grasp.
     deadline
-        ``time.perf_counter()`` value at which to stop.
+        The request's :class:`~formclosure_ros.core.budget.Budget`: the climb stops when it expires.
     allowed
         Whether a candidate grasp may be taken (the planner's ``separated``: no two contacts closer than
         ``min_contact_distance``); a refused one counts as an evaluation that did not improve.
@@ -91,7 +92,7 @@ def raise_epsilon(model: ContactWrenchModel, points: np.ndarray, evaluations: in
     steps = 0.25 * sizes
     frames = [tangent_basis(f)[:2] for f in faces]
     failures, used = 0, 0
-    while used < evaluations and time.perf_counter() < deadline and steps.max() > 1e-9 * sizes.max():
+    while used < evaluations and not deadline.expired() and steps.max() > 1e-9 * sizes.max():
         j = used % len(faces)
         t1, t2 = frames[j]
         a, b = rng.normal(size=2) * steps[j]

@@ -8,11 +8,12 @@ way the request came.
 
 from __future__ import annotations
 
-import time
+import threading
 from typing import Sequence
 
 from formclosure_ros.beyond.auto_faces import choose_and_plan
 from formclosure_ros.beyond.refine import refine_grasp
+from formclosure_ros.core.budget import Budget
 from formclosure_ros.core.exceptions import InvalidInputError
 from formclosure_ros.core.mesh import GraspObject
 from formclosure_ros.core.options import PlanOptions
@@ -22,7 +23,8 @@ from formclosure_ros.core.result import PlanResult
 
 def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
                options: PlanOptions = PlanOptions(), initial_points=None,
-               callback: IterationCallback | None = None) -> PlanResult:
+               callback: IterationCallback | None = None, cancel: threading.Event | None = None,
+               start: float | None = None) -> PlanResult:
     """Plan a form-closure grasp.
 
     Parameters
@@ -39,6 +41,12 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
         "good" initial grasp of eq. (14).
     callback
         Called with each :class:`~formclosure_ros.core.result.IterationRecord` as soon as it is known.
+    cancel
+        Set it (from another thread) to stop the plan within an iteration: the answer is the grasp
+        found so far, or ``not_found`` with termination ``cancelled``.
+    start
+        ``time.perf_counter()`` value the request began at (default: now): ``max_planning_time`` counts
+        from it, so that what the caller did first (loading the mesh) is inside the limit.
 
     Returns
     -------
@@ -49,7 +57,7 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
     InvalidInputError
         For unusable faces or initial points (and initial points without faces).
     """
-    deadline = time.perf_counter() + options.max_planning_time
+    deadline = Budget(options.max_planning_time, cancel, start)
     if face_indices is None or len(face_indices) == 0:
         if initial_points is not None:
             raise InvalidInputError("initial_points need face_indices (one point per face, in face order): "

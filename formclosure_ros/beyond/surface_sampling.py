@@ -14,12 +14,12 @@ name face sets, ranked by the best epsilon found on them.
 from __future__ import annotations
 
 import threading
-import time
 import weakref
 from dataclasses import dataclass
 
 import numpy as np
 
+from formclosure_ros.core.budget import Budget
 from formclosure_ros.core.closure import QualitativeTest
 from formclosure_ros.core.mesh import GraspObject
 from formclosure_ros.core.options import PlanOptions
@@ -85,17 +85,17 @@ class SurfaceSampler:
 
 
 def sample_face_sets(obj: GraspObject, fingers: int, options: PlanOptions, rng: np.random.Generator,
-                     deadline: float, max_draws: int = 20_000, wanted: int = 6, enough: int = 1500,
+                     budget: Budget, max_draws: int = 20_000, wanted: int = 6, enough: int = 1500,
                      chunk: int = 250) -> Sampling:
     """Draw grasps over the whole surface until ``wanted`` face sets were form closure, or ``enough``
-    draws found at least one, or ``max_draws`` draws were made, or ``deadline`` (a
-    ``time.perf_counter()`` value) passed: while nothing is found, the sampling goes on to the deadline."""
+    draws found at least one, or ``max_draws`` draws were made, or ``budget`` expired: while nothing is
+    found, the sampling goes on to the deadline."""
     sampler = SurfaceSampler(obj, options)
     test = QualitativeTest(boundary_tol=options.boundary_tol)
     bank = np.zeros((6, 0))
     found: dict[tuple[int, ...], SampledSet] = {}
     draws = 0
-    while (draws < max_draws and len(found) < wanted and time.perf_counter() < deadline
+    while (draws < max_draws and len(found) < wanted and not budget.expired()
            and not (found and draws >= enough)):
         faces, points = sampler.draw(rng, chunk, fingers)
         for f, p, W in zip(faces, points, sampler.wrenches(faces, points)):
@@ -113,7 +113,7 @@ def sample_face_sets(obj: GraspObject, fingers: int, options: PlanOptions, rng: 
                     break
             elif (W @ result.direction).max() < 0.0:
                 bank = np.column_stack([result.direction, bank])[:, :_BANK_SIZE]
-            if time.perf_counter() >= deadline:
+            if budget.expired():
                 break
     ranked = sorted(found.values(), key=lambda s: -s.epsilon)
     return Sampling(tuple(ranked), draws)

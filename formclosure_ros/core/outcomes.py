@@ -30,6 +30,7 @@ class Termination(enum.StrEnum):
     QP_INFEASIBLE = "qp_infeasible"      #: a QP had no solution, even with the step halved
     INFEASIBLE = "infeasible"            #: a certificate proved that no grasp exists on these faces
     CONTACTS_TOO_CLOSE = "contacts_too_close"  #: closure reached with contacts below min_contact_distance
+    CANCELLED = "cancelled"              #: the plan was cancelled (shutdown, or the client asked)
     INVALID_INPUT = "invalid_input"      #: the input was unusable
     INTERNAL_ERROR = "error"             #: an unexpected exception (a bug), reported by a wrapper
 

@@ -28,6 +28,7 @@ from typing import Callable, Sequence
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from formclosure_ros.core.budget import Budget
 from formclosure_ros.core.certificates import infeasibility_reason
 from formclosure_ros.core.closure import ClosureTest, QualitativeTest
 from formclosure_ros.core.exceptions import InvalidInputError
@@ -44,7 +45,7 @@ IterationCallback = Callable[[IterationRecord], None]
 
 _UNCHECKED = object()
 #: Terminations after which no further start is tried.
-_FINAL = (Termination.FORM_CLOSURE, Termination.TIME_LIMIT, Termination.INFEASIBLE)
+_FINAL = (Termination.FORM_CLOSURE, Termination.TIME_LIMIT, Termination.INFEASIBLE, Termination.CANCELLED)
 
 
 def check_finger_count(count: int) -> None:
@@ -187,7 +188,7 @@ class GraspPlanner:
 
     # -- the plan --------------------------------------------------------------------------------
     def plan(self, initial_points=None, callback: IterationCallback | None = None,
-             deadline: float | None = None) -> PlanResult:
+             deadline: "Budget | float | None" = None) -> PlanResult:
         """Search for a form-closure grasp.
 
         Parameters
@@ -198,8 +199,10 @@ class GraspPlanner:
         callback
             Called with each :class:`IterationRecord` as soon as it is known.
         deadline
-            ``time.perf_counter()`` value at which to stop (default: now plus
-            ``max_planning_time``); callers that share one budget pass theirs.
+            A :class:`~formclosure_ros.core.budget.Budget` (deadline and cancel
+            flag) or a ``time.perf_counter()`` value at which to stop (default:
+            now plus ``max_planning_time``); callers that share one budget pass
+            theirs.
 
         Returns
         -------
@@ -213,13 +216,12 @@ class GraspPlanner:
         user_start = None if initial_points is None else self.check_initial_points(initial_points)
         rng = np.random.default_rng(opts.seed)
         history: list[IterationRecord] = []
-        if deadline is None:
-            deadline = t_start + opts.max_planning_time
+        budget = Budget.of(deadline, opts.max_planning_time)
         best: _StartOutcome | None = None
         termination, iterations, qp_solves, starts = Termination.ITERATION_LIMIT, 0, 0, 0
         for start in range(opts.max_restarts + 1):
-            if time.perf_counter() >= deadline:
-                termination = Termination.TIME_LIMIT
+            if budget.expired():
+                termination = budget.why()
                 break
             t0 = time.perf_counter()
             points, qp_status = self._start_points(start, user_start, rng)
@@ -228,7 +230,7 @@ class GraspPlanner:
             if points is None:
                 termination = Termination.QP_INFEASIBLE
                 continue
-            outcome = self._search(start, points, qp_status, deadline, history, callback, clock)
+            outcome = self._search(start, points, qp_status, budget, history, callback, clock)
             termination = outcome.termination
             iterations += outcome.iterations
             qp_solves += outcome.qp_solves
@@ -299,7 +301,7 @@ class GraspPlanner:
             return None, sol.status
         return self.snap(sol.points), sol.status
 
-    def _search(self, start, points, qp_status, deadline, history, callback, clock) -> "_StartOutcome":
+    def _search(self, start, points, qp_status, budget: Budget, history, callback, clock) -> "_StartOutcome":
         """One local search (Sec. 3.3) from ``points``: why and where it stopped."""
         opts = self.options
         test, dt = self._evaluate(points)
@@ -325,12 +327,12 @@ class GraspPlanner:
                 return stop(Termination.CONTACTS_TOO_CLOSE)
             if k >= opts.max_iterations:
                 return stop(Termination.ITERATION_LIMIT)
-            if time.perf_counter() >= deadline:
-                return stop(Termination.TIME_LIMIT)
+            if budget.expired():
+                return stop(budget.why())
             if since_best >= opts.stall_window:
                 oscillating = sum(turns[-opts.stall_window:]) >= opts.stall_window // 3
                 return stop(Termination.OSCILLATION if oscillating else Termination.STAGNATION)
-            trial, failure, solves = self._next_step(points, test, step, deadline, clock)
+            trial, failure, solves = self._next_step(points, test, step, budget, clock)
             n_qp += solves
             if trial is None:
                 return stop(failure)
@@ -350,7 +352,7 @@ class GraspPlanner:
             if moved <= 1e-12 * self._length and not test.form_closure:
                 return stop(Termination.STAGNATION)
 
-    def _next_step(self, points, test: ClosureTest, step: float, deadline: float, clock: dict):
+    def _next_step(self, points, test: ClosureTest, step: float, budget: Budget, clock: dict):
         """The grasp of the next iteration: ``(trial, None, qp_solves)`` or ``(None, reason, qp_solves)``.
 
         The step is halved while its QP is infeasible (both methods) or, for the
@@ -367,7 +369,7 @@ class GraspPlanner:
             if trial is not None and (not adaptive or trial.improves(test)):
                 break
             step *= 0.5
-            if step < min_step or time.perf_counter() >= deadline:
+            if step < min_step or budget.expired():
                 return None, (Termination.QP_INFEASIBLE if trial is None else Termination.STAGNATION), solves
         for _ in range(4 if adaptive else 0):
             if trial.test.form_closure:

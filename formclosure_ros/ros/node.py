@@ -16,6 +16,7 @@ between messages and the solver (:mod:`formclosure_ros.ros.convert`); the solver
 
 from __future__ import annotations
 
+import signal
 import sys
 import threading
 import time
@@ -33,6 +34,7 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from formclosure_ros.beyond.request import plan_grasp
 from formclosure_ros.core.exceptions import InvalidInputError
@@ -56,6 +58,9 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                              reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 EXECUTOR_THREADS = 4
+#: Seconds the plans in flight get to answer at shutdown (they are cancelled first), and then the
+#: executor's threads to finish.
+SHUTDOWN_TIMEOUT = 1.0
 EMPTY_ARRAY_TYPES = (Parameter.Type.BYTE_ARRAY, Parameter.Type.BOOL_ARRAY, Parameter.Type.DOUBLE_ARRAY,
                      Parameter.Type.STRING_ARRAY)
 
@@ -69,6 +74,9 @@ class GraspPlannerNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
         self.meshes = MeshCache()
+        # The cancel flags of the plans in flight: shutdown sets them all (cancel_plans).
+        self._in_flight: set[threading.Event] = set()
+        self._in_flight_lock = threading.RLock()  # RLock: the signal handler takes it on the main thread
         # Fingertip orientation of each face of each cached object: {GraspObject: {face index: xyzw}}.
         self.face_orientations: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self._settings = NodeSettings()
@@ -165,17 +173,25 @@ class GraspPlannerNode(Node):
         settings = self.settings()
         hardware_id = request.mesh_path or settings.mesh_path
         planning_time = 0.0
+        cancel = threading.Event()
+        with self._in_flight_lock:
+            self._in_flight.add(cancel)
         try:
+            started = time.perf_counter()  # the time limit covers loading the mesh too
             settings = convert.apply_plan_request(settings, request)
             path, obj = self._load(settings.mesh_path, settings)
             hardware_id = path
-            started = time.perf_counter()
-            result = self._plan(obj, settings, convert.initial_points(request), hardware_id)
+            result = self._plan(obj, settings, convert.initial_points(request), hardware_id, cancel, started)
             planning_time = time.perf_counter() - started
         except InvalidInputError as exc:
             result = PlanResult.invalid(' '.join(str(exc).split()))
         except Exception as exc:  # never let a request take the executor down
             result = PlanResult.internal_error(self._internal_error('plan_grasp', exc))
+        finally:
+            with self._in_flight_lock:
+                self._in_flight.discard(cancel)
+        if cancel.is_set():  # shutting down: nothing more is published
+            return convert.fill_plan_response(response, result, settings.frame_id, self._now(), planning_time)
         self._publish_result(result, settings.frame_id, hardware_id, planning_time)
         self._log_outcome(result)
         return convert.fill_plan_response(response, result, settings.frame_id, self._now(), planning_time)
@@ -211,10 +227,23 @@ class GraspPlannerNode(Node):
         return f'internal error ({type(exc).__name__}): {exc}'
 
     # -- planning --------------------------------------------------------------------------------------
-    def _plan(self, obj: GraspObject, settings: NodeSettings, initial, hardware_id: str) -> PlanResult:
+    def _plan(self, obj: GraspObject, settings: NodeSettings, initial, hardware_id: str,
+              cancel: threading.Event, started: float) -> PlanResult:
         """Run the library's request on explicit or automatic faces, publishing each iteration."""
-        callback = _IterationPublisher(self, obj, settings.frame_id, hardware_id)
-        return plan_grasp(obj, settings.face_indices, settings.plan, initial, callback)
+        callback = _IterationPublisher(self, obj, settings.frame_id, hardware_id, cancel)
+        return plan_grasp(obj, settings.face_indices, settings.plan, initial, callback, cancel, started)
+
+    def plans_in_flight(self) -> int:
+        """Plans running now."""
+        with self._in_flight_lock:
+            return len(self._in_flight)
+
+    def cancel_plans(self) -> int:
+        """Stop every plan in flight within an iteration (on shutdown); returns how many there were."""
+        with self._in_flight_lock:
+            for cancel in self._in_flight:
+                cancel.set()
+            return len(self._in_flight)
 
     def _log_outcome(self, result: PlanResult) -> None:
         # A success is logged at debug level only: an INFO line costs ~0.7 ms of a ~10 ms round trip.
@@ -241,18 +270,27 @@ class GraspPlannerNode(Node):
 class _IterationPublisher:
     """The solver's per-iteration callback: one PoseArray and one DiagnosticArray per record."""
 
-    def __init__(self, node: GraspPlannerNode, obj: GraspObject, frame_id: str, hardware_id: str) -> None:
+    def __init__(self, node: GraspPlannerNode, obj: GraspObject, frame_id: str, hardware_id: str,
+                 cancel: threading.Event) -> None:
         self.node, self.obj, self.frame_id, self.hardware_id = node, obj, frame_id, hardware_id
+        self.cancel = cancel
         self.count = 0
         self._orientations = node.face_orientations.setdefault(obj, {})
 
     def __call__(self, record) -> None:
+        if self.cancel.is_set():
+            return
         stamp = self.node._now()
         orientations = [self._orientation(i) for i in record.face_indices]
         poses = convert.pose_array_msg(record.points, orientations, self.frame_id, stamp)
-        self.node._poses_pub.publish(poses)
-        self.node._diagnostics_pub.publish(diagnostics.iteration_diagnostics(
-            record, self.count, DIAGNOSTIC_NAME, self.hardware_id, stamp))
+        try:
+            self.node._poses_pub.publish(poses)
+            self.node._diagnostics_pub.publish(diagnostics.iteration_diagnostics(
+                record, self.count, DIAGNOSTIC_NAME, self.hardware_id, stamp))
+        except Exception:  # the context is shutting down (SIGINT): stop the plan, print nothing
+            if rclpy.ok(context=self.node.context):
+                raise
+            self.cancel.set()
         self.count += 1
 
     def _orientation(self, index: int):
@@ -263,15 +301,32 @@ class _IterationPublisher:
 
 
 def main(args=None) -> int:
-    """Run the node until SIGINT / SIGTERM (console script ``grasp_planner_node``)."""
-    rclpy.init(args=args)
+    """Run the node until SIGINT / SIGTERM (console script ``grasp_planner_node``).
+
+    The node handles the two signals itself: it cancels the plans in flight (each stops within an
+    iteration), answers their requests (status NOT_FOUND, termination ``cancelled``, or the grasp found so
+    far), then shuts down, within :data:`SHUTDOWN_TIMEOUT` seconds, and exits 0.
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
     node = None
     executor = None
+
+    def on_signal(signum, frame):
+        stop.set()
+        if node is not None:
+            node.cancel_plans()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         node = GraspPlannerNode()
         executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS)
         executor.add_node(node)
-        executor.spin()
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)  # the signal handler runs between two waits
+        end = time.monotonic() + SHUTDOWN_TIMEOUT
+        while node.plans_in_flight() and time.monotonic() < end:  # let them answer
+            executor.spin_once(timeout_sec=0.02)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (InvalidParameterValueException, InvalidParameterTypeException) as exc:
@@ -279,10 +334,12 @@ def main(args=None) -> int:
         return 1
     finally:
         if executor is not None:
-            executor.shutdown()
+            executor.shutdown(timeout_sec=SHUTDOWN_TIMEOUT)  # waits for the answers being sent
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
     return 0
 
 

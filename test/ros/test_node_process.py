@@ -15,6 +15,7 @@ import psutil
 import pytest
 import rclpy
 from formclosure_interfaces.srv import ListFaces, PlanGrasp
+from geometry_msgs.msg import Point
 from rcl_interfaces.srv import GetParameters
 from rclpy.executors import SingleThreadedExecutor
 
@@ -24,6 +25,7 @@ NODE = INSTALL / 'lib' / 'formclosure_ros' / 'grasp_planner_node'
 PARAMS = INSTALL / 'share' / 'formclosure_ros' / 'config' / 'grasp_planner.yaml'
 DOMAIN_ID = 1 + (os.getpid() + 50) % 100  # not the in-process tests' domain
 PAPER_POINTS = [(2.0, 0.0, 0.0), (0.0, 2.0, 0.0), (0.0, 0.0, 2.0), (0.0, -2.0, 0.0)]
+PAPER_RANDOM_START = [(2.0, 1.9, -1.8), (-1.9, 2.0, -1.8), (1.5, 1.8, 2.0), (1.9, -2.0, 1.9)]
 START_TIMEOUT = 30.0
 CALL_TIMEOUT = 10.0
 STOP_TIMEOUT = 15.0
@@ -105,6 +107,50 @@ def test_installed_node_answers_and_stops_cleanly_on_sigint(tmp_path):
         assert returncode == 0, f'exit code {returncode}:\n' + log_path.read_text()
         assert not [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
         assert 'Traceback' not in log_path.read_text(), log_path.read_text()
+    finally:
+        executor.shutdown()
+        client_node.destroy_node()
+        rclpy.shutdown(context=context)
+        if node.poll() is None:
+            node.kill()
+            node.wait(timeout=STOP_TIMEOUT)
+
+
+def test_sigint_during_a_plan_exits_at_once_and_quietly(tmp_path):
+    """A plan of up to 60 s is in flight when SIGINT comes: the node cancels it and exits 0 within 1 s
+    (asserted with a generous margin), printing nothing but its own log lines."""
+    log_path = tmp_path / 'node.log'
+    with open(log_path, 'w') as log:
+        node = subprocess.Popen(
+            [str(NODE), '--ros-args', '--params-file', str(PARAMS), '-p', 'max_planning_time:=60.0',
+             '-p', 'search_method:=paper', '-p', 'max_restarts:=0'],
+            env=_environment(), stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=DOMAIN_ID)
+    client_node = rclpy.create_node('process_sigint_client', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(client_node)
+    try:
+        plan = client_node.create_client(PlanGrasp, '/grasp_planner/plan_grasp')
+        deadline = time.monotonic() + START_TIMEOUT
+        while not plan.wait_for_service(timeout_sec=0.5):
+            assert node.poll() is None and time.monotonic() < deadline, log_path.read_text()
+        request = PlanGrasp.Request(face_indices=[0, 1, 2, 3], step_size=1e-4, max_iterations=1_000_000)
+        request.initial_points = [Point(x=x, y=y, z=z) for x, y, z in PAPER_RANDOM_START]
+        future = plan.call_async(request)
+        end = time.monotonic() + 1.5
+        while time.monotonic() < end:  # let the plan get going
+            executor.spin_once(timeout_sec=0.05)
+        assert not future.done(), 'the plan ended before the signal'
+        sent = time.monotonic()
+        node.send_signal(signal.SIGINT)
+        returncode = node.wait(timeout=STOP_TIMEOUT)
+        took = time.monotonic() - sent
+        text = log_path.read_text()
+        assert returncode == 0, text
+        assert took < 3.0, f'{took:.2f} s to exit'
+        for noise in ('Traceback', 'never retrieved', 'context is invalid', 'Destroyable'):
+            assert noise not in text, text
     finally:
         executor.shutdown()
         client_node.destroy_node()
