@@ -4,6 +4,7 @@ Skipped (with the reason) when the install space is missing or not sourced; ``ma
 sources it.  Every wait is bounded.
 """
 
+import contextlib
 import os
 import pathlib
 import signal
@@ -57,12 +58,17 @@ def _call(executor, client, request):
     return future.result()
 
 
-def test_installed_node_answers_and_stops_cleanly_on_sigint(tmp_path):
+@contextlib.contextmanager
+def _running_node(tmp_path, *overrides):
+    """The installed node as a process (params file, then ``-p`` overrides) and a client on a private
+    Context, once ``~/plan_grasp`` is up; everything is stopped on the way out."""
     log_path = tmp_path / 'node.log'
     with open(log_path, 'w') as log:
-        node = subprocess.Popen(
-            [str(NODE), '--ros-args', '--params-file', str(PARAMS), '-p', 'frame_id:=process_test_frame'],
-            env=_environment(), stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        command = [str(NODE), '--ros-args', '--params-file', str(PARAMS)]
+        for override in overrides:
+            command += ['-p', override]
+        node = subprocess.Popen(command, env=_environment(), stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL)
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=DOMAIN_ID)
     client_node = rclpy.create_node('process_test_client', context=context)
@@ -70,12 +76,25 @@ def test_installed_node_answers_and_stops_cleanly_on_sigint(tmp_path):
     executor.add_node(client_node)
     try:
         plan = client_node.create_client(PlanGrasp, '/grasp_planner/plan_grasp')
-        faces = client_node.create_client(ListFaces, '/grasp_planner/list_faces')
-        params = client_node.create_client(GetParameters, '/grasp_planner/get_parameters')
         deadline = time.monotonic() + START_TIMEOUT
         while not plan.wait_for_service(timeout_sec=0.5):
             assert node.poll() is None, 'the node exited early:\n' + log_path.read_text()
             assert time.monotonic() < deadline, 'no service within the timeout:\n' + log_path.read_text()
+        yield node, log_path, client_node, executor, plan
+    finally:
+        executor.shutdown()
+        client_node.destroy_node()
+        rclpy.shutdown(context=context)
+        if node.poll() is None:
+            node.kill()
+            node.wait(timeout=STOP_TIMEOUT)
+
+
+def test_installed_node_answers_and_stops_cleanly_on_sigint(tmp_path):
+    with _running_node(tmp_path, 'frame_id:=process_test_frame') as (node, log_path, client_node, executor,
+                                                                     plan):
+        faces = client_node.create_client(ListFaces, '/grasp_planner/list_faces')
+        params = client_node.create_client(GetParameters, '/grasp_planner/get_parameters')
         assert faces.wait_for_service(timeout_sec=CALL_TIMEOUT)
         assert params.wait_for_service(timeout_sec=CALL_TIMEOUT)
 
@@ -107,34 +126,13 @@ def test_installed_node_answers_and_stops_cleanly_on_sigint(tmp_path):
         assert returncode == 0, f'exit code {returncode}:\n' + log_path.read_text()
         assert not [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
         assert 'Traceback' not in log_path.read_text(), log_path.read_text()
-    finally:
-        executor.shutdown()
-        client_node.destroy_node()
-        rclpy.shutdown(context=context)
-        if node.poll() is None:
-            node.kill()
-            node.wait(timeout=STOP_TIMEOUT)
 
 
 def test_sigint_during_a_plan_exits_at_once_and_quietly(tmp_path):
     """A plan of up to 60 s is in flight when SIGINT comes: the node cancels it and exits 0 within 1 s
     (asserted with a generous margin), printing nothing but its own log lines."""
-    log_path = tmp_path / 'node.log'
-    with open(log_path, 'w') as log:
-        node = subprocess.Popen(
-            [str(NODE), '--ros-args', '--params-file', str(PARAMS), '-p', 'max_planning_time:=60.0',
-             '-p', 'search_method:=paper', '-p', 'max_restarts:=0'],
-            env=_environment(), stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=DOMAIN_ID)
-    client_node = rclpy.create_node('process_sigint_client', context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(client_node)
-    try:
-        plan = client_node.create_client(PlanGrasp, '/grasp_planner/plan_grasp')
-        deadline = time.monotonic() + START_TIMEOUT
-        while not plan.wait_for_service(timeout_sec=0.5):
-            assert node.poll() is None and time.monotonic() < deadline, log_path.read_text()
+    with _running_node(tmp_path, 'max_planning_time:=60.0', 'search_method:=paper',
+                       'max_restarts:=0') as (node, log_path, client_node, executor, plan):
         request = PlanGrasp.Request(face_indices=[0, 1, 2, 3], step_size=1e-4, max_iterations=1_000_000)
         request.initial_points = [Point(x=x, y=y, z=z) for x, y, z in PAPER_RANDOM_START]
         future = plan.call_async(request)
@@ -151,10 +149,5 @@ def test_sigint_during_a_plan_exits_at_once_and_quietly(tmp_path):
         assert took < 3.0, f'{took:.2f} s to exit'
         for noise in ('Traceback', 'never retrieved', 'context is invalid', 'Destroyable'):
             assert noise not in text, text
-    finally:
-        executor.shutdown()
-        client_node.destroy_node()
-        rclpy.shutdown(context=context)
-        if node.poll() is None:
-            node.kill()
-            node.wait(timeout=STOP_TIMEOUT)
+        executor.spin_until_future_complete(future, timeout_sec=CALL_TIMEOUT)  # it was answered
+        assert future.done() and future.result().termination_reason == 'cancelled'
