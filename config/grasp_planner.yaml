@@ -8,6 +8,7 @@ grasp_planner:
     frame_id: "grasped_object"
     max_mesh_bytes: 67108864     # 64 MiB
     max_triangles: 500000
+    mesh_directories: ""         # ':'-separated; empty: any
     mesh_cache_bytes: 536870912  # 512 MiB
     # plan options (the library's PlanOptions and the CLI's flags, same names)
     friction_coefficient: 0.1

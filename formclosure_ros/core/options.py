@@ -123,7 +123,8 @@ class Option:
             if not isinstance(value, (str, bytes)) and np.ndim(value) == 1 \
                     and all(is_integer(i) and i >= 0 for i in value):
                 return tuple(int(i) for i in value)
-        elif isinstance(value, str) and value and (not self.choices or value in self.choices):
+        elif isinstance(value, str) and (value or self.default == "") and \
+                (not self.choices or value in self.choices):
             return value
         raise ValueError(value)
 

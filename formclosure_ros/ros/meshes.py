@@ -51,6 +51,17 @@ def resolve_mesh_uri(uri: str) -> str:
     return os.path.expanduser(uri)
 
 
+def check_allowed(path: str, uri: str, directories: str) -> None:
+    """Refuse a mesh whose real path is outside every one of the ``os.pathsep``-separated directories."""
+    if not directories:
+        return
+    real = os.path.realpath(path)
+    roots = [os.path.realpath(d) for d in directories.split(os.pathsep) if d]
+    if not any(os.path.commonpath([root, real]) == root for root in roots):
+        raise InvalidInputError(f'{uri!r} is outside the directories meshes may come from '
+                                '(parameter mesh_directories)')
+
+
 class MeshCache:
     """An LRU cache of loaded meshes, bounded by the memory they hold; thread safe.
 

@@ -43,7 +43,7 @@ from formclosure_ros.core.outcomes import PlanStatus
 from formclosure_ros.core.planner import fingertip_pose
 from formclosure_ros.core.result import PlanResult
 from formclosure_ros.ros import convert, diagnostics
-from formclosure_ros.ros.meshes import MeshCache, resolve_mesh_uri
+from formclosure_ros.ros.meshes import MeshCache, check_allowed, resolve_mesh_uri
 from formclosure_ros.ros.parameters import (DOUBLE_PARAMETERS, PARAMETER_NAMES, NodeSettings,
                                             parameter_defaults, parameter_descriptor, settings_with)
 
@@ -214,6 +214,7 @@ class GraspPlannerNode(Node):
         """The file path of a mesh URI and its object, within the loading limits; the messages name the
         URI as the request gave it, not the path it resolved to (no install paths in answers)."""
         path = resolve_mesh_uri(uri)
+        check_allowed(path, uri, settings.mesh_directories)
         self.meshes.capacity_bytes = settings.mesh_cache_bytes
         try:
             return path, self.meshes.get(path, max_bytes=settings.max_mesh_bytes,

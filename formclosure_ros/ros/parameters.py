@@ -44,6 +44,9 @@ class NodeSettings:
     max_triangles: int = option(
         500_000, 'Most triangles of a mesh, checked before parsing a binary STL, after parsing other formats '
         '(a loaded mesh costs about 2 kB of memory a triangle).', low=1, high=100_000_000, cli=None)
+    mesh_directories: str = option(
+        '', "Directories meshes may be read from, separated by ':' (checked on the file's real path); "
+        "empty: any.", cli=None, allowed="':'-separated directories, or empty")
     mesh_cache_bytes: int = option(
         512 * 2 ** 20, 'Memory the cache of loaded meshes may hold (estimated from their arrays); '
         '0 = no cache.',

@@ -518,6 +518,21 @@ def test_the_mesh_cache_is_bounded_by_memory(tmp_path):
         MeshCache().get(str(tmp_path / 'nothing.obj'))
 
 
+def test_meshes_come_only_from_the_allowed_directories(ros, tmp_path, cube_path):
+    inside = tmp_path / 'allowed'
+    inside.mkdir()
+    shutil.copy(cube_path, inside / 'cube.obj')
+    (tmp_path / 'elsewhere.obj').symlink_to(inside / 'cube.obj')  # a link into it is its real path
+    assert ros.set_parameter('mesh_directories', str(inside)).successful
+    assert ros.plan(mesh_path=str(inside / 'cube.obj')).success
+    assert ros.plan(mesh_path=str(tmp_path / 'elsewhere.obj')).success
+    refused = ros.plan(mesh_path=str(cube_path))
+    assert refused.status == INVALID_REQUEST and 'mesh_directories' in refused.message
+    assert not ros.list_faces(str(cube_path)).success
+    assert ros.set_parameter('mesh_directories', '').successful
+    assert ros.plan(mesh_path=str(cube_path)).success
+
+
 def test_a_replaced_file_with_its_old_mtime_is_loaded_again(ros, tmp_path, cube_path):
     """cp -p / rsync -t keep the mtime and the size; the key has the inode and the ctime too."""
     import trimesh
