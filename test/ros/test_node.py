@@ -14,6 +14,7 @@ import shutil
 
 import numpy as np
 import pytest
+import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
 from formclosure_interfaces.srv import ListFaces, PlanGrasp
@@ -566,3 +567,33 @@ def test_mesh_uris_resolve():
 def test_non_finite_floats_do_not_reach_the_response():
     assert convert.finite(math.nan) == 0.0 and convert.finite(-math.inf) == 0.0
     assert convert.finite(1.5) == 1.5
+
+
+def test_eight_clients_at_once_are_all_answered(planner_graph, tmp_path):
+    """8 client nodes send plans (good and bad) and face lists at once; every call is answered right."""
+    graph = planner_graph(MultiThreadedExecutor, subscribe=False)
+    (tmp_path / 'junk.stl').write_text('not a mesh\n')
+    clients = []
+    for k in range(8):
+        node = rclpy.create_node(f'client_{k}', context=graph.context)
+        graph.executor.add_node(node)
+        graph.nodes.append(node)
+        clients.append((node.create_client(PlanGrasp, SERVICE + 'plan_grasp'),
+                        node.create_client(ListFaces, SERVICE + 'list_faces')))
+    for plan, faces in clients:
+        assert plan.wait_for_service(timeout_sec=TIMEOUT) and faces.wait_for_service(timeout_sec=TIMEOUT)
+    futures = []
+    for k, (plan, faces) in enumerate(clients):
+        bad = k % 3 == 2
+        request = PlanGrasp.Request(mesh_path=str(tmp_path / 'junk.stl')) if bad else PlanGrasp.Request()
+        futures.append(('bad' if bad else 'good', plan.call_async(request)))
+        futures.append(('faces', faces.call_async(ListFaces.Request())))
+    assert graph.spin_until(lambda: all(f.done() for _, f in futures), timeout=60.0)
+    for kind, future in futures:
+        response = future.result()
+        if kind == 'good':
+            assert response.status == FORM_CLOSURE, response.message
+        elif kind == 'bad':
+            assert response.status == INVALID_REQUEST and 'junk.stl' in response.message
+        else:
+            assert response.success and len(response.indices) == 6
