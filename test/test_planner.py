@@ -343,3 +343,11 @@ def test_a_cancelled_plan_stops_within_an_iteration(cube, paper_faces, paper_ran
     assert result.status is PlanStatus.NOT_FOUND and result.termination is Termination.CANCELLED
     assert len(result.contact_points) == 4   # the best grasp found so far comes back
     assert elapsed < 10.0                    # far below the 60 s limit (a generous bound)
+
+
+def test_a_budget_spent_before_the_plan_says_so(cube, paper_faces):
+    """The time limit counts from the request's start: a plan that begins past it tests nothing."""
+    late = time.perf_counter() - 1.0
+    result = plan_grasp(cube, paper_faces, PlanOptions(max_planning_time=0.5), start=late)
+    assert result.status is PlanStatus.NOT_FOUND and result.termination is Termination.TIME_LIMIT
+    assert result.message == 'time limit before any grasp was tested' and not result.history

@@ -31,8 +31,11 @@ import time
 
 import psutil
 import rclpy
-from formclosure_interfaces.srv import PlanGrasp
+from formclosure_interfaces.srv import ListFaces, PlanGrasp
+from geometry_msgs.msg import Point
+from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
 
 from formclosure_ros.core import example1
 from formclosure_ros.ros.demo import InstallSpaceError, domain_id_for, start_node, stop_process
@@ -88,7 +91,9 @@ def run(args) -> dict:
                 log.seek(0)
                 raise RuntimeError('the node did not offer /grasp_planner/plan_grasp in time; its log:\n'
                                    + log.read())
-            return measure(client, executor, psutil.Process(node.pid), args)
+            figures = measure(client, executor, psutil.Process(node.pid), args)
+            figures['list_faces_during_plan_ms'] = list_faces_during_plan(client_node, client, executor, args)
+            return figures
         finally:
             executor.shutdown()
             client_node.destroy_node()
@@ -144,6 +149,36 @@ def measure(client, executor, process: psutil.Process, args) -> dict:
     }
 
 
+def list_faces_during_plan(client_node, plan_client, executor, args, calls: int = 50) -> dict:
+    """Latency of ``~/list_faces`` while a plan runs to its 5 s limit (the paper's fixed step of 1e-4)."""
+    setter = client_node.create_client(SetParameters, '/grasp_planner/set_parameters')
+    faces = client_node.create_client(ListFaces, '/grasp_planner/list_faces')
+    if not all(c.wait_for_service(timeout_sec=args.timeout) for c in (setter, faces)):
+        raise RuntimeError('the node did not offer set_parameters / list_faces in time')
+
+    def set_parameters(**values):
+        request = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
+                                                    for k, v in values.items()])
+        wait_for_future(executor, setter.call_async(request), args.timeout)
+
+    set_parameters(search_method='paper', max_restarts=0)
+    request = PlanGrasp.Request(face_indices=list(example1.FACES), step_size=1e-4, max_iterations=1_000_000)
+    request.initial_points = [Point(x=x, y=y, z=z) for x, y, z in example1.RANDOM_START]
+    plan = plan_client.call_async(request)
+    latencies = []
+    for _ in range(calls):
+        if plan.done():
+            break
+        t0 = time.perf_counter()
+        wait_for_future(executor, faces.call_async(ListFaces.Request()), args.timeout)
+        latencies.append(1000.0 * (time.perf_counter() - t0))
+    during = len(latencies)
+    wait_for_future(executor, plan, 3 * args.timeout)
+    set_parameters(search_method='adaptive', max_restarts=8)
+    return {'calls': during, 'median': statistics.median(latencies), 'p95': percentile(latencies, 0.95),
+            'max': max(latencies)}
+
+
 def report(figures: dict) -> None:
     rt = figures['round_trip_ms']
     print(f'node_benchmark: {figures["requests"]} plan_grasp requests (Example 1, cached mesh), '
@@ -155,6 +190,9 @@ def report(figures: dict) -> None:
     print(f'  planning     median {figures["planning_time_ms_median"]:.2f} ms (the node\'s planning_time)')
     print('  node RSS     ' + '   '.join(f'{k if k == "after_warmup" else "request " + k}: {v:.1f} MiB'
                                          for k, v in figures['rss_mib'].items()))
+    lf = figures['list_faces_during_plan_ms']
+    print(f'  list_faces during a 5 s plan: {lf["calls"]} calls, median {lf["median"]:.2f} ms, '
+          f'p95 {lf["p95"]:.2f} ms, max {lf["max"]:.2f} ms')
 
 
 def main(argv=None) -> int:

@@ -253,8 +253,9 @@ class GraspPlanner:
                               distance_difference=history[-1].distance_difference, timings=clock,
                               **common)
         if best is None:
-            return PlanResult(PlanStatus.NOT_FOUND, "no initial grasp could be computed on these faces",
-                              termination, timings=clock, **common)
+            reason = ("no initial grasp could be computed on these faces" if starts else
+                      f"{termination.replace('_', ' ')} before any grasp was tested")
+            return PlanResult(PlanStatus.NOT_FOUND, reason, termination, timings=clock, **common)
         test, points = best.test, best.points
         if best.termination is not Termination.FORM_CLOSURE:
             near = ""
