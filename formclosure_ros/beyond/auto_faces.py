@@ -131,16 +131,11 @@ def choose_and_plan(obj: GraspObject, finger_count: int | None = None,
     found = [(r, p) for r, p in results if r.success]
     if not found:
         return _no_grasp(obj, finger_count, options, results, certified, sampling, elapsed, budget), None
-    best, best_planner = found[0]
-    for result, planner in found[1:]:
-        if result.epsilon > best.epsilon:
-            best, best_planner = result, planner
+    best, best_planner = max(found, key=lambda pair: pair[0].epsilon)  # the first of equals
     plans = [r for r, _ in results]
     # Totals over every face set tried; the grasp and its figures are the best set's.
     return dataclasses.replace(
-        best, iterations=sum(r.iterations for r in plans), starts_used=sum(r.starts_used for r in plans),
-        history=tuple(record for r in plans for record in r.history),
-        timings={"solve": elapsed, "quality": best.timings.get("quality", 0.0)},
+        best, **_totals(plans), timings={"solve": elapsed, "quality": best.timings.get("quality", 0.0)},
         message=(f"faces {list(best.face_indices)} chosen automatically ({len(plans)} set(s) planned, "
                  f"{certified} certified infeasible; {sampling.draws} random grasps over the surface, "
                  f"{len(sampling.sets)} face set(s) form closure): {best.message}")), best_planner
@@ -188,7 +183,11 @@ def _no_grasp(obj, finger_count, options, results, certified, sampling, elapsed,
     best = min(plans, key=lambda r: r.distance_difference, default=None)
     if best is None:
         return PlanResult(PlanStatus.NOT_FOUND, message, termination, timings={"solve": elapsed})
-    return dataclasses.replace(
-        best, status=PlanStatus.NOT_FOUND, message=message, iterations=sum(r.iterations for r in plans),
-        starts_used=sum(r.starts_used for r in plans), timings={"solve": elapsed},
-        history=tuple(record for r in plans for record in r.history))
+    return dataclasses.replace(best, status=PlanStatus.NOT_FOUND, message=message, timings={"solve": elapsed},
+                               **_totals(plans))
+
+
+def _totals(plans: list[PlanResult]) -> dict:
+    """Iterations, starts and history over every face set planned (each record names its faces)."""
+    return dict(iterations=sum(r.iterations for r in plans), starts_used=sum(r.starts_used for r in plans),
+                history=tuple(record for r in plans for record in r.history))
