@@ -7,9 +7,9 @@ grasp_planner:
     face_indices: []             # empty: finger_count faces chosen automatically
     frame_id: "grasped_object"
     max_mesh_bytes: 67108864     # 64 MiB
-    max_triangles: 500000
+    max_triangles: 200000
     mesh_directories: ""         # ':'-separated; empty: any
-    mesh_cache_bytes: 536870912  # 512 MiB
+    mesh_cache_bytes: 134217728  # 128 MiB
     # plan options (the library's PlanOptions and the CLI's flags, same names)
     friction_coefficient: 0.1
     cone_edges: 8

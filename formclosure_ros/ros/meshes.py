@@ -72,7 +72,7 @@ class MeshCache:
     ``loads`` counts the files actually loaded, ``hits`` the lookups answered from the cache.
     """
 
-    def __init__(self, capacity_bytes: int = 512 * 2 ** 20, loader=load_object) -> None:
+    def __init__(self, capacity_bytes: int = 128 * 2 ** 20, loader=load_object) -> None:
         self.capacity_bytes = capacity_bytes
         self.loads = 0
         self.hits = 0
@@ -118,11 +118,16 @@ class MeshCache:
         return obj
 
 
+#: Memory a loaded object holds per triangle (the mesh, trimesh's caches, the face labels) and per face
+#: (its Python object and small arrays), as tracemalloc measured it on spheres, cylinders and finely
+#: meshed boxes of 8,000 to 200,000 triangles (within 6 % of these figures).
+BYTES_PER_TRIANGLE = 380
+BYTES_PER_FACE = 1200
+
+
 def object_bytes(obj) -> int:
-    """Estimated memory of a loaded object: its mesh arrays and its faces' polygons."""
+    """Estimated memory a loaded object holds (:data:`BYTES_PER_TRIANGLE`, :data:`BYTES_PER_FACE`)."""
     mesh = getattr(obj, 'mesh', None)
     if mesh is None:
         return 0
-    arrays = mesh.vertices.nbytes + mesh.faces.nbytes
-    faces = sum(f.vertices.nbytes + f.region_vertices.nbytes + 512 for f in obj.faces)
-    return int(3 * arrays + faces)  # trimesh caches normals, adjacency, ... beside the arrays
+    return BYTES_PER_TRIANGLE * len(mesh.faces) + BYTES_PER_FACE * len(obj.faces)

@@ -43,6 +43,7 @@ from formclosure_ros.core.outcomes import PlanStatus
 from formclosure_ros.core.planner import fingertip_pose
 from formclosure_ros.core.result import PlanResult
 from formclosure_ros.ros import convert, diagnostics
+from formclosure_ros.ros.memory import limit_malloc_arenas, release_free_memory
 from formclosure_ros.ros.meshes import MeshCache, check_allowed, resolve_mesh_uri
 from formclosure_ros.ros.parameters import (DOUBLE_PARAMETERS, PARAMETER_NAMES, NodeSettings,
                                             parameter_defaults, parameter_descriptor, settings_with)
@@ -58,6 +59,8 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                              reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 EXECUTOR_THREADS = 4
+#: Seconds between two checks that a plan's client may still be there (see ``_stop_orphaned_plans``).
+CLIENT_WATCH_PERIOD = 0.25
 #: Seconds the plans in flight get to answer at shutdown (they are cancelled first), and then the
 #: executor's threads to finish.
 SHUTDOWN_TIMEOUT = 1.0
@@ -74,8 +77,10 @@ class GraspPlannerNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
         self.meshes = MeshCache()
-        # The cancel flags of the plans in flight: shutdown sets them all (cancel_plans).
-        self._in_flight: set[threading.Event] = set()
+        # The plans in flight: shutdown cancels them all (cancel_plans), the client watch those whose
+        # clients have all gone.
+        self._in_flight: set[_InFlight] = set()
+        self._stopping = False
         self._in_flight_lock = threading.RLock()  # RLock: the signal handler takes it on the main thread
         # Fingertip orientation of each face of each cached object: {GraspObject: {face index: xyzw}}.
         self.face_orientations: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -94,8 +99,14 @@ class GraspPlannerNode(Node):
         # Own groups: a long plan does not hold up list_faces nor the parameter services.
         self._plan_group = MutuallyExclusiveCallbackGroup()
         self._faces_group = MutuallyExclusiveCallbackGroup()
-        self.create_service(PlanGrasp, '~/plan_grasp', self._on_plan_grasp, callback_group=self._plan_group)
+        plan_service = self.create_service(PlanGrasp, '~/plan_grasp', self._on_plan_grasp,
+                                           callback_group=self._plan_group)
         self.create_service(ListFaces, '~/list_faces', self._on_list_faces, callback_group=self._faces_group)
+        # The DDS topic a client writes its requests on (the rmw's name mangling, the same in Fast DDS
+        # and Cyclone DDS): each client of ~/plan_grasp is one writer of it.
+        self._request_topic = f'rq{plan_service.service_name}Request'
+        self.create_timer(CLIENT_WATCH_PERIOD, self._stop_orphaned_plans,
+                          callback_group=MutuallyExclusiveCallbackGroup())
         self.get_logger().info(f'ready: mesh {self.settings().mesh_path}, faces '
                                f'{list(self.settings().face_indices) or "automatic"}')
 
@@ -173,9 +184,10 @@ class GraspPlannerNode(Node):
         settings = self.settings()
         hardware_id = request.mesh_path or settings.mesh_path
         planning_time = 0.0
-        cancel = threading.Event()
+        in_flight = _InFlight(self._plan_clients())
+        cancel = in_flight.cancel
         with self._in_flight_lock:
-            self._in_flight.add(cancel)
+            self._in_flight.add(in_flight)
         try:
             started = time.perf_counter()  # the time limit covers loading the mesh too
             settings = convert.apply_plan_request(settings, request)
@@ -189,9 +201,12 @@ class GraspPlannerNode(Node):
             result = PlanResult.internal_error(self._internal_error('plan_grasp', exc))
         finally:
             with self._in_flight_lock:
-                self._in_flight.discard(cancel)
-        if cancel.is_set():  # shutting down: nothing more is published
+                self._in_flight.discard(in_flight)
+        if self._stopping:  # shutting down: nothing more is published
             return convert.fill_plan_response(response, result, settings.frame_id, self._now(), planning_time)
+        if in_flight.orphaned:
+            self.get_logger().info('plan_grasp: stopped, every client that could have sent the request '
+                                   'has gone')
         self._publish_result(result, settings.frame_id, hardware_id, planning_time)
         self._log_outcome(result)
         return convert.fill_plan_response(response, result, settings.frame_id, self._now(), planning_time)
@@ -216,11 +231,15 @@ class GraspPlannerNode(Node):
         path = resolve_mesh_uri(uri)
         check_allowed(path, uri, settings.mesh_directories)
         self.meshes.capacity_bytes = settings.mesh_cache_bytes
+        hits = self.meshes.hits
         try:
             return path, self.meshes.get(path, max_bytes=settings.max_mesh_bytes,
                                          max_triangles=settings.max_triangles)
         except InvalidInputError as exc:
             raise InvalidInputError(str(exc).replace(path, uri)) from None
+        finally:
+            if self.meshes.hits == hits:  # a file was read (and maybe a mesh evicted): give back the free
+                release_free_memory()     # memory (a few ms, against the load's tens of ms at least)
 
     def _internal_error(self, service: str, exc: Exception) -> str:
         """Log an unexpected exception with its traceback; return the text for the response."""
@@ -242,9 +261,35 @@ class GraspPlannerNode(Node):
     def cancel_plans(self) -> int:
         """Stop every plan in flight within an iteration (on shutdown); returns how many there were."""
         with self._in_flight_lock:
-            for cancel in self._in_flight:
-                cancel.set()
+            self._stopping = True
+            for plan in self._in_flight:
+                plan.cancel.set()
             return len(self._in_flight)
+
+    def _plan_clients(self) -> frozenset[bytes]:
+        """The endpoint ids of the clients of ``~/plan_grasp`` now (empty if the graph does not say)."""
+        try:
+            writers = self.get_publishers_info_by_topic(self._request_topic, no_mangle=True)
+        except Exception:  # noqa: BLE001 - no graph information: nothing is watched, nothing stopped
+            return frozenset()
+        return frozenset(bytes(w.endpoint_gid) for w in writers)
+
+    def _stop_orphaned_plans(self) -> None:
+        """Cancel each plan none of whose possible senders is still a client.
+
+        A service callback is not told which client sent its request, but the sender was among the
+        clients present when the request was taken; once all of those are gone, nobody can receive the
+        answer.  With other clients that stay, a plan whose own client left runs to its end.
+        """
+        with self._in_flight_lock:
+            watched = [p for p in self._in_flight if p.clients and not p.cancel.is_set()]
+        if not watched:
+            return
+        present = self._plan_clients()
+        for plan in watched:
+            if not plan.clients & present:
+                plan.orphaned = True
+                plan.cancel.set()
 
     def _log_outcome(self, result: PlanResult) -> None:
         # A success is logged at debug level only: an INFO line costs ~0.7 ms of a ~10 ms round trip.
@@ -266,6 +311,17 @@ class GraspPlannerNode(Node):
 
     def _now(self):
         return self.get_clock().now().to_msg()
+
+
+class _InFlight:
+    """A plan being served: its cancel flag and the clients that could have sent it."""
+
+    __slots__ = ('cancel', 'clients', 'orphaned')
+
+    def __init__(self, clients: frozenset[bytes]) -> None:
+        self.cancel = threading.Event()
+        self.clients = clients
+        self.orphaned = False
 
 
 class _IterationPublisher:
@@ -308,6 +364,7 @@ def main(args=None) -> int:
     iteration), answers their requests (status NOT_FOUND, termination ``cancelled``, or the grasp found so
     far), then shuts down, within :data:`SHUTDOWN_TIMEOUT` seconds, and exits 0.
     """
+    limit_malloc_arenas()  # before the executor's threads start
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     node = None

@@ -42,14 +42,15 @@ class NodeSettings:
         64 * 2 ** 20, 'Largest mesh file read, checked before reading it (compressed files are never read).',
         unit='bytes', low=84, high=2 ** 40, cli=None)
     max_triangles: int = option(
-        500_000, 'Most triangles of a mesh, checked before parsing a binary STL, after parsing other formats '
-        '(a loaded mesh costs about 2 kB of memory a triangle).', low=1, high=100_000_000, cli=None)
+        200_000, 'Most triangles of a mesh, checked before parsing a binary STL, after parsing other formats '
+        '(loading costs up to about 3 kB a triangle at its peak, on a curved mesh).', low=1,
+        high=100_000_000, cli=None)
     mesh_directories: str = option(
         '', "Directories meshes may be read from, separated by ':' (checked on the file's real path); "
         "empty: any.", cli=None, allowed="':'-separated directories, or empty")
     mesh_cache_bytes: int = option(
-        512 * 2 ** 20, 'Memory the cache of loaded meshes may hold (estimated from their arrays); '
-        '0 = no cache.',
+        128 * 2 ** 20, 'Memory the cache of loaded meshes may hold (estimated: 380 bytes a triangle and '
+        '1.2 kB a face, as measured); 0 = no cache.',
         unit='bytes', low=0, high=2 ** 40, cli=None)
     plan: PlanOptions = field(default_factory=PlanOptions)
 

@@ -18,7 +18,7 @@ import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
 from formclosure_interfaces.srv import ListFaces, PlanGrasp
-from geometry_msgs.msg import PoseArray
+from geometry_msgs.msg import Point, PoseArray
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import DescribeParameters, GetParameters
 from rclpy.executors import MultiThreadedExecutor
@@ -477,6 +477,46 @@ def test_a_long_plan_does_not_freeze_the_node(planner_graph, paper_random_start)
     assert response.planning_time >= 2.0  # a time-limited plan cannot end before its limit
 
 
+def _long_plan_request(points) -> PlanGrasp.Request:
+    """Example 1 from the paper's random start with a tiny fixed step: runs to its time limit."""
+    request = PlanGrasp.Request(face_indices=PAPER_FACES, step_size=1e-4, max_iterations=1_000_000)
+    request.initial_points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in points]
+    return request
+
+
+def test_a_plan_whose_clients_have_all_gone_is_stopped(planner_graph, paper_random_start):
+    """The only client of a 60 s plan leaves: the plan stops within the watch period, and the node
+    serves the next request at once."""
+    graph = planner_graph(MultiThreadedExecutor, overrides=[
+        *PAPER_PARAMETERS, Parameter('max_planning_time', value=60.0)], subscribe=False)
+    leaving = rclpy.create_node('leaving_client', context=graph.context)
+    graph.executor.add_node(leaving)
+    client = leaving.create_client(PlanGrasp, '/grasp_planner/plan_grasp')
+    assert client.wait_for_service(timeout_sec=TIMEOUT)
+    client.call_async(_long_plan_request(paper_random_start))
+    assert graph.spin_until(lambda: graph.node.plans_in_flight() == 1, timeout=TIMEOUT)
+    assert not graph.spin_until(lambda: graph.node.plans_in_flight() == 0, timeout=1.0)  # it is running
+    graph.executor.remove_node(leaving)
+    leaving.destroy_node()
+    assert graph.spin_until(lambda: graph.node.plans_in_flight() == 0, timeout=TIMEOUT), \
+        'the plan kept running after its client had gone'
+    assert graph.plan(face_indices=PAPER_FACES).success
+
+
+def test_a_plan_is_not_stopped_while_a_client_that_may_have_sent_it_stays(planner_graph, paper_random_start):
+    graph = planner_graph(MultiThreadedExecutor, overrides=[
+        *PAPER_PARAMETERS, Parameter('max_planning_time', value=1.5)], subscribe=False)
+    staying = graph.client(PlanGrasp, 'plan_grasp')  # a second client of the service, present throughout
+    leaving = rclpy.create_node('leaving_client', context=graph.context)
+    client = leaving.create_client(PlanGrasp, '/grasp_planner/plan_grasp')
+    assert client.wait_for_service(timeout_sec=TIMEOUT) and staying.service_is_ready()
+    plan = staying.call_async(_long_plan_request(paper_random_start))
+    assert graph.spin_until(lambda: graph.node.plans_in_flight() == 1, timeout=TIMEOUT)
+    leaving.destroy_node()
+    graph.executor.spin_until_future_complete(plan, timeout_sec=TIMEOUT)
+    assert plan.result().termination_reason == 'time_limit'  # answered, not stopped
+
+
 # -- mesh cache --------------------------------------------------------------------------------------------
 
 def test_a_mesh_used_again_is_not_loaded_again(ros, tmp_path, cube_path):
@@ -517,6 +557,31 @@ def test_the_mesh_cache_is_bounded_by_memory(tmp_path):
     assert len(tiny) == 0 and tiny.bytes == 0  # larger than the whole cache: not kept
     with pytest.raises(InvalidInputError, match='not found'):
         MeshCache().get(str(tmp_path / 'nothing.obj'))
+
+
+@pytest.mark.parametrize('make', [
+    lambda trimesh: trimesh.creation.uv_sphere(radius=0.1, count=[64, 64]),          # curved: a face each
+    lambda trimesh: trimesh.creation.annulus(r_min=0.02, r_max=0.05, height=0.03, sections=500),
+    lambda trimesh: trimesh.creation.box((1, 2, 3)).subdivide().subdivide().subdivide().subdivide(),
+], ids=['sphere', 'annulus', 'fine box'])
+def test_the_cache_estimate_is_the_memory_an_object_holds(tmp_path, make):
+    """The cache's figure of an object is within 25 % of what tracemalloc finds it holds (shapes and
+    sizes other than those the constants were measured on)."""
+    import gc
+    import tracemalloc
+
+    import trimesh
+    path = tmp_path / 'object.stl'
+    make(trimesh).export(path)
+    gc.collect()
+    tracemalloc.start()
+    try:
+        obj = load_object(path)
+        gc.collect()
+        held, _ = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert 0.75 * held < object_bytes(obj) < 1.25 * held, (held, object_bytes(obj))
 
 
 def test_meshes_come_only_from_the_allowed_directories(ros, tmp_path, cube_path):

@@ -151,3 +151,42 @@ def test_sigint_during_a_plan_exits_at_once_and_quietly(tmp_path):
             assert noise not in text, text
         executor.spin_until_future_complete(future, timeout_sec=CALL_TIMEOUT)  # it was answered
         assert future.done() and future.result().termination_reason == 'cancelled'
+
+
+def _memory_mib(pid: int) -> tuple[float, float]:
+    """Resident and peak resident memory (VmRSS, VmHWM) of a process, MiB."""
+    fields = dict(line.split(':', 1) for line in pathlib.Path(f'/proc/{pid}/status').read_text().splitlines())
+    return tuple(int(fields[key].split()[0]) / 1024 for key in ('VmRSS', 'VmHWM'))
+
+
+def test_memory_stays_bounded_under_a_stream_of_large_meshes(tmp_path):
+    """With the default limits, six different 82k-triangle spheres (every triangle its own face), then
+    one of 199k triangles, each listed and planned on: the node's memory stops growing once the cache is
+    full, its peak stays under 1 GB, and a mesh over max_triangles is refused."""
+    import trimesh
+    paths = []
+    for i in range(6):
+        paths.append(tmp_path / f'sphere{i}.stl')
+        trimesh.creation.icosphere(subdivisions=6, radius=0.05 * (1 + i)).export(paths[-1])
+    paths.append(tmp_path / 'largest.stl')
+    trimesh.creation.uv_sphere(radius=0.1, count=[224, 224]).export(paths[-1])
+    too_large = tmp_path / 'too_large.stl'
+    trimesh.creation.icosphere(subdivisions=7, radius=0.1).export(too_large)
+    with _running_node(tmp_path, 'max_planning_time:=1.0') as (node, log_path, client_node, executor, plan):
+        faces = client_node.create_client(ListFaces, '/grasp_planner/list_faces')
+        assert faces.wait_for_service(timeout_sec=CALL_TIMEOUT)
+        resident = []
+        for path in paths:
+            listed = _call(executor, faces, ListFaces.Request(mesh_path=str(path)))
+            assert listed.success and listed.triangles >= 81920, listed.message
+            answer = _call(executor, plan, PlanGrasp.Request(mesh_path=str(path)))
+            assert answer.status != PlanGrasp.Response.INVALID_REQUEST, answer.message
+            resident.append(_memory_mib(node.pid))
+        refused = _call(executor, plan, PlanGrasp.Request(mesh_path=str(too_large)))
+        assert refused.status == PlanGrasp.Response.INVALID_REQUEST and 'max_triangles' in refused.message
+        after_cache_full, after_stream = resident[2][0], resident[5][0]
+        peak = _memory_mib(node.pid)[1]
+        print('resident, peak (MiB) after each mesh:', resident)
+        assert after_stream - after_cache_full < 100, f'still growing: {resident}'
+        assert peak < 1000, f'peak {peak:.0f} MiB: {resident}'
+        assert _call(executor, plan, PlanGrasp.Request(face_indices=[0, 1, 2, 3])).success  # still serving
