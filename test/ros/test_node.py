@@ -306,6 +306,10 @@ BAD_REQUESTS = {
     'unparsable URI': (dict(mesh_path='file://[unclosed/x.obj'), 'cannot parse mesh URI'),
     'a FIFO': (dict(mesh_path='{tmp}/fifo.stl'), 'not a regular file (a FIFO)'),
     'compressed': (dict(mesh_path='{tmp}/part.stl.bz2'), 'compressed'),
+    'truncated STL': (dict(mesh_path='{tmp}/truncated.stl'), 'not a complete binary STL'),
+    'STL header claiming 10^9 triangles': (dict(mesh_path='{tmp}/lying.stl'), 'header says 1000000000'),
+    'NaN vertex': (dict(mesh_path='{tmp}/nan.obj'), 'non-finite vertex'),
+    'empty file': (dict(mesh_path='{tmp}/empty.stl'), 'no triangles'),
     'out of the share directory': (dict(mesh_path='package://formclosure_ros/../../../../etc/passwd'),
                                    'leaves the share directory'),
     '10,000 fingers': (dict(face_indices=list(range(10_000))), 'max_fingers = 32'),
@@ -325,10 +329,23 @@ BAD_REQUESTS = {
 }
 
 
+def _write_broken_meshes(directory):
+    import struct
+
+    import trimesh
+    stl = trimesh.creation.box((1, 1, 1)).export(file_type='stl')  # binary: 84 + 12 x 50 bytes
+    (directory / 'truncated.stl').write_bytes(stl[:-30])
+    (directory / 'lying.stl').write_bytes(stl[:80] + struct.pack('<I', 10 ** 9) + stl[84:])
+    (directory / 'nan.obj').write_text('v nan 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 3 4\nf 1 4 2\n'
+                                       'f 2 4 3\n')
+    (directory / 'empty.stl').write_bytes(b'')
+
+
 @pytest.mark.parametrize('case', sorted(BAD_REQUESTS))
 def test_a_bad_request_is_answered_and_the_next_one_served(ros, tmp_path, case):
     (tmp_path / 'notes.stl').write_text('this is not a mesh\n')
     (tmp_path / 'part.stl.bz2').write_bytes(b'BZh9')
+    _write_broken_meshes(tmp_path)
     os.mkfifo(tmp_path / 'fifo.stl')  # a read of it would block forever
     fields, words = BAD_REQUESTS[case]
     if 'mesh_path' in fields:
@@ -475,6 +492,18 @@ def test_a_long_plan_does_not_freeze_the_node(planner_graph, paper_random_start)
     assert response.status == NOT_FOUND and response.termination_reason == 'time_limit'
     assert response.fingertip_poses.header.frame_id == 'grasped_object'
     assert response.planning_time >= 2.0  # a time-limited plan cannot end before its limit
+
+
+def test_the_time_limit_covers_loading_the_mesh(planner_graph, tmp_path):
+    import trimesh
+    path = tmp_path / 'sphere.stl'
+    trimesh.creation.icosphere(subdivisions=5, radius=0.1).export(path)  # 20480 triangles: ~0.3 s to load
+    graph = planner_graph(overrides=[Parameter('max_planning_time', value=0.05)], subscribe=False)
+    late = graph.plan(mesh_path=str(path))
+    assert (late.status, late.termination_reason) == (NOT_FOUND, 'time_limit'), late.message
+    assert late.planning_time > 0.05 and late.epsilon == 0.0
+    assert graph.set_parameter('max_planning_time', 5.0).successful
+    assert graph.plan(mesh_path=str(path)).success  # now cached: the whole limit is the plan's
 
 
 def _long_plan_request(points) -> PlanGrasp.Request:
