@@ -14,7 +14,7 @@ SOURCE_INSTALL := $(ROS_ENV); set +u; source $(CURDIR)/install/setup.bash
 
 SOURCES := package.xml setup.py setup.cfg resource/formclosure_ros \
 	$(wildcard config/*.yaml meshes/*) $(shell find formclosure_ros -name '*.py' 2>/dev/null) \
-	srv_schema/package.xml srv_schema/CMakeLists.txt $(wildcard srv_schema/srv/*.srv)
+	srv_schema/package.xml srv_schema/CMakeLists.txt $(wildcard srv_schema/srv/*.srv srv_schema/msg/*.msg srv_schema/action/*.action)
 
 .PHONY: venv build test demo benchmark clean
 

@@ -29,3 +29,5 @@ grasp_planner:
     max_fingers: 32
     max_wrenches: 128
     min_contact_distance: 0.02   # x characteristic length
+    max_grasps: 1                # ranked grasps per plan, best epsilon first
+    fingertip_radius: 0.0        # mesh units (m): poses are fingertip centres this far out of the surface

@@ -4,11 +4,15 @@ project(formclosure_interfaces)
 find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(geometry_msgs REQUIRED)
+find_package(shape_msgs REQUIRED)
+find_package(action_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/Grasp.msg"
   "srv/PlanGrasp.srv"
   "srv/ListFaces.srv"
-  DEPENDENCIES geometry_msgs
+  "action/ComputeGrasp.action"
+  DEPENDENCIES geometry_msgs shape_msgs action_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)

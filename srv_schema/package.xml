@@ -3,7 +3,7 @@
 <package format="3">
   <name>formclosure_interfaces</name>
   <version>0.1.0</version>
-  <description>Service definitions of formclosure_ros: PlanGrasp and ListFaces.</description>
+  <description>Interfaces of formclosure_ros: the PlanGrasp and ListFaces services, the ComputeGrasp action and the Grasp message.</description>
   <maintainer email="maintainers@formclosure-ros.dev">formclosure_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
@@ -11,6 +11,8 @@
   <buildtool_depend>rosidl_default_generators</buildtool_depend>
 
   <depend>geometry_msgs</depend>
+  <depend>shape_msgs</depend>
+  <depend>action_msgs</depend>
 
   <exec_depend>rosidl_default_runtime</exec_depend>
 

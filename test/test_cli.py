@@ -274,3 +274,16 @@ def test_plot_of_infeasible_plan(capsys, tmp_path, CUBE):
 def test_help_exits_0(capsys):
     code, out, _ = _run(capsys, '--help')
     assert code == 0 and 'formclosure-plan' in out and '--list-faces' in out
+
+
+def test_ranked_grasps_in_the_json_and_the_report(capsys, CUBE):
+    code, data, _ = _run_json(capsys, CUBE, '--grasps', '3', '--fingertip-radius', '0.5')
+    assert code == 0 and data['form_closure'] and len(data['grasps']) == 3
+    epsilons = [g['epsilon'] for g in data['grasps']]
+    assert epsilons == sorted(epsilons, reverse=True)
+    assert data['grasps'][0]['face_indices'] == data['face_indices']
+    assert data['grasps'][0]['contact_points'] == data['contact_points']
+    centres = np.array([p['position'] for p in data['fingertip_poses']])
+    assert np.allclose(np.linalg.norm(centres - np.array(data['contact_points']), axis=1), 0.5)
+    code, out, _ = _run(capsys, CUBE, '--grasps', '2')
+    assert code == 0 and 'ranked grasps (best epsilon first):' in out and '\n  1: faces ' in out

@@ -26,6 +26,7 @@ import dataclasses
 import itertools
 import math
 import time
+from typing import Callable
 
 import numpy as np
 
@@ -104,8 +105,15 @@ def plan_automatic_faces(obj: GraspObject, finger_count: int | None = None,
 def choose_and_plan(obj: GraspObject, finger_count: int | None = None,
                     options: PlanOptions = PlanOptions(), callback: IterationCallback | None = None,
                     max_sets: int = 6, max_candidate_faces: int = 12,
-                    deadline: Budget | float | None = None) -> tuple[PlanResult, GraspPlanner | None]:
-    """:func:`plan_automatic_faces`, and the planner of the chosen face set (None when none was chosen)."""
+                    deadline: Budget | float | None = None, wanted: int = 1,
+                    on_grasp: Callable[[PlanResult], None] | None = None,
+                    ) -> tuple[PlanResult, list[tuple[PlanResult, GraspPlanner]]]:
+    """:func:`plan_automatic_faces`, and every form-closure grasp found with its planner, best epsilon
+    first (the first is the result itself; empty when none was found).
+
+    Face sets are planned until ``max_sets`` were and ``wanted`` grasps were found, or ``max_sets *
+    wanted`` were planned, or the budget is spent; ``on_grasp`` is called with each grasp found.
+    """
     finger_count = options.finger_count if finger_count is None else finger_count
     options.check_wrench_count(finger_count)
     t_start = time.perf_counter()
@@ -115,8 +123,10 @@ def choose_and_plan(obj: GraspObject, finger_count: int | None = None,
     sampling = sample_face_sets(obj, finger_count, options, rng, budget.share(SAMPLING_SHARE))
     results: list[tuple[PlanResult, GraspPlanner]] = []
     certified = 0
+    found: list[tuple[PlanResult, GraspPlanner]] = []
     for face_set, points in _interleaved(sampling, opposed):
-        if len(results) >= max_sets or budget.expired():
+        if budget.expired() or len(results) >= max_sets * max(wanted, 1) or \
+                (len(results) >= max_sets and len(found) >= wanted):
             break
         planner = GraspPlanner(obj, face_set, options)
         # a sampled set is form closure at its points: no certificate can hold for it
@@ -127,18 +137,23 @@ def choose_and_plan(obj: GraspObject, finger_count: int | None = None,
         if not result.success and points is not None and not budget.expired():
             result = planner.plan(points, callback=callback, deadline=budget)
         results.append((result, planner))
+        if result.success:
+            found.append((result, planner))
+            if on_grasp is not None:
+                on_grasp(result)
     elapsed = time.perf_counter() - t_start
-    found = [(r, p) for r, p in results if r.success]
     if not found:
-        return _no_grasp(obj, finger_count, options, results, certified, sampling, elapsed, budget), None
-    best, best_planner = max(found, key=lambda pair: pair[0].epsilon)  # the first of equals
+        return _no_grasp(obj, finger_count, options, results, certified, sampling, elapsed, budget), []
+    found.sort(key=lambda pair: -pair[0].epsilon)  # stable: the first of equals first
+    best, best_planner = found[0]
     plans = [r for r, _ in results]
     # Totals over every face set tried; the grasp and its figures are the best set's.
-    return dataclasses.replace(
+    summary = dataclasses.replace(
         best, **_totals(plans), timings={"solve": elapsed, "quality": best.timings.get("quality", 0.0)},
         message=(f"faces {list(best.face_indices)} chosen automatically ({len(plans)} set(s) planned, "
                  f"{certified} certified infeasible; {sampling.draws} random grasps over the surface, "
-                 f"{len(sampling.sets)} face set(s) form closure): {best.message}")), best_planner
+                 f"{len(sampling.sets)} face set(s) form closure): {best.message}"))
+    return summary, [(summary, best_planner), *found[1:]]
 
 
 def _interleaved(sampling: Sampling, opposed: list[tuple[int, ...]]):

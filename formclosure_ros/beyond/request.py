@@ -9,9 +9,10 @@ way the request came.
 from __future__ import annotations
 
 import threading
-from typing import Sequence
+from typing import Callable, Sequence
 
 from formclosure_ros.beyond.auto_faces import choose_and_plan
+from formclosure_ros.beyond.ranked import add_distinct, more_grasps, ranked
 from formclosure_ros.beyond.refine import refine_grasp
 from formclosure_ros.core.budget import Budget
 from formclosure_ros.core.exceptions import InvalidInputError
@@ -24,7 +25,8 @@ from formclosure_ros.core.result import PlanResult
 def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
                options: PlanOptions = PlanOptions(), initial_points=None,
                callback: IterationCallback | None = None, cancel: threading.Event | None = None,
-               start: float | None = None) -> PlanResult:
+               start: float | None = None,
+               on_grasp: Callable[[PlanResult], None] | None = None) -> PlanResult:
     """Plan a form-closure grasp.
 
     Parameters
@@ -58,14 +60,27 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
         For unusable faces or initial points (and initial points without faces).
     """
     deadline = Budget(options.max_planning_time, cancel, start)
+    wanted = options.max_grasps
     if face_indices is None or len(face_indices) == 0:
         if initial_points is not None:
             raise InvalidInputError("initial_points need face_indices (one point per face, in face order): "
                                     "without face_indices the faces are chosen automatically")
-        result, planner = choose_and_plan(obj, options=options, callback=callback, deadline=deadline)
-        if planner is None:
+        result, found = choose_and_plan(obj, options=options, callback=callback, deadline=deadline,
+                                        wanted=wanted, on_grasp=on_grasp)
+        if not found:
             return result
     else:
         planner = GraspPlanner(obj, face_indices, options)
         result = planner.plan(initial_points, callback, deadline=deadline)
-    return refine_grasp(planner, result, deadline, callback)
+        if not result.success:
+            return result
+        if on_grasp is not None:
+            on_grasp(result)
+        found = [(result, planner)]
+    if wanted > 1:
+        found = more_grasps(found, wanted, deadline, callback, on_grasp)
+    refined = [(refine_grasp(planner, result, deadline, callback), planner) for result, planner in found]
+    kept: list = []
+    for pair in refined:
+        add_distinct(kept, pair)  # refinement may have moved two grasps together
+    return ranked(refined[0][0], [r for r, _ in kept], wanted)

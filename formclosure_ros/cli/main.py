@@ -245,10 +245,12 @@ def print_result(mesh: str, result: PlanResult) -> None:
     print(f"message: {result.message}")
     print(f"mesh: {mesh}, faces {' '.join(map(str, result.face_indices))}")
     if result.fingertip_poses:
-        print("contact points and fingertip poses (mesh frame; quaternion x y z w, z axis along the "
-              "inward normal):")
-        for j, (face, pose) in enumerate(zip(result.face_indices, result.fingertip_poses)):
-            print(f"  finger {j} on face {face}: position {_vec(pose.position)}  "
+        print("contact points and fingertip poses (mesh frame; position = fingertip centre; quaternion "
+              "x y z w, z axis along the inward normal):")
+        for j, (face, point, pose) in enumerate(zip(result.face_indices, result.contact_points,
+                                                    result.fingertip_poses)):
+            contact = "" if np.allclose(point, pose.position) else f"contact {_vec(point)}  "
+            print(f"  finger {j} on face {face}: {contact}position {_vec(pose.position)}  "
                   f"orientation {_vec(pose.orientation)}")
     print(f"iterations: {result.iterations} (starts {result.starts_used}, QP solves {result.qp_solves}, "
           f"termination {result.termination})")
@@ -260,6 +262,12 @@ def print_result(mesh: str, result: PlanResult) -> None:
     if not starts:
         print("|PO| - |PQ|: (no grasp tested)")
     print(f"epsilon: {result.epsilon:.4g}")
+    if len(result.grasps) > 1:
+        print("ranked grasps (best epsilon first):")
+        for k, grasp in enumerate(result.grasps):
+            contacts = " ".join(_vec(p) for p in grasp.contact_points)
+            print(f"  {k}: faces {' '.join(map(str, grasp.face_indices))}, epsilon {grasp.epsilon:.4g}, "
+                  f"contacts {contacts}")
     print(f"torque scale: {result.torque_scale:.6g}")
     print(f"centre of mass: {_vec(result.center_of_mass)} ({result.center_of_mass_source})")
     print(f"solve time: {1000.0 * result.timings.get('solve', float('nan')):.1f} ms")

@@ -220,6 +220,12 @@ class PlanOptions:
         0.02, "Smallest distance between two contacts, as a fraction of the characteristic length; a "
         "form-closure grasp with two contacts closer is not returned.", unit="characteristic length",
         low=0.0, high=1.0)
+    max_grasps: int = option(
+        1, "Ranked form-closure grasps wanted, best epsilon first: distinct face sets, or contacts farther "
+        "apart than min_contact_distance.", low=1, high=100, aliases=("grasps",))
+    fingertip_radius: float = option(
+        0.0, "Radius of a spherical fingertip: a fingertip pose is its centre, this far along the outward "
+        "normal from the contact (the closure test uses the contact).", unit="mesh units (m)", low=0.0)
 
     def __post_init__(self) -> None:
         for opt in PLAN_OPTIONS:

@@ -55,11 +55,11 @@ def check_finger_count(count: int) -> None:
                                 "contacts in 3D; give at least 3 faces")
 
 
-def fingertip_pose(face: Face, point: np.ndarray) -> FingertipPose:
-    """The fingertip pose at a contact point (see :class:`FingertipPose`)."""
+def fingertip_pose(face: Face, point: np.ndarray, radius: float = 0.0) -> FingertipPose:
+    """The pose of a fingertip of ``radius`` touching ``face`` at ``point`` (see :class:`FingertipPose`)."""
     t1, t2, n_in = tangent_basis(face)
     quat = Rotation.from_matrix(np.column_stack([t1, t2, n_in])).as_quat()  # (x, y, z, w)
-    return FingertipPose(np.asarray(point, dtype=float).copy(), quat)
+    return FingertipPose(np.asarray(point, dtype=float) - radius * n_in, quat)
 
 
 def random_points_on_faces(faces: Sequence[Face], rng: np.random.Generator,
@@ -177,8 +177,9 @@ class GraspPlanner:
         return bool(gaps[np.triu_indices(len(points), 1)].min() >= self._min_distance)
 
     def poses(self, points: np.ndarray) -> tuple[FingertipPose, ...]:
-        """The fingertip pose of each finger at ``points``."""
-        return tuple(fingertip_pose(f, p) for f, p in zip(self.faces, points))
+        """The fingertip pose of each finger touching at ``points`` (``fingertip_radius`` out)."""
+        radius = self.options.fingertip_radius
+        return tuple(fingertip_pose(f, p, radius) for f, p in zip(self.faces, points))
 
     def record(self, test: ClosureTest, points, *, k: int, start: int, step_size: float = 0.0,
                qp_status: str) -> IterationRecord:
@@ -188,7 +189,7 @@ class GraspPlanner:
 
     # -- the plan --------------------------------------------------------------------------------
     def plan(self, initial_points=None, callback: IterationCallback | None = None,
-             deadline: "Budget | float | None" = None) -> PlanResult:
+             deadline: "Budget | float | None" = None, restarts: int | None = None) -> PlanResult:
         """Search for a form-closure grasp.
 
         Parameters
@@ -203,6 +204,8 @@ class GraspPlanner:
             flag) or a ``time.perf_counter()`` value at which to stop (default:
             now plus ``max_planning_time``); callers that share one budget pass
             theirs.
+        restarts
+            Further starts after a failed one (default: ``max_restarts``).
 
         Returns
         -------
@@ -219,7 +222,7 @@ class GraspPlanner:
         budget = Budget.of(deadline, opts.max_planning_time)
         best: _StartOutcome | None = None
         termination, iterations, qp_solves, starts = Termination.ITERATION_LIMIT, 0, 0, 0
-        for start in range(opts.max_restarts + 1):
+        for start in range((opts.max_restarts if restarts is None else restarts) + 1):
             if budget.expired():
                 termination = budget.why()
                 break

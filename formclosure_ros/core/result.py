@@ -25,7 +25,8 @@ class _Checked:
 class FingertipPose(_Checked):
     """A fingertip pose in the mesh frame.
 
-    ``position`` is the contact point.  ``orientation`` is a unit quaternion
+    ``position`` is the fingertip's centre: the contact point, moved ``fingertip_radius`` along the
+    outward normal (the contact itself for the default radius 0).  ``orientation`` is a unit quaternion
     ``(x, y, z, w)`` (ROS order) of the frame whose z axis is the inward
     surface normal (the direction the fingertip pushes), whose x axis is the
     direction of the face's first boundary edge (``Face.vertices[0] ->
@@ -110,6 +111,33 @@ def _read_only(array) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class Grasp(_Checked):
+    """One form-closure grasp of a ranked list (:attr:`PlanResult.grasps`), in the mesh frame."""
+
+    face_indices: tuple[int, ...]
+    contact_points: np.ndarray
+    fingertip_poses: tuple[FingertipPose, ...]
+    epsilon: float
+    distance_difference: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "face_indices", tuple(int(i) for i in self.face_indices))
+        object.__setattr__(self, "contact_points", _read_only(np.reshape(self.contact_points, (-1, 3))))
+        object.__setattr__(self, "fingertip_poses", tuple(self.fingertip_poses))
+
+    @classmethod
+    def of(cls, result: "PlanResult") -> "Grasp":
+        """The grasp of a result."""
+        return cls(result.face_indices, result.contact_points, result.fingertip_poses, result.epsilon,
+                   result.distance_difference)
+
+    def to_dict(self) -> dict:
+        return {"face_indices": list(self.face_indices), "contact_points": self.contact_points.tolist(),
+                "fingertip_poses": [p.to_dict() for p in self.fingertip_poses],
+                "epsilon": float(self.epsilon), "distance_difference": float(self.distance_difference)}
+
+
+@dataclass(frozen=True)
 class PlanResult(_Checked):
     """Result of a plan (:meth:`formclosure_ros.core.planner.GraspPlanner.plan`,
     :func:`formclosure_ros.beyond.request.plan_grasp`); immutable.
@@ -142,6 +170,9 @@ class PlanResult(_Checked):
         The torque scale used (1 / length unit).
     starts_used
         Initial grasps the search started from.
+    grasps
+        The ranked form-closure grasps (:class:`Grasp`), best epsilon first, at most ``max_grasps``;
+        ``grasps[0]`` is the grasp of the fields above.  Empty unless form closure.
     timings
         Seconds: ``setup`` (wrench model, QP matrices), ``initial`` (eq. 14),
         ``certificates``, ``search``, ``lp`` and ``qp`` (solver calls, inside
@@ -166,6 +197,7 @@ class PlanResult(_Checked):
     starts_used: int = 0
     qp_solves: int = 0
     timings: Mapping[str, float] = field(default_factory=dict)
+    grasps: tuple[Grasp, ...] = ()
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -177,6 +209,7 @@ class PlanResult(_Checked):
         set_(self, "fingertip_poses", tuple(self.fingertip_poses))
         set_(self, "history", tuple(self.history))
         set_(self, "timings", Timings(self.timings))
+        set_(self, "grasps", tuple(self.grasps))
 
     @property
     def success(self) -> bool:
@@ -220,4 +253,5 @@ class PlanResult(_Checked):
             "center_of_mass_source": self.center_of_mass_source,
             "history": [r.to_dict() for r in self.history],
             "timings": {k: float(v) for k, v in self.timings.items()},
+            "grasps": [g.to_dict() for g in self.grasps],
         }
