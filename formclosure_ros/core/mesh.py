@@ -52,6 +52,7 @@ from formclosure_ros.core.surface import SurfaceReport, object_surface
 __all__ = [
     "GraspObject",
     "load_object",
+    "object_from_arrays",
     "object_from_mesh",
 ]
 
@@ -180,6 +181,42 @@ def load_object(path: str | os.PathLike[str], max_bytes: int | None = None,
     return object_from_mesh(mesh, path=name)
 
 
+def object_from_arrays(vertices, triangles, max_triangles: int | None = None,
+                       name: str = "inline mesh") -> GraspObject:
+    """Build a grasp object from vertex and triangle arrays (e.g. a ``shape_msgs/Mesh``), as a file is.
+
+    Parameters
+    ----------
+    vertices : array_like
+        ``(v, 3)`` vertex coordinates.
+    triangles : array_like
+        ``(t, 3)`` vertex indices of each triangle, in the order that numbers the faces.
+    max_triangles : int, optional
+        The limit a file is held to.
+    name : str
+        How messages name the mesh.
+
+    Raises
+    ------
+    InvalidInputError
+        For arrays of the wrong shape, indices out of range, more than ``max_triangles`` triangles, and
+        everything :func:`object_from_mesh` refuses.
+    """
+    try:
+        V = np.asarray(vertices, dtype=float).reshape(-1, 3)
+        T = np.asarray(triangles).reshape(-1, 3)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name}: vertices must be x, y, z triples and triangles index "
+                                "triples") from None
+    if max_triangles is not None and len(T) > max_triangles:
+        raise InvalidInputError(f"{name} has {len(T)} triangles, more than max_triangles = {max_triangles}")
+    if len(T) == 0:
+        raise InvalidInputError(f"mesh has no triangles ({name})")
+    if not np.issubdtype(T.dtype, np.integer) or T.min() < 0 or T.max() >= len(V):
+        raise InvalidInputError(f"{name}: triangle vertex indices must be integers in [0, {len(V) - 1}]")
+    return object_from_mesh(trimesh.Trimesh(V, T.astype(np.int64), process=False), name=name)
+
+
 def _read_regular_file(name: str, max_bytes: int | None) -> bytes:
     """The bytes of a regular file, opened without blocking (a FIFO swapped in is refused, not waited on)."""
     try:
@@ -216,7 +253,7 @@ def _kind(mode: int) -> str:
     return "not a file"
 
 
-def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None) -> GraspObject:
+def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None, name: str | None = None) -> GraspObject:
     """Build a grasp object from a triangle mesh.
 
     A watertight mesh whose winding is inconsistent or inward is corrected
@@ -228,6 +265,8 @@ def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None) -> GraspObj
         Triangle mesh of the object.
     path : str, optional
         File the mesh came from, used in messages and stored.
+    name : str, optional
+        How messages name a mesh that is not a file (default: ``path``).
 
     Returns
     -------
@@ -240,7 +279,7 @@ def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None) -> GraspObj
         If the mesh is not a triangle mesh, is empty, has non-finite vertices
         or has zero extent.
     """
-    where = f" ({path})" if path else ""
+    where = f" ({name or path})" if (name or path) else ""
     check_mesh(mesh, where)
     mesh, report = object_surface(mesh, where)
     if mesh.is_watertight and (

@@ -4,10 +4,12 @@ Everything here is a pure function of its arguments, so the node stays a thin sh
 can be tested without a running graph.  The outcome vocabulary is mapped to the ``.srv`` constants
 here and nowhere else.
 
-Frames and units (REP 103): every point and vector is in the mesh file's own frame and units (metres
-for a REP 103 mesh, right-handed).  Poses carry ``header.frame_id`` = the node's ``frame_id``
-parameter; a fingertip pose's position is the contact point and its orientation's z axis is the
-inward surface normal (see :class:`formclosure_ros.core.result.FingertipPose`).
+Frames and units (REP 103): the solver works in the mesh file's own frame and units (metres for a REP
+103 mesh, right-handed); a :class:`~formclosure_ros.ros.placement.Placement` (the request's
+``object_pose``, or none) takes every point and pose of an answer to the answer's frame, which stamps
+them.  A fingertip pose's position is the fingertip's centre (the contact when ``fingertip_radius`` is
+0) and its orientation's z axis is the inward surface normal (see
+:class:`formclosure_ros.core.result.FingertipPose`).
 """
 
 from __future__ import annotations
@@ -16,13 +18,17 @@ import math
 from typing import Sequence
 
 import numpy as np
+from formclosure_interfaces.action import ComputeGrasp
+from formclosure_interfaces.msg import Grasp as GraspMsg
 from formclosure_interfaces.srv import PlanGrasp
 from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion, Vector3
 
 from formclosure_ros.core.mesh import GraspObject
 from formclosure_ros.core.outcomes import PlanStatus, Termination
-from formclosure_ros.core.result import PlanResult
+from formclosure_ros.core.exceptions import InvalidInputError
+from formclosure_ros.core.result import FingertipPose, IterationRecord, PlanResult
 from formclosure_ros.ros.parameters import NodeSettings, settings_with
+from formclosure_ros.ros.placement import Placement
 
 #: PlanGrasp.Response.status of each plan status.
 STATUS_CODES = {
@@ -56,7 +62,7 @@ def apply_plan_request(settings: NodeSettings, request) -> NodeSettings:
         value = float(getattr(request, name))
         if value != 0.0:
             changes[name] = value
-    for name in ('cone_edges', 'max_iterations'):
+    for name in ('cone_edges', 'max_iterations', 'max_grasps'):
         value = int(getattr(request, name))
         if value != 0:
             changes[name] = value
@@ -68,9 +74,31 @@ def points_to_array(points: Sequence[Point]) -> np.ndarray:
     return np.array([(p.x, p.y, p.z) for p in points], dtype=float).reshape(-1, 3)
 
 
-def initial_points(request) -> np.ndarray | None:
-    """The request's initial points as ``(n, 3)``, or None when empty (the QP initial grasp)."""
-    return points_to_array(request.initial_points) if len(request.initial_points) else None
+def initial_points(request, placement: Placement) -> np.ndarray | None:
+    """The request's initial points as ``(n, 3)`` in the mesh frame (they are given in the answer's
+    frame), or None when empty (the QP initial grasp)."""
+    if not len(request.initial_points):
+        return None
+    return placement.to_mesh(points_to_array(request.initial_points))
+
+
+def has_inline_mesh(request) -> bool:
+    """Whether the request's object is its inline ``mesh`` (given, and no ``mesh_path``)."""
+    return not request.mesh_path and len(request.mesh.triangles) > 0
+
+
+def mesh_arrays(mesh, max_triangles: int) -> tuple[np.ndarray, np.ndarray]:
+    """A ``shape_msgs/Mesh`` as ``(v, 3)`` vertices and ``(t, 3)`` triangles, its size checked first."""
+    triangles, vertices = len(mesh.triangles), len(mesh.vertices)
+    if triangles > max_triangles:
+        raise InvalidInputError(f"inline mesh has {triangles} triangles, more than max_triangles = "
+                                f"{max_triangles}")
+    if vertices > 3 * max_triangles:
+        raise InvalidInputError(f"inline mesh has {vertices} vertices, more than 3 x max_triangles = "
+                                f"{3 * max_triangles}")
+    V = points_to_array(mesh.vertices)
+    T = np.array([t.vertex_indices for t in mesh.triangles], dtype=np.int64).reshape(-1, 3)
+    return V, T
 
 
 # -- messages ---------------------------------------------------------------------------------------------
@@ -98,10 +126,20 @@ def pose_array_msg(positions, orientations, frame_id: str, stamp) -> PoseArray:
     return msg
 
 
-def result_pose_array(result: PlanResult, frame_id: str, stamp) -> PoseArray:
-    """The fingertip poses of a result (empty when it has none)."""
-    poses = result.fingertip_poses
-    return pose_array_msg([p.position for p in poses], [p.orientation for p in poses], frame_id, stamp)
+def placed_pose_array(poses: Sequence[FingertipPose], placement: Placement, stamp) -> PoseArray:
+    """Fingertip poses (mesh frame) as a PoseArray in the placement's frame."""
+    positions = placement.points([p.position for p in poses])
+    orientations = placement.orientations([p.orientation for p in poses])
+    return pose_array_msg(positions, orientations, placement.frame_id, stamp)
+
+
+def placed_points(points, placement: Placement) -> list[Point]:
+    return [point_msg(p) for p in placement.points(points)]
+
+
+def result_pose_array(result: PlanResult, placement: Placement, stamp) -> PoseArray:
+    """The fingertip poses of a result in the answer's frame (empty when it has none)."""
+    return placed_pose_array(result.fingertip_poses, placement, stamp)
 
 
 def finite(x, default: float = 0.0) -> float:
@@ -113,17 +151,24 @@ def finite(x, default: float = 0.0) -> float:
     return value if math.isfinite(value) else default
 
 
-def fill_plan_response(response, result: PlanResult, frame_id: str, stamp, planning_time: float = 0.0):
-    """Fill every field of a PlanGrasp response from a result; non-finite floats become 0.0.
+def fill_plan_response(response, result: PlanResult, placement: Placement, stamp,
+                       planning_time: float = 0.0):
+    """Fill every field of a PlanGrasp response (or ComputeGrasp result) from a result, every point and
+    pose in the placement's frame; non-finite floats become 0.0.
 
-    ``planning_time`` is the wall-clock time of the solver call as the node measured it (everything
-    after the mesh was loaded: setup, search, certificates, the epsilon of the result).
+    ``planning_time`` is the wall-clock time of the request as the node measured it, from its arrival.
     """
     response.success = bool(result.success)
     response.status = STATUS_CODES[result.status]
     response.message = result.message
     response.termination_reason = termination_reason(result)
-    response.fingertip_poses = result_pose_array(result, frame_id, stamp)
+    response.fingertip_poses = result_pose_array(result, placement, stamp)
+    response.contact_points = placed_points(result.contact_points, placement)
+    response.grasps = [GraspMsg(face_indices=[int(i) for i in g.face_indices],
+                                contact_points=placed_points(g.contact_points, placement),
+                                fingertip_poses=placed_pose_array(g.fingertip_poses, placement, stamp),
+                                epsilon=finite(g.epsilon), distance_difference=finite(g.distance_difference))
+                       for g in result.grasps]
     response.face_indices = [int(i) for i in result.face_indices]
     response.iterations = int(result.iterations)
     response.distance_difference = finite(result.distance_difference)
@@ -133,6 +178,15 @@ def fill_plan_response(response, result: PlanResult, frame_id: str, stamp, plann
     response.starts_used = int(result.starts_used)
     response.planning_time = finite(planning_time)
     return response
+
+
+def feedback_msg(record: IterationRecord, best_epsilon: float, poses: PoseArray) -> ComputeGrasp.Feedback:
+    """The ComputeGrasp feedback of one iteration (``poses``: its fingertip poses, already placed)."""
+    return ComputeGrasp.Feedback(
+        start=int(record.start), iteration=int(record.k), face_indices=[int(i) for i in record.face_indices],
+        distance_difference=finite(record.distance_difference), po=finite(record.po), pq=finite(record.pq),
+        step=finite(record.step_size), closure_status=str(record.closure_status),
+        best_epsilon=finite(best_epsilon), fingertip_poses=poses)
 
 
 def fill_faces_response(response, obj: GraspObject):

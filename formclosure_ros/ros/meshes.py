@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import collections
+import hashlib
 import os
 import threading
 import urllib.parse
 
+import numpy as np
 from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 
 from formclosure_ros.core.exceptions import InvalidInputError
-from formclosure_ros.core.mesh import GraspObject, load_object
+from formclosure_ros.core.mesh import GraspObject, load_object, object_from_arrays
 
 
 def resolve_mesh_uri(uri: str) -> str:
@@ -99,12 +101,27 @@ class MeshCache:
         except OSError:
             return self._loader(path, **limits)  # raises the solver's message (missing, unreadable, ...)
         key = (os.path.realpath(path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+        return self._cached(key, lambda: self._loader(path, **limits))
+
+    def get_inline(self, vertices: np.ndarray, triangles: np.ndarray,
+                   max_triangles: int | None = None) -> GraspObject:
+        """The object of an inline mesh (``(v, 3)`` vertices, ``(t, 3)`` triangles), cached by content:
+        the same arrays, from any request, are one entry."""
+        V = np.ascontiguousarray(vertices, dtype=float)
+        T = np.ascontiguousarray(triangles, dtype=np.int64)
+        digest = hashlib.sha256(V.tobytes() + b'|' + T.tobytes()).hexdigest()
+        key = (f'inline:{digest}', V.shape, T.shape)
+        return self._cached(key, lambda: object_from_arrays(V, T, max_triangles))
+
+    def _cached(self, key: tuple, load) -> GraspObject:
+        """The object of ``key`` from the cache, or ``load()`` and keep it (``key[0]`` names the source:
+        an entry of the same source with another key is an older version, dropped)."""
         with self._lock:
             if key in self._entries:
                 self._entries.move_to_end(key)
                 self.hits += 1
                 return self._entries[key][0]
-        obj = self._loader(path, **limits)  # outside the lock: a slow load does not block other lookups
+        obj = load()  # outside the lock: a slow load does not block other lookups
         size = object_bytes(obj)
         with self._lock:
             self.loads += 1

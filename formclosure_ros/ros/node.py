@@ -3,15 +3,20 @@
 Interfaces (all names relative to the node, ``~/``):
 
 * service ``~/plan_grasp`` (``formclosure_interfaces/srv/PlanGrasp``);
+* action ``~/compute_grasp`` (``formclosure_interfaces/action/ComputeGrasp``): the same request as a goal,
+  feedback once per iteration, cancellable; up to ``max_concurrent_goals`` at once, more are rejected;
 * service ``~/list_faces`` (``formclosure_interfaces/srv/ListFaces``);
 * topic ``~/fingertip_poses`` (``geometry_msgs/PoseArray``; reliable, transient local, depth 1): the
-  contact points and fingertip poses of each iteration, then the final grasp;
+  fingertip poses of each iteration, then the final grasp;
 * topic ``~/iteration_diagnostics`` (``diagnostic_msgs/DiagnosticArray``; reliable, volatile, depth 100):
-  one message per iteration (KeyValue ``final`` = ``false``), then one final message (``final`` = ``true``).
+  one message per iteration (KeyValue ``final`` = ``false``), then one final message (``final`` = ``true``);
+* topic ``~/markers`` (``visualization_msgs/MarkerArray``; reliable, transient local, depth 1): the
+  object and the grasp of each plan, after a DELETEALL (:mod:`formclosure_ros.ros.markers`).
 
-Frames and units (REP 103): points are in the mesh file's frame and units (metres for a REP 103 mesh,
-right-handed); poses carry ``header.frame_id`` = the ``frame_id`` parameter.  The node only translates
-between messages and the solver (:mod:`formclosure_ros.ros.convert`); the solver does the planning.
+Frames and units (REP 103): the mesh file's frame and units (metres for a REP 103 mesh, right-handed),
+stamped with the ``frame_id`` parameter; or, when a request's ``object_pose`` names a frame, that frame,
+the mesh placed at the pose (:mod:`formclosure_ros.ros.placement`).  The node only translates between
+messages and the solver (:mod:`formclosure_ros.ros.convert`); the solver does the planning.
 """
 
 from __future__ import annotations
@@ -23,18 +28,23 @@ import time
 import traceback
 import weakref
 
+import numpy as np
+
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from formclosure_interfaces.action import ComputeGrasp
 from formclosure_interfaces.srv import ListFaces, PlanGrasp
 from geometry_msgs.msg import PoseArray
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from visualization_msgs.msg import MarkerArray
 
 from formclosure_ros.beyond.request import plan_grasp
 from formclosure_ros.core.exceptions import InvalidInputError
@@ -42,9 +52,10 @@ from formclosure_ros.core.mesh import GraspObject
 from formclosure_ros.core.outcomes import PlanStatus
 from formclosure_ros.core.planner import fingertip_pose
 from formclosure_ros.core.result import PlanResult
-from formclosure_ros.ros import convert, diagnostics
+from formclosure_ros.ros import convert, diagnostics, markers
 from formclosure_ros.ros.memory import limit_malloc_arenas, release_free_memory
 from formclosure_ros.ros.meshes import MeshCache, check_allowed, resolve_mesh_uri
+from formclosure_ros.ros.placement import Placement
 from formclosure_ros.ros.parameters import (DOUBLE_PARAMETERS, PARAMETER_NAMES, NodeSettings,
                                             parameter_defaults, parameter_descriptor, settings_with)
 
@@ -58,6 +69,8 @@ POSES_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Rel
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                              reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
+#: Executor threads besides one per goal: the service plan, list_faces, parameters, the client watch and
+#: the action's goal and cancel requests.
 EXECUTOR_THREADS = 4
 #: Seconds between two checks that a plan's client may still be there (see ``_stop_orphaned_plans``).
 CLIENT_WATCH_PERIOD = 0.25
@@ -96,6 +109,7 @@ class GraspPlannerNode(Node):
         self._poses_pub = self.create_publisher(PoseArray, '~/fingertip_poses', POSES_QOS)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '~/iteration_diagnostics',
                                                       DIAGNOSTICS_QOS)
+        self._markers_pub = self.create_publisher(MarkerArray, '~/markers', POSES_QOS)
         # Own groups: a long plan does not hold up list_faces nor the parameter services.
         self._plan_group = MutuallyExclusiveCallbackGroup()
         self._faces_group = MutuallyExclusiveCallbackGroup()
@@ -107,6 +121,12 @@ class GraspPlannerNode(Node):
         self._request_topic = f'rq{plan_service.service_name}Request'
         self.create_timer(CLIENT_WATCH_PERIOD, self._stop_orphaned_plans,
                           callback_group=MutuallyExclusiveCallbackGroup())
+        # Goals: reentrant, so that a cancel request is taken while its goal plans.
+        self._goals: dict[bytes, _InFlight] = {}
+        self._goals_running = 0
+        self._action = ActionServer(self, ComputeGrasp, '~/compute_grasp', self._execute_goal,
+                                    goal_callback=self._on_goal, cancel_callback=self._on_cancel,
+                                    callback_group=ReentrantCallbackGroup())
         self.get_logger().info(f'ready: mesh {self.settings().mesh_path}, faces '
                                f'{list(self.settings().face_indices) or "automatic"}')
 
@@ -181,19 +201,26 @@ class GraspPlannerNode(Node):
 
     # -- services --------------------------------------------------------------------------------------
     def _on_plan_grasp(self, request: PlanGrasp.Request, response: PlanGrasp.Response) -> PlanGrasp.Response:
+        return self._serve(request, _InFlight(self._plan_clients())).fill(response)
+
+    def _serve(self, request, in_flight: '_InFlight', feedback=None) -> '_Answer':
+        """Plan one request (a PlanGrasp request or a ComputeGrasp goal) and publish its outcome."""
         settings = self.settings()
         hardware_id = request.mesh_path or settings.mesh_path
-        planning_time = 0.0
-        in_flight = _InFlight(self._plan_clients())
-        cancel = in_flight.cancel
+        placement = Placement(settings.frame_id)
+        obj, planning_time = None, 0.0
         with self._in_flight_lock:
             self._in_flight.add(in_flight)
         try:
             started = time.perf_counter()  # the time limit covers loading the mesh too
             settings = convert.apply_plan_request(settings, request)
-            path, obj = self._load(settings.mesh_path, settings)
-            hardware_id = path
-            result = self._plan(obj, settings, convert.initial_points(request), hardware_id, cancel, started)
+            placement = Placement.of_request(request.object_pose, settings.frame_id)
+            hardware_id, obj = self._object_of(request, settings)
+            publisher = _IterationPublisher(self, obj, placement, settings.plan.fingertip_radius, hardware_id,
+                                            in_flight.cancel, feedback)
+            result = plan_grasp(obj, settings.face_indices, settings.plan,
+                                convert.initial_points(request, placement), publisher, in_flight.cancel,
+                                started, on_grasp=publisher.found)
             planning_time = time.perf_counter() - started
         except InvalidInputError as exc:
             result = PlanResult.invalid(' '.join(str(exc).split()))
@@ -202,14 +229,73 @@ class GraspPlannerNode(Node):
         finally:
             with self._in_flight_lock:
                 self._in_flight.discard(in_flight)
-        if self._stopping:  # shutting down: nothing more is published
-            return convert.fill_plan_response(response, result, settings.frame_id, self._now(), planning_time)
-        if in_flight.orphaned:
-            self.get_logger().info('plan_grasp: stopped, every client that could have sent the request '
-                                   'has gone')
-        self._publish_result(result, settings.frame_id, hardware_id, planning_time)
-        self._log_outcome(result)
-        return convert.fill_plan_response(response, result, settings.frame_id, self._now(), planning_time)
+        if not self._stopping:  # shutting down: nothing more is published
+            if in_flight.orphaned:
+                self.get_logger().info('plan_grasp: stopped, every client that could have sent the request '
+                                       'has gone')
+            self._publish_result(result, placement, hardware_id, planning_time, obj, settings)
+            self._log_outcome(result)
+        return _Answer(result, placement, self._now(), planning_time)
+
+    def _object_of(self, request, settings: NodeSettings) -> tuple[str, GraspObject]:
+        """The request's object and how diagnostics name it: its inline mesh, or the mesh file."""
+        if not convert.has_inline_mesh(request):
+            return self._load(settings.mesh_path, settings)
+        vertices, triangles = convert.mesh_arrays(request.mesh, settings.max_triangles)
+        self.meshes.capacity_bytes = settings.mesh_cache_bytes
+        hits = self.meshes.hits
+        try:
+            return 'inline mesh', self.meshes.get_inline(vertices, triangles, settings.max_triangles)
+        finally:
+            if self.meshes.hits == hits:
+                release_free_memory()
+
+    # -- action ----------------------------------------------------------------------------------------
+    def _on_goal(self, goal_request) -> GoalResponse:
+        """Accept a goal while fewer than ``max_concurrent_goals`` run; reject it otherwise."""
+        limit = self.settings().max_concurrent_goals
+        with self._in_flight_lock:
+            if self._stopping or self._goals_running >= limit:
+                self.get_logger().info(f'compute_grasp: goal rejected, {self._goals_running} of '
+                                       f'max_concurrent_goals = {limit} running')
+                return GoalResponse.REJECT
+            self._goals_running += 1
+        return GoalResponse.ACCEPT
+
+    def _on_cancel(self, goal_handle) -> CancelResponse:
+        """Accept every cancel request: the goal's search stops within an iteration."""
+        with self._in_flight_lock:
+            in_flight = self._goals.get(bytes(goal_handle.goal_id.uuid))
+        if in_flight is not None:
+            in_flight.cancel.set()
+        return CancelResponse.ACCEPT
+
+    def _execute_goal(self, goal_handle) -> ComputeGrasp.Result:
+        """Plan a goal with feedback; succeeded (form closure), canceled (on request) or aborted."""
+        key = bytes(goal_handle.goal_id.uuid)
+        in_flight = _InFlight(frozenset())  # an action client cancels its goal itself
+        with self._in_flight_lock:
+            self._goals[key] = in_flight
+        if goal_handle.is_cancel_requested:  # cancelled before it started
+            in_flight.cancel.set()
+        try:
+            answer = self._serve(goal_handle.request, in_flight, feedback=goal_handle.publish_feedback)
+        finally:
+            with self._in_flight_lock:
+                self._goals.pop(key, None)
+                self._goals_running -= 1
+        result = answer.fill(ComputeGrasp.Result())
+        try:
+            if goal_handle.is_cancel_requested:
+                goal_handle.canceled()
+            elif answer.result.success:
+                goal_handle.succeed()
+            else:
+                goal_handle.abort()
+        except Exception:  # the context is shutting down: the goal is abandoned
+            if rclpy.ok(context=self.context):
+                raise
+        return result
 
     def _on_list_faces(self, request: ListFaces.Request, response: ListFaces.Response) -> ListFaces.Response:
         uri = request.mesh_path or self.settings().mesh_path
@@ -247,12 +333,6 @@ class GraspPlannerNode(Node):
         return f'internal error ({type(exc).__name__}): {exc}'
 
     # -- planning --------------------------------------------------------------------------------------
-    def _plan(self, obj: GraspObject, settings: NodeSettings, initial, hardware_id: str,
-              cancel: threading.Event, started: float) -> PlanResult:
-        """Run the library's request on explicit or automatic faces, publishing each iteration."""
-        callback = _IterationPublisher(self, obj, settings.frame_id, hardware_id, cancel)
-        return plan_grasp(obj, settings.face_indices, settings.plan, initial, callback, cancel, started)
-
     def plans_in_flight(self) -> int:
         """Plans running now."""
         with self._in_flight_lock:
@@ -301,13 +381,17 @@ class GraspPlannerNode(Node):
         else:
             self.get_logger().info(text)
 
-    def _publish_result(self, result: PlanResult, frame_id: str, hardware_id: str,
-                        planning_time: float) -> None:
+    def _publish_result(self, result: PlanResult, placement: Placement, hardware_id: str,
+                        planning_time: float, obj: GraspObject | None, settings: NodeSettings) -> None:
         stamp = self._now()
         if result.fingertip_poses:
-            self._poses_pub.publish(convert.result_pose_array(result, frame_id, stamp))
+            self._poses_pub.publish(convert.result_pose_array(result, placement, stamp))
         self._diagnostics_pub.publish(diagnostics.result_diagnostics(result, DIAGNOSTIC_NAME, hardware_id,
                                                                      stamp, planning_time))
+        plan = settings.plan
+        self._markers_pub.publish(markers.plan_markers(obj, result, placement, stamp,
+                                                       plan.friction_coefficient, plan.cone_edges,
+                                                       plan.fingertip_radius))
 
     def _now(self):
         return self.get_clock().now().to_msg()
@@ -324,37 +408,61 @@ class _InFlight:
         self.orphaned = False
 
 
-class _IterationPublisher:
-    """The solver's per-iteration callback: one PoseArray and one DiagnosticArray per record."""
+class _Answer:
+    """A request's outcome, ready to fill a PlanGrasp response or a ComputeGrasp result."""
 
-    def __init__(self, node: GraspPlannerNode, obj: GraspObject, frame_id: str, hardware_id: str,
-                 cancel: threading.Event) -> None:
-        self.node, self.obj, self.frame_id, self.hardware_id = node, obj, frame_id, hardware_id
-        self.cancel = cancel
+    __slots__ = ('result', 'placement', 'stamp', 'planning_time')
+
+    def __init__(self, result: PlanResult, placement: Placement, stamp, planning_time: float) -> None:
+        self.result, self.placement, self.stamp, self.planning_time = result, placement, stamp, planning_time
+
+    def fill(self, message):
+        return convert.fill_plan_response(message, self.result, self.placement, self.stamp,
+                                          self.planning_time)
+
+
+class _IterationPublisher:
+    """The solver's per-iteration callback: one PoseArray and one DiagnosticArray per record, and the
+    goal's feedback when the request is a goal."""
+
+    def __init__(self, node: GraspPlannerNode, obj: GraspObject, placement: Placement, radius: float,
+                 hardware_id: str, cancel: threading.Event, feedback=None) -> None:
+        self.node, self.obj, self.placement, self.radius = node, obj, placement, radius
+        self.hardware_id, self.cancel, self.feedback = hardware_id, cancel, feedback
         self.count = 0
+        self.best_epsilon = 0.0
         self._orientations = node.face_orientations.setdefault(obj, {})
+
+    def found(self, result: PlanResult) -> None:
+        """A form-closure grasp was found (its epsilon is the feedback's best so far)."""
+        self.best_epsilon = max(self.best_epsilon, float(result.epsilon))
 
     def __call__(self, record) -> None:
         if self.cancel.is_set():
             return
         stamp = self.node._now()
-        orientations = [self._orientation(i) for i in record.face_indices]
-        poses = convert.pose_array_msg(record.points, orientations, self.frame_id, stamp)
+        faces = [self.obj.face(i) for i in record.face_indices]
+        centres = record.points + self.radius * np.array([f.normal for f in faces])
+        orientations = [self._orientation(f) for f in faces]
+        placed = self.placement
+        poses = convert.pose_array_msg(placed.points(centres), placed.orientations(orientations),
+                                       placed.frame_id, stamp)
         try:
             self.node._poses_pub.publish(poses)
             self.node._diagnostics_pub.publish(diagnostics.iteration_diagnostics(
                 record, self.count, DIAGNOSTIC_NAME, self.hardware_id, stamp))
+            if self.feedback is not None:
+                self.feedback(convert.feedback_msg(record, self.best_epsilon, poses))
         except Exception:  # the context is shutting down (SIGINT): stop the plan, print nothing
             if rclpy.ok(context=self.node.context):
                 raise
             self.cancel.set()
         self.count += 1
 
-    def _orientation(self, index: int):
-        if index not in self._orientations:
-            face = self.obj.face(index)
-            self._orientations[index] = fingertip_pose(face, face.centroid).orientation
-        return self._orientations[index]
+    def _orientation(self, face):
+        if face.index not in self._orientations:
+            self._orientations[face.index] = fingertip_pose(face, face.centroid).orientation
+        return self._orientations[face.index]
 
 
 def main(args=None) -> int:
@@ -378,7 +486,7 @@ def main(args=None) -> int:
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         node = GraspPlannerNode()
-        executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS)
+        executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS + node.settings().max_concurrent_goals)
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)  # the signal handler runs between two waits

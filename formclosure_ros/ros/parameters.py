@@ -52,6 +52,9 @@ class NodeSettings:
         128 * 2 ** 20, 'Memory the cache of loaded meshes may hold (estimated: 380 bytes a triangle and '
         '1.2 kB a face, as measured); 0 = no cache.',
         unit='bytes', low=0, high=2 ** 40, cli=None)
+    max_concurrent_goals: int = option(
+        1, 'Goals of ~/compute_grasp planned at once; a goal sent while that many run is rejected (the '
+        'client may send it again). Read at start-up for the executor threads.', low=1, high=8, cli=None)
     plan: PlanOptions = field(default_factory=PlanOptions)
 
     def __post_init__(self) -> None:

@@ -1,0 +1,119 @@
+"""RViz markers of a plan (``~/markers``): the object, the contacts, the friction cones, the normals, labels.
+
+One ``visualization_msgs/MarkerArray`` per plan, in the frame of the answer: first a ``DELETEALL`` (so
+the markers of the previous plan go), then
+
+* ``object`` (id 0): the object's triangles, a ``TRIANGLE_LIST`` whose pose is the object's pose (its
+  points are in the mesh frame, built once per object); above :data:`MARKER_TRIANGLES` triangles a
+  ``MESH_RESOURCE`` of the mesh file instead (none for a large inline mesh);
+* per finger ``j`` (id ``j``, one colour per finger): ``contacts`` (a sphere at the contact, as wide as
+  the fingertip when it has a radius), ``friction_cones`` (a ``LINE_LIST`` of the linearized cone's
+  edges, outside the surface, apex at the contact), ``normals`` (an arrow along the inward normal,
+  ending at the contact) and ``labels`` (``finger j: face f``).
+
+Lengths are fractions of the object's characteristic length, so that any object's markers read the same.
+"""
+
+from __future__ import annotations
+
+import os
+import weakref
+
+import numpy as np
+from geometry_msgs.msg import Point, Pose, Vector3
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker, MarkerArray
+
+from formclosure_ros.core.mesh import GraspObject
+from formclosure_ros.core.result import PlanResult
+from formclosure_ros.core.wrenches import tangent_basis
+from formclosure_ros.ros.convert import point_msg, quaternion_msg
+from formclosure_ros.ros.placement import Placement
+
+#: Most triangles drawn as a TRIANGLE_LIST (150,000 points, a few MB a message).
+MARKER_TRIANGLES = 50_000
+#: Length of the cone edges and normal arrows, as a fraction of the characteristic length.
+ARROW_LENGTH = 0.15
+#: One colour per finger (matplotlib's tab10), RGB.
+PALETTE = ((0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16), (0.58, 0.4, 0.74),
+           (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5), (0.74, 0.74, 0.13), (0.09, 0.75, 0.81))
+NAMESPACES = ('object', 'contacts', 'friction_cones', 'normals', 'labels')
+
+_OBJECT_POINTS: 'weakref.WeakKeyDictionary[GraspObject, list]' = weakref.WeakKeyDictionary()
+
+
+def delete_all(frame_id: str, stamp) -> Marker:
+    marker = Marker(action=Marker.DELETEALL)
+    marker.header.frame_id, marker.header.stamp = frame_id, stamp
+    return marker
+
+
+def plan_markers(obj: GraspObject | None, result: PlanResult, placement: Placement, stamp,
+                 friction_coefficient: float, cone_edges: int, fingertip_radius: float = 0.0) -> MarkerArray:
+    """The markers of a plan's grasp (its best grasp when not form closure; only DELETEALL when it has
+    none or there is no object)."""
+    frame = placement.frame_id
+    markers = [delete_all(frame, stamp)]
+    if obj is None:
+        return MarkerArray(markers=markers)
+
+    def marker(ns: str, id_: int, type_: int, rgb, alpha: float = 1.0) -> Marker:
+        m = Marker(ns=ns, id=id_, type=type_, action=Marker.ADD, frame_locked=False)
+        m.header.frame_id, m.header.stamp = frame, stamp
+        m.pose.orientation.w = 1.0
+        m.color = ColorRGBA(r=float(rgb[0]), g=float(rgb[1]), b=float(rgb[2]), a=alpha)
+        return m
+
+    length = ARROW_LENGTH * obj.characteristic_length
+    shape = _object_marker(obj, placement, marker)
+    if shape is not None:
+        markers.append(shape)
+    points = np.asarray(result.contact_points)
+    for j, (face_index, contact) in enumerate(zip(result.face_indices, points)):
+        rgb = PALETTE[j % len(PALETTE)]
+        t1, t2, n_in = tangent_basis(obj.face(face_index))
+        angles = 2 * np.pi * np.arange(cone_edges) / cone_edges
+        edges = n_in + friction_coefficient * (np.cos(angles)[:, None] * t1 + np.sin(angles)[:, None] * t2)
+        edges /= np.linalg.norm(edges, axis=1, keepdims=True)
+        placed = placement.points(np.vstack([contact, contact - length * edges, contact - length * n_in,
+                                             contact - 1.25 * length * n_in]))
+        at, cone_ends, arrow_tail, label_at = placed[0], placed[1:1 + cone_edges], placed[-2], placed[-1]
+
+        sphere = marker('contacts', j, Marker.SPHERE, rgb)
+        sphere.pose = Pose(position=point_msg(at))
+        sphere.pose.orientation.w = 1.0
+        diameter = max(2.0 * fingertip_radius, 0.04 * obj.characteristic_length)
+        sphere.scale = Vector3(x=diameter, y=diameter, z=diameter)
+        cone = marker('friction_cones', j, Marker.LINE_LIST, rgb, 0.8)
+        cone.scale.x = 0.005 * obj.characteristic_length
+        cone.points = [point_msg(p) for end in cone_ends for p in (at, end)]
+        arrow = marker('normals', j, Marker.ARROW, rgb)
+        arrow.points = [point_msg(arrow_tail), point_msg(at)]  # pointing the way the fingertip pushes
+        arrow.scale = Vector3(x=0.01 * obj.characteristic_length, y=0.025 * obj.characteristic_length,
+                              z=0.04 * obj.characteristic_length)
+        label = marker('labels', j, Marker.TEXT_VIEW_FACING, (1.0, 1.0, 1.0))
+        label.pose = Pose(position=point_msg(label_at))
+        label.pose.orientation.w = 1.0
+        label.scale.z = 0.06 * obj.characteristic_length
+        label.text = f'finger {j}: face {face_index}'
+        markers += [sphere, cone, arrow, label]
+    return MarkerArray(markers=markers)
+
+
+def _object_marker(obj: GraspObject, placement: Placement, marker) -> Marker | None:
+    triangles = len(obj.mesh.faces)
+    if triangles > MARKER_TRIANGLES and not (obj.path and os.path.isfile(obj.path)):
+        return None
+    shape = marker('object', 0, Marker.TRIANGLE_LIST, (0.7, 0.7, 0.75), 0.6)
+    shape.pose = Pose(position=point_msg(placement.translation),
+                      orientation=quaternion_msg(placement.quaternion))
+    shape.scale = Vector3(x=1.0, y=1.0, z=1.0)
+    if triangles > MARKER_TRIANGLES:
+        shape.type = Marker.MESH_RESOURCE
+        shape.mesh_resource = 'file://' + obj.path
+        return shape
+    if obj not in _OBJECT_POINTS:
+        corners = np.asarray(obj.mesh.vertices)[np.asarray(obj.mesh.faces).ravel()]
+        _OBJECT_POINTS[obj] = [Point(x=x, y=y, z=z) for x, y, z in corners.tolist()]
+    shape.points = _OBJECT_POINTS[obj]
+    return shape
