@@ -126,7 +126,8 @@ class GraspPlannerNode(Node):
         self._goals_running = 0
         self._action = ActionServer(self, ComputeGrasp, '~/compute_grasp', self._execute_goal,
                                     goal_callback=self._on_goal, cancel_callback=self._on_cancel,
-                                    callback_group=ReentrantCallbackGroup())
+                                    callback_group=ReentrantCallbackGroup(),
+                                    feedback_pub_qos_profile=DIAGNOSTICS_QOS)
         self.get_logger().info(f'ready: mesh {self.settings().mesh_path}, faces '
                                f'{list(self.settings().face_indices) or "automatic"}')
 
@@ -292,8 +293,8 @@ class GraspPlannerNode(Node):
                 goal_handle.succeed()
             else:
                 goal_handle.abort()
-        except Exception:  # the context is shutting down: the goal is abandoned
-            if rclpy.ok(context=self.context):
+        except Exception:  # the node is being destroyed or the context shut down: the goal is abandoned
+            if not self._stopping and rclpy.ok(context=self.context):
                 raise
         return result
 
@@ -345,6 +346,11 @@ class GraspPlannerNode(Node):
             for plan in self._in_flight:
                 plan.cancel.set()
             return len(self._in_flight)
+
+    def destroy_node(self) -> None:
+        """Cancel the plans in flight (they answer within an iteration), then destroy the node."""
+        self.cancel_plans()
+        super().destroy_node()
 
     def _plan_clients(self) -> frozenset[bytes]:
         """The endpoint ids of the clients of ``~/plan_grasp`` now (empty if the graph does not say)."""

@@ -12,13 +12,16 @@ import time
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from formclosure_interfaces.action import ComputeGrasp
 from formclosure_interfaces.srv import ListFaces, PlanGrasp
 from geometry_msgs.msg import Point, PoseArray
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import GetParameters, SetParameters
+from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from visualization_msgs.msg import MarkerArray
 
 from formclosure_ros.ros.diagnostics import key_values_dict
 from formclosure_ros.ros.node import DIAGNOSTICS_QOS, GraspPlannerNode
@@ -41,8 +44,9 @@ def local_discovery():
         yield
 
 
-def plan_request(points=None, **fields) -> PlanGrasp.Request:
-    request = PlanGrasp.Request(**fields)
+def plan_request(points=None, type_=PlanGrasp.Request, **fields):
+    """A PlanGrasp request (or, with ``type_=ComputeGrasp.Goal``, a goal) of these fields."""
+    request = type_(**fields)
     if points is not None:
         request.initial_points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in points]
     return request
@@ -58,9 +62,12 @@ class Graph:
         self.nodes = [self.node, self.client_node]
         for node in self.nodes:
             executor.add_node(node)
-        self.poses, self.diagnostics = [], []
+        self.poses, self.diagnostics, self.markers = [], [], []
         self.clients = {}
+        self._action = None
         if subscribe:
+            self.client_node.create_subscription(MarkerArray, SERVICE + 'markers', self.markers.append,
+                                                 POSES_READER_QOS)
             self.client_node.create_subscription(PoseArray, SERVICE + 'fingertip_poses', self.poses.append,
                                                  POSES_READER_QOS)
             self.client_node.create_subscription(DiagnosticArray, SERVICE + 'iteration_diagnostics',
@@ -84,6 +91,27 @@ class Graph:
 
     def plan_async(self, **fields):
         return self.client(PlanGrasp, 'plan_grasp').call_async(plan_request(**fields))
+
+    def action_client(self) -> ActionClient:
+        if self._action is None:
+            self._action = ActionClient(self.client_node, ComputeGrasp, SERVICE + 'compute_grasp')
+            assert self._action.wait_for_server(timeout_sec=TIMEOUT), 'no compute_grasp action server'
+        return self._action
+
+    def send_goal(self, feedback=None, **fields):
+        """Send a ComputeGrasp goal of these fields; returns its goal handle (accepted or not)."""
+        future = self.action_client().send_goal_async(plan_request(type_=ComputeGrasp.Goal, **fields),
+                                                      feedback_callback=feedback)
+        self.executor.spin_until_future_complete(future, timeout_sec=TIMEOUT)
+        assert future.done(), 'the goal was neither accepted nor rejected in time'
+        return future.result()
+
+    def goal_result(self, goal_handle, timeout=TIMEOUT):
+        """(status, result) of an accepted goal, waited for."""
+        future = goal_handle.get_result_async()
+        self.executor.spin_until_future_complete(future, timeout_sec=timeout)
+        assert future.done(), f'no goal result within {timeout} s'
+        return future.result().status, future.result().result
 
     def list_faces(self, mesh_path=''):
         return self.call(ListFaces, 'list_faces', ListFaces.Request(mesh_path=mesh_path))
@@ -117,7 +145,10 @@ class Graph:
 
     def destroy(self):
         try:
+            self.node.cancel_plans()  # goals and plans still running stop within an iteration
             self.executor.shutdown(timeout_sec=TIMEOUT)  # first: no callback runs on a destroyed node
+            if self._action is not None:
+                self._action.destroy()
             for node in self.nodes:
                 node.destroy_node()
         finally:
