@@ -16,6 +16,8 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>action_msgs</exec_depend>
+  <exec_depend>shape_msgs</exec_depend>
   <exec_depend>formclosure_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
@@ -41,8 +43,6 @@
   <test_depend>python3-yaml</test_depend>
   <test_depend>python3-matplotlib</test_depend>
   <test_depend>python3-psutil</test_depend>
-  <test_depend>action_msgs</test_depend>
-  <test_depend>shape_msgs</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -78,3 +78,18 @@ def test_a_fingertip_of_radius_r_has_its_centre_r_out_along_the_normal(cube, pap
         np.testing.assert_allclose([p.position for p in grasp.fingertip_poses],
                                    grasp.contact_points + 0.25 * np.array(
                                        [cube.face(i).normal for i in grasp.face_indices]))
+
+
+def test_a_cancelled_request_keeps_the_grasps_found_and_says_why(cube, paper_faces):
+    import threading
+    cancel = threading.Event()
+    found = []
+
+    def on_grasp(result):
+        found.append(result)
+        if len(found) == 2:
+            cancel.set()
+    result = plan_grasp(cube, paper_faces, PlanOptions(max_grasps=50), cancel=cancel, on_grasp=on_grasp)
+    assert result.success and len(result.grasps) == 2
+    assert result.message.endswith('2 of 50 grasps asked, ranked by epsilon (fewer: cancelled)')
+    assert sorted(g.epsilon for g in result.grasps) == sorted(r.epsilon for r in found)

@@ -76,18 +76,22 @@ def more_grasps(found: list[Found], wanted: int, budget: Budget, callback: Itera
     return kept
 
 
-def ranked(result: PlanResult, grasps: list[PlanResult], wanted: int) -> PlanResult:
+def ranked(result: PlanResult, grasps: list[PlanResult], wanted: int,
+           budget: Budget | None = None) -> PlanResult:
     """``result`` (its totals, timings and history) describing the best of ``grasps``, with the ranked list.
 
     ``grasps`` are distinct form-closure results; at most ``wanted`` are kept, best epsilon first (the
     earlier found first among equals).  The message says how many were found when more than one was
-    asked.
+    asked, and why fewer (the request's ``budget``: cancelled or the time limit).
     """
     order = sorted(grasps, key=lambda r: -r.epsilon)[:wanted]
     best = order[0]
     message = result.message
     if wanted > 1:
-        fewer = "" if len(order) == wanted else " (fewer found within the limits)"
+        stopped = budget is not None and budget.expired()
+        why = ("cancelled" if budget.cancel.is_set() else "time limit reached") if stopped else \
+            "no more distinct ones found"
+        fewer = "" if len(order) == wanted else f" (fewer: {why})"
         message = f"{message}; {len(order)} of {wanted} grasps asked, ranked by epsilon{fewer}"
     if best is not result:
         message = f"{message}; the best is on faces {list(best.face_indices)}, epsilon = {best.epsilon:.4g}"

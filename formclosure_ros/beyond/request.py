@@ -83,4 +83,4 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
     kept: list = []
     for pair in refined:
         add_distinct(kept, pair)  # refinement may have moved two grasps together
-    return ranked(refined[0][0], [r for r, _ in kept], wanted)
+    return ranked(refined[0][0], [r for r, _ in kept], wanted, deadline)

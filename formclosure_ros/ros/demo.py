@@ -5,10 +5,13 @@
    ``--domain-id``) with discovery restricted to this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``);
 2. runs the installed ``formclosure-demo-client`` as a separate process: it plans the paper's Example 1
    from the node's parameters, then again from the paper's random initial points, and prints the
-   fingertip poses, the iteration diagnostics it saw and the planning time;
+   fingertip poses, the iteration diagnostics it saw and the planning time; then it sends two goals to
+   the ``compute_grasp`` action, printing their feedback as it arrives: three ranked grasps with an
+   object pose, and a long goal on an inline mesh that it cancels;
 3. stops the node (SIGINT, then SIGKILL if it does not exit in time).
 
-Exit status: 0 only if both plans were form closure, 1 otherwise, 2 if the install space is missing.
+Exit status: 0 only if the client's plans and goals went as expected (see ``formclosure-demo-client``),
+1 otherwise, 2 if the install space is missing.
 Needs ``make build`` and ``source install/setup.bash`` (``make demo`` does both).
 """
 
@@ -127,8 +130,8 @@ def main(argv=None) -> int:
         return 2
     print(f'demo: node stopped with SIGINT (exit code {node_rc}); client exit code {client_rc}')
     ok = client_rc == 0
-    print('demo: ' + ('both plans found a form-closure grasp' if ok else 'FAILED: not both plans were '
-                      'form closure'))
+    print('demo: ' + ('the plans and the ranked goal found form-closure grasps, the long goal was cancelled'
+                      if ok else 'FAILED: not every plan and goal went as expected'))
     return 0 if ok else 1
 
 
@@ -136,7 +139,7 @@ def _run_client(client: str, domain_id: int, timeout: float) -> int:
     proc = subprocess.Popen([client, '--timeout', str(timeout)], env=ros_environment(domain_id),
                             stdin=subprocess.DEVNULL)
     try:
-        return proc.wait(timeout=4 * timeout + 30)
+        return proc.wait(timeout=6 * timeout + 30)
     except subprocess.TimeoutExpired:
         print('demo: the client did not finish in time: killed', file=sys.stderr)
         return stop_process(proc, timeout=5.0) or 1

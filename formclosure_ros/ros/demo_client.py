@@ -1,18 +1,25 @@
 """``formclosure-demo-client``: call a running ``grasp_planner`` node and print what it answers.
 
 It waits for ``<node>/plan_grasp``, subscribes to ``<node>/fingertip_poses`` and
-``<node>/iteration_diagnostics``, then plans twice:
+``<node>/iteration_diagnostics``, then plans twice with the service:
 
 1. with an empty request (the node's parameters: with the shipped yaml, the cube of the paper's Example 1
    with its faces chosen automatically, from the QP "good" initial grasp);
 2. the paper's Example 1 from initial points (``--initial``, default the paper's random points
    (2.0, 1.9, -1.8), (-1.9, 2.0, -1.8), (1.5, 1.8, 2.0), (1.9, -2.0, 1.9)) on the faces ``--faces``
-   (default the paper's 0 1 2 3).
+   (default the paper's 0 1 2 3);
 
-``--mu`` goes into both requests, ``--faces`` too when given.  For each plan it prints the outcome, the
-fingertip poses (mesh frame and units, ``header.frame_id`` = the node's ``frame_id``), the iteration
-diagnostics it received and the planning time.  Exit status: 0 if both plans were form closure, 1 if
-not, 2 if the service did not answer in time.
+then twice with the action ``<node>/compute_grasp``, printing the feedback as it arrives:
+
+3. a goal for three ranked grasps on the node's mesh, placed in a frame ``world`` by an object pose;
+4. a long goal, a hundred grasps on a sphere of 1280 triangles sent inline (``shape_msgs/Mesh``),
+   cancelled once ``--cancel-after`` feedback messages have arrived: its result is the grasps found until
+   then.
+
+``--mu`` goes into every request, ``--faces`` too when given.  For each plan it prints the outcome, the
+fingertip poses, the iteration diagnostics it received and the planning time.  Exit status: 0 if the
+plans and the first goal were form closure and the long goal was cancelled, 1 if not, 2 if the node did
+not answer in time.
 """
 
 from __future__ import annotations
@@ -22,10 +29,15 @@ import sys
 import time
 
 import rclpy
+import trimesh
+from action_msgs.msg import GoalStatus
 from diagnostic_msgs.msg import DiagnosticArray
+from formclosure_interfaces.action import ComputeGrasp
 from formclosure_interfaces.srv import PlanGrasp
-from geometry_msgs.msg import Point, PoseArray
+from geometry_msgs.msg import Point, PoseArray, PoseStamped
+from rclpy.action import ActionClient
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from shape_msgs.msg import Mesh, MeshTriangle
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 
@@ -43,6 +55,10 @@ POSES_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
 DIAGNOSTICS_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
 TABLE_ROWS = 16
+GOAL_STATUS_NAMES = {GoalStatus.STATUS_SUCCEEDED: 'SUCCEEDED', GoalStatus.STATUS_CANCELED: 'CANCELED',
+                     GoalStatus.STATUS_ABORTED: 'ABORTED'}
+#: Feedback lines printed per goal (the rest are counted).
+FEEDBACK_LINES = 8
 
 
 def wait_for_future(executor, future, timeout: float) -> bool:
@@ -84,7 +100,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help='face indices for both plans (default: the node\'s face_indices parameter for the '
                         'first, the paper\'s 0 1 2 3 for the second)')
     p.add_argument('--mu', type=float, default=0.0,
-                   help='friction coefficient for both plans (default: the node\'s parameter)')
+                   help='friction coefficient for every plan (default: the node\'s parameter)')
+    p.add_argument('--cancel-after', type=int, default=5,
+                   help='feedback messages after which the long goal is cancelled (default %(default)s)')
     return p
 
 
@@ -102,9 +120,43 @@ class DemoClient:
         self.node.create_subscription(DiagnosticArray, self.base + '/iteration_diagnostics',
                                       self.diagnostics.append, DIAGNOSTICS_QOS)
         self.client = self.node.create_client(PlanGrasp, self.base + '/plan_grasp')
+        self.action = ActionClient(self.node, ComputeGrasp, self.base + '/compute_grasp')
 
     def wait_for_service(self, timeout: float) -> bool:
-        return self.client.wait_for_service(timeout_sec=timeout)
+        return self.client.wait_for_service(timeout_sec=timeout) and self.action.wait_for_server(timeout)
+
+    def run_goal(self, goal: ComputeGrasp.Goal, timeout: float, cancel_after: int | None = None):
+        """Send a goal, print its feedback as it arrives, cancel it after ``cancel_after`` feedback
+        messages if given; return (goal status, result), or (None, None) if the node did not answer in
+        time."""
+        received = []
+
+        def on_feedback(message) -> None:
+            received.append(message.feedback)
+            if len(received) <= FEEDBACK_LINES:
+                f = message.feedback
+                print(f'   feedback {len(received):>3}: start {f.start} iteration {f.iteration} faces '
+                      f'{list(f.face_indices)}  |PO|-|PQ| {f.distance_difference:.4g}  {f.closure_status}  '
+                      f'best epsilon so far {f.best_epsilon:.4g}', flush=True)
+        sent = self.action.send_goal_async(goal, feedback_callback=on_feedback)
+        if not wait_for_future(self.executor, sent, timeout) or not sent.result().accepted:
+            print('   the goal was not accepted')
+            return None, None
+        handle = sent.result()
+        result = handle.get_result_async()
+        if cancel_after is not None:
+            deadline = time.monotonic() + timeout
+            while not result.done() and len(received) < cancel_after and time.monotonic() < deadline:
+                self.executor.spin_once(timeout_sec=0.05)
+            if not result.done():
+                print(f'   ... cancelling after {len(received)} feedback messages', flush=True)
+                handle.cancel_goal_async()
+        if not wait_for_future(self.executor, result, timeout):
+            return None, None
+        more = len(received) - FEEDBACK_LINES
+        if more > 0:
+            print(f'   ... and {more} more feedback message(s)')
+        return result.result().status, result.result().result
 
     def plan(self, request: PlanGrasp.Request, timeout: float):
         """Call plan_grasp; return (response or None, the PoseArrays and diagnostics of this plan)."""
@@ -132,6 +184,7 @@ class DemoClient:
 
     def destroy(self) -> None:
         self.executor.shutdown()
+        self.action.destroy()
         self.node.destroy_node()
 
 
@@ -145,6 +198,42 @@ def request_for(args, initial=None) -> PlanGrasp.Request:
     return request
 
 
+def ranked_goal(args) -> ComputeGrasp.Goal:
+    """Three ranked grasps on the node's mesh, the mesh placed at (1, 0, 0.5) in "world", turned 90
+    degrees about z."""
+    goal = ComputeGrasp.Goal(friction_coefficient=float(args.mu), max_grasps=3)
+    goal.object_pose = PoseStamped()
+    goal.object_pose.header.frame_id = 'world'
+    goal.object_pose.pose.position = Point(x=1.0, y=0.0, z=0.5)
+    goal.object_pose.pose.orientation.z, goal.object_pose.pose.orientation.w = 2 ** -0.5, 2 ** -0.5
+    return goal
+
+
+def long_goal(args) -> ComputeGrasp.Goal:
+    """A hundred grasps on an icosphere of 1280 triangles (radius 0.05 m), sent inline."""
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.05)
+    mesh = Mesh(vertices=[Point(x=x, y=y, z=z) for x, y, z in sphere.vertices.tolist()],
+                triangles=[MeshTriangle(vertex_indices=t) for t in sphere.faces.tolist()])
+    return ComputeGrasp.Goal(friction_coefficient=float(args.mu), max_grasps=100, mesh=mesh)
+
+
+def print_goal(title: str, status, result) -> None:
+    if result is None:
+        print('   no result in time\n')
+        return
+    print(f'   goal {GOAL_STATUS_NAMES.get(status, status)}; status '
+          f'{STATUS_NAMES.get(result.status, result.status)} (termination: {result.termination_reason})')
+    print(f'   message     {result.message}')
+    print(f'   ranked grasps (frame "{result.fingertip_poses.header.frame_id}", best epsilon first): '
+          f'{len(result.grasps)}')
+    for k, grasp in enumerate(result.grasps[:5]):
+        contacts = ' '.join(f'({p.x:.3f}, {p.y:.3f}, {p.z:.3f})' for p in grasp.contact_points)
+        print(f'     {k}: faces {list(grasp.face_indices)}  epsilon {grasp.epsilon:.4g}  contacts {contacts}')
+    if len(result.grasps) > 5:
+        print(f'     ... {len(result.grasps) - 5} more')
+    print()
+
+
 def print_plan(title: str, response, poses: list[PoseArray], diagnostics: list[DiagnosticArray]) -> None:
     print(f'== {title}')
     if response is None:
@@ -156,9 +245,9 @@ def print_plan(title: str, response, poses: list[PoseArray], diagnostics: list[D
     print(f'   faces       {list(response.face_indices)}   iterations {response.iterations}   '
           f'starts {response.starts_used}   epsilon {response.epsilon:.5g}   '
           f'torque scale {response.torque_scale:.5g}')
-    print(f'   planning    {1000.0 * response.planning_time:.1f} ms (mesh loading excluded)')
+    print(f'   planning    {1000.0 * response.planning_time:.1f} ms (from the request\'s arrival)')
     frame = response.fingertip_poses.header.frame_id
-    print(f'   fingertip poses (frame "{frame}"; position = contact point, orientation z axis = inward '
+    print(f'   fingertip poses (frame "{frame}"; position = fingertip centre, orientation z axis = inward '
           'normal):')
     for n, (pose, face) in enumerate(zip(response.fingertip_poses.poses, response.face_indices)):
         p = [_tidy(v, 4) for v in (pose.position.x, pose.position.y, pose.position.z)]
@@ -205,9 +294,11 @@ def main(args=None) -> int:
     client = None
     try:
         client = DemoClient(options.node_name)
-        print(f'{PROG}: waiting for {client.base}/plan_grasp (up to {options.timeout:g} s)', flush=True)
+        print(f'{PROG}: waiting for {client.base}/plan_grasp and compute_grasp (up to '
+              f'{options.timeout:g} s)', flush=True)
         if not client.wait_for_service(options.timeout):
-            print(f'{PROG}: error: {client.base}/plan_grasp is not available', file=sys.stderr)
+            print(f'{PROG}: error: {client.base}/plan_grasp or compute_grasp is not available',
+                  file=sys.stderr)
             return 2
         initial = options.initial or example1.RANDOM_START
         plans = [('plan 1: the node\'s parameters (the cube, faces chosen automatically)',
@@ -219,11 +310,20 @@ def main(args=None) -> int:
             response, poses, diagnostics = client.plan(request, options.timeout)
             print_plan(title, response, poses, diagnostics)
             statuses.append(None if response is None else response.status)
-        if None in statuses:
+        print('== goal 3: ComputeGrasp, 3 ranked grasps on the node\'s mesh placed in "world"', flush=True)
+        ranked_status, ranked = client.run_goal(ranked_goal(options), options.timeout)
+        print_goal('', ranked_status, ranked)
+        print(f'== goal 4: ComputeGrasp, 100 grasps on an inline sphere of 1280 triangles, cancelled after '
+              f'{options.cancel_after} feedback messages', flush=True)
+        long_status, long = client.run_goal(long_goal(options), options.timeout, options.cancel_after)
+        print_goal('', long_status, long)
+        if None in statuses or ranked is None or long is None:
             return 2
-        both = all(s == PlanGrasp.Response.FORM_CLOSURE for s in statuses)
-        print(f'{PROG}: ' + ('both plans are form closure' if both else 'not every plan is form closure'))
-        return 0 if both else 1
+        ok = (all(s == PlanGrasp.Response.FORM_CLOSURE for s in statuses) and
+              ranked_status == GoalStatus.STATUS_SUCCEEDED and long_status == GoalStatus.STATUS_CANCELED)
+        print(f'{PROG}: ' + ('both plans and the ranked goal are form closure, the long goal was cancelled'
+                             if ok else 'not every plan and goal went as expected'))
+        return 0 if ok else 1
     except (KeyboardInterrupt, ExternalShutdownException):
         return 130
     finally:
