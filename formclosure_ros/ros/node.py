@@ -394,10 +394,23 @@ class GraspPlannerNode(Node):
             self._poses_pub.publish(convert.result_pose_array(result, placement, stamp))
         self._diagnostics_pub.publish(diagnostics.result_diagnostics(result, DIAGNOSTIC_NAME, hardware_id,
                                                                      stamp, planning_time))
-        plan = settings.plan
-        self._markers_pub.publish(markers.plan_markers(obj, result, placement, stamp,
-                                                       plan.friction_coefficient, plan.cone_edges,
-                                                       plan.fingertip_radius))
+        # The markers cost about 1.5 ms: built and published by the executor after the answer is sent.
+        executor = self.executor
+        if executor is None:
+            self._publish_markers(obj, result, placement, stamp, settings.plan)
+        else:
+            executor.create_task(self._publish_markers, obj, result, placement, stamp, settings.plan)
+
+    def _publish_markers(self, obj, result: PlanResult, placement: Placement, stamp, plan) -> None:
+        if self._stopping:
+            return
+        try:
+            self._markers_pub.publish(markers.plan_markers(obj, result, placement, stamp,
+                                                           plan.friction_coefficient, plan.cone_edges,
+                                                           plan.fingertip_radius))
+        except Exception:  # the context is shutting down
+            if rclpy.ok(context=self.context):
+                raise
 
     def _now(self):
         return self.get_clock().now().to_msg()
