@@ -351,3 +351,13 @@ def test_a_budget_spent_before_the_plan_says_so(cube, paper_faces):
     result = plan_grasp(cube, paper_faces, PlanOptions(max_planning_time=0.5), start=late)
     assert result.status is PlanStatus.NOT_FOUND and result.termination is Termination.TIME_LIMIT
     assert result.message == 'time limit before any grasp was tested' and not result.history
+
+
+def test_the_closed_form_quaternion_is_scipys():
+    from scipy.spatial.transform import Rotation
+
+    from formclosure_ros.core.planner import matrix_quaternion
+    matrices = np.concatenate([Rotation.random(2000, random_state=7).as_matrix(),
+                               Rotation.create_group('O').as_matrix()])  # the cube's frames: every branch
+    for m in matrices:
+        np.testing.assert_allclose(matrix_quaternion(m), Rotation.from_matrix(m).as_quat(), atol=1e-15)

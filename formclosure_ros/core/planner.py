@@ -26,7 +26,6 @@ from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from formclosure_ros.core.budget import Budget
 from formclosure_ros.core.certificates import infeasibility_reason
@@ -58,8 +57,30 @@ def check_finger_count(count: int) -> None:
 def fingertip_pose(face: Face, point: np.ndarray, radius: float = 0.0) -> FingertipPose:
     """The pose of a fingertip of ``radius`` touching ``face`` at ``point`` (see :class:`FingertipPose`)."""
     t1, t2, n_in = tangent_basis(face)
-    quat = Rotation.from_matrix(np.column_stack([t1, t2, n_in])).as_quat()  # (x, y, z, w)
+    quat = matrix_quaternion(np.column_stack([t1, t2, n_in]))
     return FingertipPose(np.asarray(point, dtype=float) - radius * n_in, quat)
+
+
+def matrix_quaternion(m: np.ndarray) -> np.ndarray:
+    """The unit quaternion ``(x, y, z, w)`` of a rotation matrix, in closed form.
+
+    The branch on the largest of the diagonal and the trace (Shepperd's method) is the one
+    ``scipy.spatial.transform.Rotation.from_matrix`` takes, so the quaternion is the same, sign included,
+    at ~2 us instead of ~70 us.
+    """
+    trace = m[0, 0] + m[1, 1] + m[2, 2]
+    choice = int(np.argmax([m[0, 0], m[1, 1], m[2, 2], trace]))
+    q = np.empty(4)
+    if choice == 3:
+        q[:] = (m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1], 1.0 + trace)
+    else:
+        i = choice
+        j, k = (i + 1) % 3, (i + 2) % 3
+        q[i] = 1.0 - trace + 2.0 * m[i, i]
+        q[j] = m[j, i] + m[i, j]
+        q[k] = m[k, i] + m[i, k]
+        q[3] = m[k, j] - m[j, k]
+    return q / np.sqrt(q @ q)
 
 
 def random_points_on_faces(faces: Sequence[Face], rng: np.random.Generator,
