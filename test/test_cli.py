@@ -287,3 +287,13 @@ def test_ranked_grasps_in_the_json_and_the_report(capsys, CUBE):
     assert np.allclose(np.linalg.norm(centres - np.array(data['contact_points']), axis=1), 0.5)
     code, out, _ = _run(capsys, CUBE, '--grasps', '2')
     assert code == 0 and 'ranked grasps (best epsilon first):' in out and '\n  1: faces ' in out
+
+
+def test_help_and_bad_arguments_do_not_import_the_solver():
+    """--help and argument errors answer without the half second of trimesh/scipy imports."""
+    code = ("import sys\nfrom formclosure_ros.cli.main import main\n"
+            "rc = main(['meshes/example1_cube.obj', '--friction-coefficient', '-1'])\n"  # bad input
+            "print(rc, sorted(m for m in ('trimesh', 'scipy', 'osqp', 'highspy') if m in sys.modules))")
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True,
+                         cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    assert out.stdout.split('\n')[-2] == '2 []', out.stdout + out.stderr

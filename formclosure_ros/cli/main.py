@@ -27,13 +27,18 @@ import math
 import os
 import sys
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from formclosure_ros.beyond.request import plan_grasp
 from formclosure_ros.core.exceptions import InvalidInputError
-from formclosure_ros.core.mesh import load_object
 from formclosure_ros.core.options import PLAN_OPTIONS, PRESETS, Option, PlanOptions
-from formclosure_ros.core.result import PlanResult
+
+if TYPE_CHECKING:
+    from formclosure_ros.core.result import PlanResult
+
+# The solver (trimesh, scipy, OSQP, HiGHS: about 0.5 s of imports) is imported when a mesh is read, so
+# that --help and bad arguments answer at once.
 
 PROG = "formclosure-plan"
 
@@ -181,6 +186,7 @@ def main(argv: list[str] | None = None) -> int:
 # -- subcommands --------------------------------------------------------------------------------------
 def list_faces(args: argparse.Namespace) -> int:
     """``--list-faces``: print the planar faces of the mesh as a table or JSON."""
+    from formclosure_ros.core.mesh import load_object
     obj = load_object(args.mesh)
     faces = [face_to_dict(f) for f in obj.faces]
     if args.json:
@@ -204,6 +210,8 @@ def plan(args: argparse.Namespace) -> int:
     options = plan_options(args)
     if args.faces is None and args.initial:
         raise InvalidInputError("--initial needs --faces: initial points are given in face order")
+    from formclosure_ros.beyond.request import plan_grasp
+    from formclosure_ros.core.mesh import load_object
     obj = load_object(args.mesh)
     result = plan_grasp(obj, args.faces, options, initial_points=args.initial)
     if args.plot is not None:
@@ -239,7 +247,7 @@ def face_to_dict(face) -> dict:
     }
 
 
-def print_result(mesh: str, result: PlanResult) -> None:
+def print_result(mesh: str, result: "PlanResult") -> None:
     """The human-readable report of a plan."""
     print(f"status: {result.status.value}")
     print(f"message: {result.message}")
