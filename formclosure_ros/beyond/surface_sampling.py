@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from formclosure_ros.core.budget import Budget
-from formclosure_ros.core.closure import QualitativeTest
+from formclosure_ros.core.closure import shared_test
 from formclosure_ros.core.mesh import GraspObject
 from formclosure_ros.core.options import PlanOptions
 from formclosure_ros.core.quality import ferrari_canny_epsilon
@@ -91,7 +91,7 @@ def sample_face_sets(obj: GraspObject, fingers: int, options: PlanOptions, rng: 
     draws found at least one, or ``max_draws`` draws were made, or ``budget`` expired: while nothing is
     found, the sampling goes on to the deadline."""
     sampler = SurfaceSampler(obj, options)
-    test = QualitativeTest(boundary_tol=options.boundary_tol)
+    test = shared_test(options.boundary_tol)
     bank = np.zeros((6, 0))
     found: dict[tuple[int, ...], SampledSet] = {}
     draws = 0

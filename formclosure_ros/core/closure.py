@@ -204,6 +204,19 @@ class QualitativeTest:
         return self._lps[key]
 
 
+_PER_THREAD = threading.local()
+
+
+def shared_test(boundary_tol: float = 1e-6) -> QualitativeTest:
+    """This thread's :class:`QualitativeTest` of ``boundary_tol``: one HiGHS instance and one LP model
+    per shape reused by every planner of the thread (a new instance costs about 0.1 ms)."""
+    tests = _PER_THREAD.__dict__.setdefault("tests", {})
+    key = float(boundary_tol)
+    if key not in tests:
+        tests[key] = QualitativeTest(boundary_tol=key)
+    return tests[key]
+
+
 def positive_combination_margin(W: np.ndarray) -> float:
     """An independent closure criterion: ``max s`` over ``alpha`` with
     ``W' alpha = 0``, ``sum(alpha) = 1``, ``alpha_i >= s``.

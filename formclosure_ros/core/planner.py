@@ -29,7 +29,7 @@ import numpy as np
 
 from formclosure_ros.core.budget import Budget
 from formclosure_ros.core.certificates import infeasibility_reason
-from formclosure_ros.core.closure import ClosureTest, QualitativeTest
+from formclosure_ros.core.closure import ClosureTest, shared_test
 from formclosure_ros.core.exceptions import InvalidInputError
 from formclosure_ros.core.faces import Face
 from formclosure_ros.core.mesh import GraspObject
@@ -147,11 +147,16 @@ class GraspPlanner:
                                         obj.center_of_mass, self.torque_scale)
         self.initial_qp = InitialGraspQP(self.model, length)
         self.step_qp = SearchStepQP(self.model, length, options.constraint11)
-        self.test = QualitativeTest(boundary_tol=options.boundary_tol)
         self._length = length
         self._min_distance = options.min_contact_distance * length
         self._infeasibility: str | None | object = _UNCHECKED
         self._setup_time = time.perf_counter() - t0
+
+    @property
+    def test(self):
+        """The qualitative test: the calling thread's (:func:`~formclosure_ros.core.closure.shared_test`),
+        so that planners made in one thread may run in others."""
+        return shared_test(self.options.boundary_tol)
 
     # -- helpers ---------------------------------------------------------------------------------
     def snap(self, points: np.ndarray) -> np.ndarray:
