@@ -361,3 +361,20 @@ def test_the_closed_form_quaternion_is_scipys():
                                Rotation.create_group('O').as_matrix()])  # the cube's frames: every branch
     for m in matrices:
         np.testing.assert_allclose(matrix_quaternion(m), Rotation.from_matrix(m).as_quat(), atol=1e-15)
+
+
+def test_a_reused_planner_answers_as_a_new_one(cube, paper_faces, paper_random_start):
+    from formclosure_ros.core.planner import cached_planner
+    options = PlanOptions(search_method="paper", torque_scale=1.0)
+    fresh = GraspPlanner(cube, paper_faces, options).plan(paper_random_start)
+    first = cached_planner(cube, paper_faces, options)
+    assert cached_planner(cube, paper_faces, options) is first
+    assert cached_planner(cube, paper_faces, dataclasses.replace(options, seed=1)) is not first
+    for _ in range(3):  # whatever ran on it before
+        first.plan()
+        again = first.plan(paper_random_start)
+        assert again.distance_history == fresh.distance_history and again.epsilon == fresh.epsilon
+        np.testing.assert_array_equal(again.contact_points, fresh.contact_points)
+        assert again.timings["setup"] == 0.0  # the set-up was reported once
+    with pytest.raises(InvalidInputError, match="integer"):
+        cached_planner(cube, [0, 1, 2, True], options)

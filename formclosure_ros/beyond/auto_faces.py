@@ -37,7 +37,7 @@ from formclosure_ros.core.exceptions import InvalidInputError
 from formclosure_ros.core.mesh import GraspObject
 from formclosure_ros.core.options import PlanOptions
 from formclosure_ros.core.outcomes import PlanStatus, Termination
-from formclosure_ros.core.planner import GraspPlanner, IterationCallback, check_finger_count
+from formclosure_ros.core.planner import GraspPlanner, IterationCallback, cached_planner, check_finger_count
 from formclosure_ros.core.result import PlanResult
 from formclosure_ros.core.wrenches import ContactWrenchModel
 
@@ -128,7 +128,7 @@ def choose_and_plan(obj: GraspObject, finger_count: int | None = None,
         if budget.expired() or len(results) >= max_sets * max(wanted, 1) or \
                 (len(results) >= max_sets and len(found) >= wanted):
             break
-        planner = GraspPlanner(obj, face_set, options)
+        planner = cached_planner(obj, face_set, options)
         # a sampled set is form closure at its points: no certificate can hold for it
         if points is None and planner.infeasibility() is not None:
             certified += 1

@@ -18,7 +18,7 @@ from formclosure_ros.core.budget import Budget
 from formclosure_ros.core.exceptions import InvalidInputError
 from formclosure_ros.core.mesh import GraspObject
 from formclosure_ros.core.options import PlanOptions
-from formclosure_ros.core.planner import GraspPlanner, IterationCallback
+from formclosure_ros.core.planner import IterationCallback, cached_planner
 from formclosure_ros.core.result import PlanResult
 
 
@@ -70,7 +70,7 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
         if not found:
             return result
     else:
-        planner = GraspPlanner(obj, face_indices, options)
+        planner = cached_planner(obj, face_indices, options)
         result = planner.plan(initial_points, callback, deadline=deadline)
         if not result.success:
             return result

@@ -21,7 +21,10 @@ the same request gives the same answer.
 
 from __future__ import annotations
 
+import collections
+import threading
 import time
+import weakref
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
@@ -271,8 +274,9 @@ class GraspPlanner:
                 break
 
         clock["search"] = time.perf_counter() - t_start - clock["initial"] - clock.get("certificates", 0.0)
-        clock["setup"] = self._setup_time
+        clock["setup"] = self._setup_time  # reported by the planner's first plan only
         clock["solve"] = time.perf_counter() - t_start + self._setup_time
+        self._setup_time = 0.0
         common = dict(face_indices=self.face_indices, torque_scale=self.torque_scale,
                       center_of_mass=self.obj.center_of_mass,
                       center_of_mass_source=self.obj.center_of_mass_source,
@@ -454,5 +458,34 @@ class _StartOutcome:
     qp_solves: int
 
 
-__all__ = ["GraspPlanner", "IterationCallback", "check_finger_count", "fingertip_pose",
+_PLANNERS = threading.local()
+#: Planners kept per object and thread (the most recently used).
+PLANNER_CACHE_SIZE = 64
+
+
+def cached_planner(obj: GraspObject, face_indices: Sequence[int], options: PlanOptions) -> GraspPlanner:
+    """A :class:`GraspPlanner` for these faces and options, reused when the same thread asked for it
+    before on the same object (the set-up, about 1 ms, is done once).
+
+    A plan does not depend on the planner's earlier plans (each one resets the QP workspaces and seeds
+    its own generator), so a reused planner gives the answer a new one gives.  The cache is per thread
+    (a planner's workspaces are not shared between threads) and per object (it goes with the object).
+    """
+    options.check_wrench_count(len(face_indices))  # before hashing a huge list
+    by_object = _PLANNERS.__dict__.setdefault("by_object", weakref.WeakKeyDictionary())
+    planners = by_object.setdefault(obj, collections.OrderedDict())
+    if not all(is_integer(i) for i in face_indices):
+        return GraspPlanner(obj, face_indices, options)  # which says what is wrong
+    key = (tuple(int(i) for i in face_indices), options)
+    planner = planners.get(key)
+    if planner is None:
+        planner = planners[key] = GraspPlanner(obj, face_indices, options)
+        while len(planners) > PLANNER_CACHE_SIZE:
+            planners.popitem(last=False)
+    else:
+        planners.move_to_end(key)
+    return planner
+
+
+__all__ = ["GraspPlanner", "cached_planner", "IterationCallback", "check_finger_count", "fingertip_pose",
            "random_points_on_faces"]
