@@ -260,8 +260,11 @@ def main(argv=None) -> int:
     parser.add_argument("--no-real", action="store_true", help="skip the real-object benchmark")
     parser.add_argument("--json", default="benchmark_results.json", help="output file")
     parser.add_argument("--mesh", type=Path, help="Example 1 cube (default: the installed one)")
+    parser.add_argument("--no-targets", action="store_true",
+                        help="skip the performance-target table (benchmarks/targets.py)")
     args = parser.parse_args(argv)
-    obj = load_object(args.mesh or example1_mesh())
+    cube_path = args.mesh or example1_mesh()
+    obj = load_object(cube_path)
     repeats = 5 if args.quick else 31
     results = {
         "machine": {"python": sys.version.split()[0], "platform": sys.platform},
@@ -276,7 +279,13 @@ def main(argv=None) -> int:
     if not args.no_real:
         from formclosure_ros.benchmarks.real_objects import run
         results["real_objects"] = run(quick=args.quick)
+    if not args.no_targets:
+        from formclosure_ros.benchmarks import targets
+        results["targets"] = targets.measure(str(cube_path), quick=args.quick,
+                                             suite=results.get("suite", {}).get("summary"))
     _print_report(results)
+    if "targets" in results:
+        targets.print_table(results["targets"])
     Path(args.json).write_text(json.dumps(results, indent=1))
     print(f"\nwritten: {args.json}")
     return 0
