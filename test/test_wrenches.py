@@ -44,3 +44,17 @@ def test_primitive_wrenches_are_force_and_scaled_torque_about_the_centre(cube):
         np.testing.assert_allclose(w[3:], 0.5 * np.cross(points[j] - center, s), atol=1e-12)
     A, B = model.centroid_map()
     np.testing.assert_allclose(A + B @ points.ravel(), W.mean(axis=0), atol=1e-12)
+
+
+def test_the_model_is_built_from_the_per_face_formulas_exactly():
+    """The vectorized construction gives the very floats of eq. (1) face by face and of -lambda skew(s)."""
+    import trimesh
+
+    from formclosure_ros.core.mesh import object_from_mesh
+    from formclosure_ros.core.wrenches import ContactWrenchModel, friction_cone_edges, skew
+    obj = object_from_mesh(trimesh.creation.icosphere(subdivisions=2))
+    faces = obj.faces[::37]
+    model = ContactWrenchModel(faces, 0.37, 7, obj.center_of_mass, 0.61)
+    np.testing.assert_array_equal(model.edges, np.stack([friction_cone_edges(f, 0.37, 7) for f in faces]))
+    np.testing.assert_array_equal(model.torque_maps,
+                                  -0.61 * np.stack([skew(s) for s in model.edges.reshape(-1, 3)]))

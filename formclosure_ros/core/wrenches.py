@@ -77,6 +77,19 @@ def friction_cone_edges(face: Face, mu: float, m: int) -> np.ndarray:
     return n_in + mu * (np.cos(theta)[:, None] * t1 + np.sin(theta)[:, None] * t2)
 
 
+def _cone_edges(faces: Sequence[Face], mu: float, m: int) -> np.ndarray:
+    """``(n, m, 3)``: :func:`friction_cone_edges` of each face, the same floats, in one pass."""
+    n_in = -np.array([f.normal for f in faces], dtype=float)
+    edge = np.array([f.vertices[1] - f.vertices[0] for f in faces], dtype=float)
+    # Row by row, the dot and the norm of tangent_basis (a vectorized sum rounds differently).
+    t1 = edge - np.array([e @ n for e, n in zip(edge, n_in)])[:, None] * n_in
+    t1 /= np.array([np.linalg.norm(t) for t in t1])[:, None]
+    t2 = np.cross(n_in, t1)
+    theta = 2.0 * np.pi * np.arange(m) / m
+    cos, sin = np.cos(theta)[None, :, None], np.sin(theta)[None, :, None]
+    return n_in[:, None, :] + mu * (cos * t1[:, None, :] + sin * t2[:, None, :])
+
+
 class ContactWrenchModel:
     """The primitive wrenches of a face set as an affine function of the points.
 
@@ -109,10 +122,13 @@ class ContactWrenchModel:
         self.mu = float(mu)
         self.center = np.asarray(center, dtype=float)
         self.torque_scale = float(torque_scale)
-        self.edges = np.stack([friction_cone_edges(f, mu, m) for f in self.faces])  # (n, m, 3)
+        self.edges = _cone_edges(self.faces, self.mu, self.m)  # (n, m, 3)
         s = self.edges.reshape(-1, 3)
-        # T[i] maps the finger's point (relative to the centre) to wrench i's torque.
-        self.torque_maps = -self.torque_scale * np.stack([skew(v) for v in s])  # (N, 3, 3)
+        # T[i] maps the finger's point (relative to the centre) to wrench i's torque: -lambda skew(s_i).
+        skews = np.zeros((len(s), 3, 3))
+        skews[:, 0, 1], skews[:, 0, 2], skews[:, 1, 2] = -s[:, 2], s[:, 1], -s[:, 0]
+        skews[:, 1, 0], skews[:, 2, 0], skews[:, 2, 1] = s[:, 2], -s[:, 1], s[:, 0]
+        self.torque_maps = -self.torque_scale * skews  # (N, 3, 3)
         self.forces = s  # (N, 3)
         self.finger_of = np.repeat(np.arange(self.n_fingers), self.m)  # (N,)
 
