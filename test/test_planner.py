@@ -378,3 +378,17 @@ def test_a_reused_planner_answers_as_a_new_one(cube, paper_faces, paper_random_s
         assert again.timings["setup"] == 0.0  # the set-up was reported once
     with pytest.raises(InvalidInputError, match="integer"):
         cached_planner(cube, [0, 1, 2, True], options)
+
+
+def test_the_planner_cache_does_not_keep_an_object_alive(cube_path):
+    import gc
+    import weakref
+
+    from formclosure_ros.beyond.request import plan_grasp
+    from formclosure_ros.core.mesh import load_object
+    obj = load_object(cube_path)
+    assert plan_grasp(obj, [0, 1, 2, 3]).success and plan_grasp(obj).success  # cached planners made
+    alive = weakref.ref(obj)
+    del obj
+    gc.collect()
+    assert alive() is None

@@ -77,10 +77,16 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
         if on_grasp is not None:
             on_grasp(result)
         found = [(result, planner)]
-    if wanted > 1:
-        found = more_grasps(found, wanted, deadline, callback, on_grasp)
-    refined = [(refine_grasp(planner, result, deadline, callback), planner) for result, planner in found]
+    # The best grasp is refined first: the search for more never takes the budget of its refinement.
+    result, planner = found[0]
+    first = refine_grasp(planner, result, deadline, callback)
+    if on_grasp is not None and first is not result:
+        on_grasp(first)
+    if wanted == 1:
+        return ranked(first, [first], 1)
+    found = more_grasps([(first, planner), *found[1:]], wanted, deadline, callback, on_grasp)
+    refined = [found[0], *((refine_grasp(p, r, deadline, callback), p) for r, p in found[1:])]
     kept: list = []
     for pair in refined:
         add_distinct(kept, pair)  # refinement may have moved two grasps together
-    return ranked(refined[0][0], [r for r, _ in kept], wanted, deadline)
+    return ranked(first, [r for r, _ in kept], wanted, deadline)

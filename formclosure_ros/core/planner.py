@@ -469,7 +469,8 @@ def cached_planner(obj: GraspObject, face_indices: Sequence[int], options: PlanO
 
     A plan does not depend on the planner's earlier plans (each one resets the QP workspaces and seeds
     its own generator), so a reused planner gives the answer a new one gives.  The cache is per thread
-    (a planner's workspaces are not shared between threads) and per object (it goes with the object).
+    (a planner's workspaces are not shared between threads) and per object: it goes with the object,
+    which its planners refer to weakly (use the planner while you hold the object).
     """
     options.check_wrench_count(len(face_indices))  # before hashing a huge list
     by_object = _PLANNERS.__dict__.setdefault("by_object", weakref.WeakKeyDictionary())
@@ -479,7 +480,8 @@ def cached_planner(obj: GraspObject, face_indices: Sequence[int], options: PlanO
     key = (tuple(int(i) for i in face_indices), options)
     planner = planners.get(key)
     if planner is None:
-        planner = planners[key] = GraspPlanner(obj, face_indices, options)
+        # A weak reference: a planner held by the cache must not keep its object (and mesh) alive.
+        planner = planners[key] = GraspPlanner(weakref.proxy(obj), face_indices, options)
         while len(planners) > PLANNER_CACHE_SIZE:
             planners.popitem(last=False)
     else:

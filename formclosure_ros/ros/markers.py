@@ -6,10 +6,10 @@ the markers of the previous plan go), then
 * ``object`` (id 0): the object's triangles, a ``TRIANGLE_LIST`` whose pose is the object's pose (its
   points are in the mesh frame, built once per object); above :data:`MARKER_TRIANGLES` triangles a
   ``MESH_RESOURCE`` of the mesh file instead (none for a large inline mesh);
-* per finger ``j`` (id ``j``, one colour per finger): ``contacts`` (a sphere at the contact, as wide as
-  the fingertip when it has a radius), ``friction_cones`` (a ``LINE_LIST`` of the linearized cone's
-  edges, outside the surface, apex at the contact), ``normals`` (an arrow along the inward normal,
-  ending at the contact) and ``labels`` (``finger j: face f``).
+* per finger ``j`` (id ``j``, one colour per finger): ``contacts`` (a sphere at the contact, or, for a
+  fingertip with a radius, the fingertip itself on its centre), ``friction_cones`` (a ``LINE_LIST`` of
+  the linearized cone's edges, outside the surface, apex at the contact), ``normals`` (an arrow along
+  the inward normal, ending at the contact) and ``labels`` (``finger j: face f``).
 
 Lengths are fractions of the object's characteristic length, so that any object's markers read the same.
 """
@@ -30,8 +30,9 @@ from formclosure_ros.core.wrenches import tangent_basis
 from formclosure_ros.ros.convert import point_msg, quaternion_msg
 from formclosure_ros.ros.placement import Placement
 
-#: Most triangles drawn as a TRIANGLE_LIST (150,000 points, a few MB a message).
-MARKER_TRIANGLES = 50_000
+#: Most triangles drawn as a TRIANGLE_LIST (60,000 points: about 10 MB kept per object, 0.5 s to build
+#: once); a larger mesh file is drawn as a MESH_RESOURCE.
+MARKER_TRIANGLES = 20_000
 #: Length of the cone edges and normal arrows, as a fraction of the characteristic length.
 ARROW_LENGTH = 0.15
 #: One colour per finger (matplotlib's tab10), RGB.
@@ -75,12 +76,13 @@ def plan_markers(obj: GraspObject | None, result: PlanResult, placement: Placeme
         angles = 2 * np.pi * np.arange(cone_edges) / cone_edges
         edges = n_in + friction_coefficient * (np.cos(angles)[:, None] * t1 + np.sin(angles)[:, None] * t2)
         edges /= np.linalg.norm(edges, axis=1, keepdims=True)
+        centre = contact - fingertip_radius * n_in  # the fingertip's centre (the contact for radius 0)
         placed = placement.points(np.vstack([contact, contact - length * edges, contact - length * n_in,
-                                             contact - 1.25 * length * n_in]))
-        at, cone_ends, arrow_tail, label_at = placed[0], placed[1:1 + cone_edges], placed[-2], placed[-1]
+                                             contact - 1.25 * length * n_in, centre]))
+        at, cone_ends, arrow_tail, label_at = placed[0], placed[1:1 + cone_edges], placed[-3], placed[-2]
 
         sphere = marker('contacts', j, Marker.SPHERE, rgb)
-        sphere.pose = Pose(position=point_msg(at))
+        sphere.pose = Pose(position=point_msg(placed[-1]))
         sphere.pose.orientation.w = 1.0
         diameter = max(2.0 * fingertip_radius, 0.04 * obj.characteristic_length)
         sphere.scale = Vector3(x=diameter, y=diameter, z=diameter)

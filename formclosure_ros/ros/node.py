@@ -74,6 +74,12 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 EXECUTOR_THREADS = 4
 #: Seconds between two checks that a plan's client may still be there (see ``_stop_orphaned_plans``).
 CLIENT_WATCH_PERIOD = 0.25
+#: Seconds an accepted goal holds its slot until it starts (a goal whose acceptance could not be sent
+#: never starts: its slot is free again after this).
+ACCEPT_WINDOW = 2.0
+#: Seconds the executor keeps spinning at shutdown once nothing is in flight, to send the last answers
+#: (a goal's result goes out in a task after its execute callback).
+ANSWER_GRACE = 0.15
 #: Seconds the plans in flight get to answer at shutdown (they are cancelled first), and then the
 #: executor's threads to finish.
 SHUTDOWN_TIMEOUT = 1.0
@@ -121,11 +127,14 @@ class GraspPlannerNode(Node):
         self._request_topic = f'rq{plan_service.service_name}Request'
         self.create_timer(CLIENT_WATCH_PERIOD, self._stop_orphaned_plans,
                           callback_group=MutuallyExclusiveCallbackGroup())
-        # Goals: reentrant, so that a cancel request is taken while its goal plans.
-        self._goals: dict[bytes, _InFlight] = {}
-        self._goals_running = 0
+        # Goals: reentrant, so that a cancel request is taken while its goal plans.  The capacity is the
+        # parameter at start-up (the executor's threads are sized for it; the parameter is read-only).
+        self.goal_capacity = self.settings().max_concurrent_goals
+        self._goals: dict[bytes, _InFlight] = {}  # accepted goals, until their result is set
+        self._accepting: list[float] = []  # goals accepted, not yet handed over (monotonic times)
         self._action = ActionServer(self, ComputeGrasp, '~/compute_grasp', self._execute_goal,
                                     goal_callback=self._on_goal, cancel_callback=self._on_cancel,
+                                    handle_accepted_callback=self._on_accepted,
                                     callback_group=ReentrantCallbackGroup(),
                                     feedback_pub_qos_profile=DIAGNOSTICS_QOS)
         self.get_logger().info(f'ready: mesh {self.settings().mesh_path}, faces '
@@ -204,30 +213,30 @@ class GraspPlannerNode(Node):
     def _on_plan_grasp(self, request: PlanGrasp.Request, response: PlanGrasp.Response) -> PlanGrasp.Response:
         return self._serve(request, _InFlight(self._plan_clients())).fill(response)
 
-    def _serve(self, request, in_flight: '_InFlight', feedback=None) -> '_Answer':
+    def _serve(self, request, in_flight: '_InFlight', feedback=None, goal_handle=None) -> '_Answer':
         """Plan one request (a PlanGrasp request or a ComputeGrasp goal) and publish its outcome."""
         settings = self.settings()
         hardware_id = request.mesh_path or settings.mesh_path
         placement = Placement(settings.frame_id)
-        obj, planning_time = None, 0.0
+        obj = None
+        started = time.perf_counter()  # the time limit covers loading the mesh too
         with self._in_flight_lock:
             self._in_flight.add(in_flight)
         try:
-            started = time.perf_counter()  # the time limit covers loading the mesh too
             settings = convert.apply_plan_request(settings, request)
             placement = Placement.of_request(request.object_pose, settings.frame_id)
             hardware_id, obj = self._object_of(request, settings)
             publisher = _IterationPublisher(self, obj, placement, settings.plan.fingertip_radius, hardware_id,
-                                            in_flight.cancel, feedback)
+                                            in_flight.cancel, feedback, goal_handle)
             result = plan_grasp(obj, settings.face_indices, settings.plan,
                                 convert.initial_points(request, placement), publisher, in_flight.cancel,
                                 started, on_grasp=publisher.found)
-            planning_time = time.perf_counter() - started
         except InvalidInputError as exc:
             result = PlanResult.invalid(' '.join(str(exc).split()))
         except Exception as exc:  # never let a request take the executor down
             result = PlanResult.internal_error(self._internal_error('plan_grasp', exc))
         finally:
+            planning_time = time.perf_counter() - started
             with self._in_flight_lock:
                 self._in_flight.discard(in_flight)
         if not self._stopping:  # shutting down: nothing more is published
@@ -252,16 +261,33 @@ class GraspPlannerNode(Node):
                 release_free_memory()
 
     # -- action ----------------------------------------------------------------------------------------
-    def _on_goal(self, goal_request) -> GoalResponse:
-        """Accept a goal while fewer than ``max_concurrent_goals`` run; reject it otherwise."""
-        limit = self.settings().max_concurrent_goals
+    def goals_in_flight(self) -> int:
+        """Goals accepted whose result is not set yet."""
         with self._in_flight_lock:
-            if self._stopping or self._goals_running >= limit:
-                self.get_logger().info(f'compute_grasp: goal rejected, {self._goals_running} of '
-                                       f'max_concurrent_goals = {limit} running')
+            return len(self._goals)
+
+    def _on_goal(self, goal_request) -> GoalResponse:
+        """Accept a goal while fewer than ``max_concurrent_goals`` are accepted and unfinished; reject it
+        otherwise (the client may send it again)."""
+        limit = self.goal_capacity
+        with self._in_flight_lock:
+            now = time.monotonic()
+            self._accepting = [t for t in self._accepting if now - t < ACCEPT_WINDOW]
+            busy = len(self._goals) + len(self._accepting)
+            if self._stopping or busy >= limit:
+                self.get_logger().info(f'compute_grasp: goal rejected, {busy} of max_concurrent_goals = '
+                                       f'{limit} running')
                 return GoalResponse.REJECT
-            self._goals_running += 1
+            self._accepting.append(now)
         return GoalResponse.ACCEPT
+
+    def _on_accepted(self, goal_handle) -> None:
+        """Register an accepted goal (so that a cancel finds it), then start it."""
+        with self._in_flight_lock:
+            if self._accepting:
+                self._accepting.pop(0)
+            self._goals[bytes(goal_handle.goal_id.uuid)] = _InFlight(frozenset())
+        goal_handle.execute()
 
     def _on_cancel(self, goal_handle) -> CancelResponse:
         """Accept every cancel request: the goal's search stops within an iteration."""
@@ -274,17 +300,17 @@ class GraspPlannerNode(Node):
     def _execute_goal(self, goal_handle) -> ComputeGrasp.Result:
         """Plan a goal with feedback; succeeded (form closure), canceled (on request) or aborted."""
         key = bytes(goal_handle.goal_id.uuid)
-        in_flight = _InFlight(frozenset())  # an action client cancels its goal itself
         with self._in_flight_lock:
-            self._goals[key] = in_flight
-        if goal_handle.is_cancel_requested:  # cancelled before it started
-            in_flight.cancel.set()
-        try:
-            answer = self._serve(goal_handle.request, in_flight, feedback=goal_handle.publish_feedback)
+            in_flight = self._goals.setdefault(key, _InFlight(frozenset()))  # no client watch: a goal's
+        try:                                                                # client cancels it itself
+            answer = self._serve(goal_handle.request, in_flight, feedback=goal_handle.publish_feedback,
+                                 goal_handle=goal_handle)
+            return self._finish_goal(goal_handle, answer)
         finally:
             with self._in_flight_lock:
                 self._goals.pop(key, None)
-                self._goals_running -= 1
+
+    def _finish_goal(self, goal_handle, answer: '_Answer') -> ComputeGrasp.Result:
         result = answer.fill(ComputeGrasp.Result())
         try:
             if goal_handle.is_cancel_requested:
@@ -348,8 +374,10 @@ class GraspPlannerNode(Node):
             return len(self._in_flight)
 
     def destroy_node(self) -> None:
-        """Cancel the plans in flight (they answer within an iteration), then destroy the node."""
+        """Cancel the plans in flight (they answer within an iteration), then destroy the node and its
+        action server (which rclpy's destroy_node leaves)."""
         self.cancel_plans()
+        self._action.destroy()
         super().destroy_node()
 
     def _plan_clients(self) -> frozenset[bytes]:
@@ -445,9 +473,10 @@ class _IterationPublisher:
     goal's feedback when the request is a goal."""
 
     def __init__(self, node: GraspPlannerNode, obj: GraspObject, placement: Placement, radius: float,
-                 hardware_id: str, cancel: threading.Event, feedback=None) -> None:
+                 hardware_id: str, cancel: threading.Event, feedback=None, goal_handle=None) -> None:
         self.node, self.obj, self.placement, self.radius = node, obj, placement, radius
         self.hardware_id, self.cancel, self.feedback = hardware_id, cancel, feedback
+        self.goal_handle = goal_handle
         self.count = 0
         self.best_epsilon = 0.0
         self._orientations = node.face_orientations.setdefault(obj, {})
@@ -457,6 +486,8 @@ class _IterationPublisher:
         self.best_epsilon = max(self.best_epsilon, float(result.epsilon))
 
     def __call__(self, record) -> None:
+        if self.goal_handle is not None and self.goal_handle.is_cancel_requested:
+            self.cancel.set()  # a cancel that came before the goal was registered
         if self.cancel.is_set():
             return
         stamp = self.node._now()
@@ -505,12 +536,15 @@ def main(args=None) -> int:
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         node = GraspPlannerNode()
-        executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS + node.settings().max_concurrent_goals)
+        executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS + node.goal_capacity)
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)  # the signal handler runs between two waits
         end = time.monotonic() + SHUTDOWN_TIMEOUT
-        while node.plans_in_flight() and time.monotonic() < end:  # let them answer
+        while (node.plans_in_flight() or node.goals_in_flight()) and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.02)  # let them answer
+        end = min(end, time.monotonic() + ANSWER_GRACE)
+        while time.monotonic() < end:  # the answers still queued in the executor go out
             executor.spin_once(timeout_sec=0.02)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

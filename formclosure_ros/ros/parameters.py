@@ -54,7 +54,8 @@ class NodeSettings:
         unit='bytes', low=0, high=2 ** 40, cli=None)
     max_concurrent_goals: int = option(
         1, 'Goals of ~/compute_grasp planned at once; a goal sent while that many run is rejected (the '
-        'client may send it again). Read at start-up for the executor threads.', low=1, high=8, cli=None)
+        'client may send it again). Read-only: set at start-up, it sizes the executor.', low=1, high=8,
+        cli=None)
     plan: PlanOptions = field(default_factory=PlanOptions)
 
     def __post_init__(self) -> None:
@@ -70,6 +71,9 @@ PARAMETERS: tuple[Option, ...] = NODE_OPTIONS + PLAN_OPTIONS
 _NODE_NAMES = frozenset(o.name for o in NODE_OPTIONS)
 _BY_NAME = {o.name: o for o in PARAMETERS}
 PARAMETER_NAMES = frozenset(_BY_NAME)
+
+#: Parameters set at start-up only (-p, a params file): the executor's threads are sized from them.
+READ_ONLY = frozenset({'max_concurrent_goals'})
 
 #: Names of the parameters declared as doubles (an integer given for one is accepted as a double).
 DOUBLE_PARAMETERS = frozenset(o.name for o in PARAMETERS if o.type is float)
@@ -93,7 +97,7 @@ def parameter_descriptor(name: str) -> ParameterDescriptor:
     opt = _BY_NAME[name]
     description = opt.doc + (f' Unit: {opt.unit}.' if opt.unit else '')
     descriptor = ParameterDescriptor(name=name, type=_TYPES[opt.type], description=description,
-                                     additional_constraints=opt.range_text(), read_only=False)
+                                     additional_constraints=opt.range_text(), read_only=name in READ_ONLY)
     if opt.low is not None and opt.high is not None:
         if opt.type is float:
             descriptor.floating_point_range = [FloatingPointRange(from_value=float(opt.low),

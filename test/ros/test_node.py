@@ -268,7 +268,8 @@ def test_parameters_are_the_option_spec_and_match_the_yaml(ros):
     names = list(yaml_values)
     response = ros.call(DescribeParameters, 'describe_parameters', DescribeParameters.Request(names=names))
     for opt, descriptor in zip(PARAMETERS, response.descriptors):
-        assert descriptor.name == opt.name and not descriptor.read_only
+        assert descriptor.name == opt.name
+        assert descriptor.read_only == (opt.name == 'max_concurrent_goals'), opt.name
         assert descriptor.description.startswith(opt.doc)
         assert descriptor.additional_constraints == opt.range_text()
         value = ros.get_parameter(opt.name)
@@ -278,6 +279,8 @@ def test_parameters_are_the_option_spec_and_match_the_yaml(ros):
     assert by_name['certificates'].type == ParameterType.PARAMETER_BOOL
     assert by_name['friction_coefficient'].floating_point_range[0].to_value == 10.0
     assert by_name['cone_edges'].integer_range[0].from_value == 3
+    refused = ros.set_parameter('max_concurrent_goals', 4)  # sizes the executor: start-up only
+    assert not refused.successful and 'read-only' in refused.reason
 
 
 def test_the_paper_preset_file_is_the_preset():

@@ -190,3 +190,34 @@ def test_memory_stays_bounded_under_a_stream_of_large_meshes(tmp_path):
         assert after_stream - after_cache_full < 100, f'still growing: {resident}'
         assert peak < 1000, f'peak {peak:.0f} MiB: {resident}'
         assert _call(executor, plan, PlanGrasp.Request(face_indices=[0, 1, 2, 3])).success  # still serving
+
+
+def test_sigint_during_a_goal_sends_its_result_then_exits(tmp_path):
+    """A goal of up to 60 s runs when SIGINT comes: its client gets the result (cancelled, the best
+    grasp so far) before the node exits 0."""
+    from action_msgs.msg import GoalStatus
+    from formclosure_interfaces.action import ComputeGrasp
+    from rclpy.action import ActionClient
+    with _running_node(tmp_path, 'max_planning_time:=60.0', 'search_method:=paper',
+                       'max_restarts:=0') as (node, log_path, client_node, executor, plan):
+        action = ActionClient(client_node, ComputeGrasp, '/grasp_planner/compute_grasp')
+        try:
+            assert action.wait_for_server(timeout_sec=CALL_TIMEOUT)
+            goal = ComputeGrasp.Goal(face_indices=[0, 1, 2, 3], step_size=1e-4, max_iterations=1_000_000)
+            goal.initial_points = [Point(x=x, y=y, z=z) for x, y, z in PAPER_RANDOM_START]
+            sent = action.send_goal_async(goal)
+            executor.spin_until_future_complete(sent, timeout_sec=CALL_TIMEOUT)
+            assert sent.done() and sent.result().accepted
+            result = sent.result().get_result_async()
+            end = time.monotonic() + 1.5
+            while time.monotonic() < end:  # let the plan get going
+                executor.spin_once(timeout_sec=0.05)
+            assert not result.done(), 'the goal ended before the signal'
+            node.send_signal(signal.SIGINT)
+            executor.spin_until_future_complete(result, timeout_sec=CALL_TIMEOUT)
+            assert result.done(), 'the goal got no result:\n' + log_path.read_text()
+            assert result.result().status in (GoalStatus.STATUS_CANCELED, GoalStatus.STATUS_ABORTED)
+            assert result.result().result.termination_reason == 'cancelled'
+            assert node.wait(timeout=STOP_TIMEOUT) == 0, log_path.read_text()
+        finally:
+            action.destroy()

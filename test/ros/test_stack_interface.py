@@ -269,8 +269,10 @@ def test_fingertip_poses_are_the_centres_of_round_fingertips(planner_graph, cube
     np.testing.assert_allclose(_positions(response.fingertip_poses), np.asarray(paper_points) + 0.3 * normals,
                                atol=1e-12)
     graph.drain()
-    diameters = [m.scale.x for m in graph.markers[-1].markers if m.ns == 'contacts']
-    assert diameters == [pytest.approx(0.6)] * 4
+    tips = [m for m in graph.markers[-1].markers if m.ns == 'contacts']
+    assert [m.scale.x for m in tips] == [pytest.approx(0.6)] * 4  # the fingertip, on its centre
+    centres = np.asarray(paper_points) + 0.3 * normals
+    np.testing.assert_allclose(_xyz([m.pose.position for m in tips]), centres, atol=1e-12)
     iteration_poses = graph.poses[-1]  # the topic's poses are centres too
     np.testing.assert_allclose(_positions(iteration_poses), np.asarray(paper_points) + 0.3 * normals,
                                atol=1e-12)
