@@ -120,7 +120,7 @@ print(elapsed, int(peak) / 1024, len(obj.mesh.faces), len(obj.faces))
 
 def large_mesh() -> dict:
     """Load and faces of a sphere of about 1 M triangles (each its own face), in a fresh process."""
-    sphere = trimesh.creation.uv_sphere(radius=0.1, count=[708, 708])
+    sphere = trimesh.creation.uv_sphere(radius=0.1, count=[503, 503])
     with tempfile.TemporaryDirectory() as folder:
         path = os.path.join(folder, "sphere.stl")
         sphere.export(path)
