@@ -125,8 +125,10 @@ class GraspPlannerNode(Node):
         # The DDS topic a client writes its requests on (the rmw's name mangling, the same in Fast DDS
         # and Cyclone DDS): each client of ~/plan_grasp is one writer of it.
         self._request_topic = f'rq{plan_service.service_name}Request'
-        self.create_timer(CLIENT_WATCH_PERIOD, self._stop_orphaned_plans,
-                          callback_group=MutuallyExclusiveCallbackGroup())
+        watch_group = MutuallyExclusiveCallbackGroup()
+        self.create_timer(CLIENT_WATCH_PERIOD, self._stop_orphaned_plans, callback_group=watch_group)
+        self._pending_markers = None
+        self.create_timer(CLIENT_WATCH_PERIOD, self._markers_for_late, callback_group=watch_group)
         # Goals: reentrant, so that a cancel request is taken while its goal plans.  The capacity is the
         # parameter at start-up (the executor's threads are sized for it; the parameter is read-only).
         self.goal_capacity = self.settings().max_concurrent_goals
@@ -422,12 +424,26 @@ class GraspPlannerNode(Node):
             self._poses_pub.publish(convert.result_pose_array(result, placement, stamp))
         self._diagnostics_pub.publish(diagnostics.result_diagnostics(result, DIAGNOSTIC_NAME, hardware_id,
                                                                      stamp, planning_time))
-        # The markers cost about 1.5 ms: built and published by the executor after the answer is sent.
+        # The markers cost about 1.5 ms: built by the executor after the answer is sent, and only for a
+        # subscriber; without one they wait (the latest plan's) until one comes (see _markers_for_late).
+        markers_of_plan = (obj, result, placement, stamp, settings.plan)
         executor = self.executor
-        if executor is None:
-            self._publish_markers(obj, result, placement, stamp, settings.plan)
+        if self._markers_pub.get_subscription_count() == 0:
+            self._pending_markers = markers_of_plan
+        elif executor is None:
+            self._pending_markers = None
+            self._publish_markers(*markers_of_plan)
         else:
-            executor.create_task(self._publish_markers, obj, result, placement, stamp, settings.plan)
+            self._pending_markers = None
+            executor.create_task(self._publish_markers, *markers_of_plan)
+
+    def _markers_for_late(self) -> None:
+        """Publish the latest plan's markers once a subscriber has come (transient local then keeps
+        them for later ones)."""
+        pending = self._pending_markers
+        if pending is not None and self._markers_pub.get_subscription_count() > 0:
+            self._pending_markers = None
+            self._publish_markers(*pending)
 
     def _publish_markers(self, obj, result: PlanResult, placement: Placement, stamp, plan) -> None:
         if self._stopping:

@@ -332,3 +332,22 @@ def test_goal_and_request_share_fields_and_answers():
     assert ComputeGrasp.Goal.get_fields_and_field_types() == PlanGrasp.Request.get_fields_and_field_types()
     assert ComputeGrasp.Result.get_fields_and_field_types() == PlanGrasp.Response.get_fields_and_field_types()
     assert dataclasses.is_dataclass(PlanOptions) and 'max_grasps' in PlanOptions.__dataclass_fields__
+
+
+def test_a_late_markers_subscriber_gets_the_latest_plan(planner_graph):
+    """Without a subscriber the markers are not built; one that comes later gets the last plan's."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from visualization_msgs.msg import MarkerArray
+    graph = planner_graph(subscribe=False)
+    assert graph.plan(face_indices=[0, 1, 2, 3]).success
+    latest = graph.plan(face_indices=[0, 2, 4, 5])
+    assert latest.success
+    received = []
+    qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    graph.client_node.create_subscription(MarkerArray, '/grasp_planner/markers', received.append, qos)
+    assert graph.spin_until(lambda: received, timeout=TIMEOUT)
+    graph.spin_until(lambda: False, timeout=0.5)
+    assert len(received) == 1  # the latest plan's only
+    labels = [m.text for m in received[0].markers if m.ns == 'labels']
+    assert labels == [f'finger {j}: face {f}' for j, f in enumerate(latest.face_indices)]
