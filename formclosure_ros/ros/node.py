@@ -403,7 +403,12 @@ class GraspPlannerNode(Node):
             return
         present = self._plan_clients()
         for plan in watched:
-            if not plan.clients & present:
+            if not plan.settled:
+                # The graph may learn of a new client after its first request: the clients of the first
+                # check count as possible senders too.
+                plan.clients |= present
+                plan.settled = True
+            elif not plan.clients & present:
                 plan.orphaned = True
                 plan.cancel.set()
 
@@ -463,12 +468,13 @@ class GraspPlannerNode(Node):
 class _InFlight:
     """A plan being served: its cancel flag and the clients that could have sent it."""
 
-    __slots__ = ('cancel', 'clients', 'orphaned')
+    __slots__ = ('cancel', 'clients', 'orphaned', 'settled')
 
     def __init__(self, clients: frozenset[bytes]) -> None:
         self.cancel = threading.Event()
         self.clients = clients
         self.orphaned = False
+        self.settled = False  # the clients of the first watch check were added
 
 
 class _Answer:
