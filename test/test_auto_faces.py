@@ -5,6 +5,7 @@ import pytest
 import trimesh
 
 from formclosure_ros.beyond.auto_faces import plan_automatic_faces, rank_face_sets
+from formclosure_ros.beyond.request import plan_grasp
 from formclosure_ros.core.certificates import infeasibility_reason
 from formclosure_ros.core.closure import positive_combination_margin
 from formclosure_ros.core.mesh import object_from_mesh
@@ -46,3 +47,9 @@ def test_the_whole_surface_gives_a_grasp_on_the_dome(dome, fingers, mu):
     gaps = np.linalg.norm(result.contact_points[:, None] - result.contact_points[None], axis=2)
     least = options.min_contact_distance * dome.characteristic_length
     assert gaps[np.triu_indices(fingers, 1)].min() >= least
+
+
+def test_as_many_fingers_as_faces(cube):
+    """Six fingers on the cube's six faces: most random draws repeat a face, some chunks keep none."""
+    result = plan_grasp(cube, None, PlanOptions(finger_count=6))
+    assert result.success and sorted(result.face_indices) == [0, 1, 2, 3, 4, 5], result.message

@@ -81,7 +81,7 @@ class SurfaceSampler:
         """``(S, n m, 6)`` primitive wrenches (eqs. 2-3) of ``S`` grasps, fingers in the given order."""
         s = self.edges[faces]                                                   # (S, n, m, 3)
         torques = self.torque_scale * np.cross((points - self.center)[:, :, None, :], s)
-        return np.concatenate([s, torques], axis=3).reshape(len(faces), -1, 6)
+        return np.concatenate([s, torques], axis=3).reshape(len(faces), s.shape[1] * s.shape[2], 6)
 
 
 def sample_face_sets(obj: GraspObject, fingers: int, options: PlanOptions, rng: np.random.Generator,
@@ -94,10 +94,11 @@ def sample_face_sets(obj: GraspObject, fingers: int, options: PlanOptions, rng: 
     test = shared_test(options.boundary_tol)
     bank = np.zeros((6, 0))
     found: dict[tuple[int, ...], SampledSet] = {}
-    draws = 0
-    while (draws < max_draws and len(found) < wanted and not budget.expired()
+    draws = attempts = 0  # grasps tested; grasps drawn (with those on repeated faces or too close)
+    while (attempts < max_draws and len(found) < wanted and not budget.expired()
            and not (found and draws >= enough)):
         faces, points = sampler.draw(rng, chunk, fingers)
+        attempts += chunk
         for f, p, W in zip(faces, points, sampler.wrenches(faces, points)):
             draws += 1
             if bank.shape[1] and (W @ bank).max(axis=0).min() < 0.0:
