@@ -127,7 +127,8 @@ class GraspPlannerNode(Node):
         self._request_topic = f'rq{plan_service.service_name}Request'
         watch_group = MutuallyExclusiveCallbackGroup()
         self.create_timer(CLIENT_WATCH_PERIOD, self._stop_orphaned_plans, callback_group=watch_group)
-        self._pending_markers = None
+        self._pending_markers = None  # the latest plan's markers while nobody subscribes (one object kept)
+        self._markers_lock = threading.Lock()
         self.create_timer(CLIENT_WATCH_PERIOD, self._markers_for_late, callback_group=watch_group)
         # Goals: reentrant, so that a cancel request is taken while its goal plans.  The capacity is the
         # parameter at start-up (the executor's threads are sized for it; the parameter is read-only).
@@ -224,6 +225,8 @@ class GraspPlannerNode(Node):
         started = time.perf_counter()  # the time limit covers loading the mesh too
         with self._in_flight_lock:
             self._in_flight.add(in_flight)
+            if self._stopping:  # came in as the node stops: answered at once, cancelled
+                in_flight.cancel.set()
         try:
             settings = convert.apply_plan_request(settings, request)
             placement = Placement.of_request(request.object_pose, settings.frame_id)
@@ -288,7 +291,7 @@ class GraspPlannerNode(Node):
         with self._in_flight_lock:
             if self._accepting:
                 self._accepting.pop(0)
-            self._goals[bytes(goal_handle.goal_id.uuid)] = _InFlight(frozenset())
+            self._goals[bytes(goal_handle.goal_id.uuid)] = _InFlight(watched=False)
         goal_handle.execute()
 
     def _on_cancel(self, goal_handle) -> CancelResponse:
@@ -303,8 +306,10 @@ class GraspPlannerNode(Node):
         """Plan a goal with feedback; succeeded (form closure), canceled (on request) or aborted."""
         key = bytes(goal_handle.goal_id.uuid)
         with self._in_flight_lock:
-            in_flight = self._goals.setdefault(key, _InFlight(frozenset()))  # no client watch: a goal's
-        try:                                                                # client cancels it itself
+            in_flight = self._goals.setdefault(key, _InFlight(watched=False))
+            if self._stopping:
+                in_flight.cancel.set()
+        try:
             answer = self._serve(goal_handle.request, in_flight, feedback=goal_handle.publish_feedback,
                                  goal_handle=goal_handle)
             return self._finish_goal(goal_handle, answer)
@@ -371,15 +376,18 @@ class GraspPlannerNode(Node):
         """Stop every plan in flight within an iteration (on shutdown); returns how many there were."""
         with self._in_flight_lock:
             self._stopping = True
-            for plan in self._in_flight:
+            plans = self._in_flight | set(self._goals.values())  # goals registered, not yet planning too
+            for plan in plans:
                 plan.cancel.set()
-            return len(self._in_flight)
+            return len(plans)
 
     def destroy_node(self) -> None:
         """Cancel the plans in flight (they answer within an iteration), then destroy the node and its
         action server (which rclpy's destroy_node leaves)."""
         self.cancel_plans()
-        self._action.destroy()
+        if self._action is not None:
+            self._action.destroy()
+            self._action = None
         super().destroy_node()
 
     def _plan_clients(self) -> frozenset[bytes]:
@@ -398,14 +406,15 @@ class GraspPlannerNode(Node):
         answer.  With other clients that stay, a plan whose own client left runs to its end.
         """
         with self._in_flight_lock:
-            watched = [p for p in self._in_flight if p.clients and not p.cancel.is_set()]
+            watched = [p for p in self._in_flight if p.watched and not p.cancel.is_set()
+                       and (p.clients or not p.settled)]
         if not watched:
             return
         present = self._plan_clients()
         for plan in watched:
             if not plan.settled:
                 # The graph may learn of a new client after its first request: the clients of the first
-                # check count as possible senders too.
+                # check count as possible senders too.  Still none: no information, never stopped.
                 plan.clients |= present
                 plan.settled = True
             elif not plan.clients & present:
@@ -433,22 +442,25 @@ class GraspPlannerNode(Node):
         # subscriber; without one they wait (the latest plan's) until one comes (see _markers_for_late).
         markers_of_plan = (obj, result, placement, stamp, settings.plan)
         executor = self.executor
-        if self._markers_pub.get_subscription_count() == 0:
-            self._pending_markers = markers_of_plan
-        elif executor is None:
+        with self._markers_lock:
+            if self._markers_pub.get_subscription_count() == 0:
+                self._pending_markers = markers_of_plan
+                return
             self._pending_markers = None
+        if executor is None:
             self._publish_markers(*markers_of_plan)
         else:
-            self._pending_markers = None
             executor.create_task(self._publish_markers, *markers_of_plan)
 
     def _markers_for_late(self) -> None:
         """Publish the latest plan's markers once a subscriber has come (transient local then keeps
         them for later ones)."""
-        pending = self._pending_markers
-        if pending is not None and self._markers_pub.get_subscription_count() > 0:
+        with self._markers_lock:
+            pending = self._pending_markers
+            if pending is None or self._markers_pub.get_subscription_count() == 0:
+                return
             self._pending_markers = None
-            self._publish_markers(*pending)
+        self._publish_markers(*pending)
 
     def _publish_markers(self, obj, result: PlanResult, placement: Placement, stamp, plan) -> None:
         if self._stopping:
@@ -468,11 +480,12 @@ class GraspPlannerNode(Node):
 class _InFlight:
     """A plan being served: its cancel flag and the clients that could have sent it."""
 
-    __slots__ = ('cancel', 'clients', 'orphaned', 'settled')
+    __slots__ = ('cancel', 'clients', 'orphaned', 'settled', 'watched')
 
-    def __init__(self, clients: frozenset[bytes]) -> None:
+    def __init__(self, clients: frozenset[bytes] = frozenset(), watched: bool = True) -> None:
         self.cancel = threading.Event()
-        self.clients = clients
+        self.clients = clients  # the service clients that may have sent it
+        self.watched = watched  # False for a goal: its action client cancels it itself
         self.orphaned = False
         self.settled = False  # the clients of the first watch check were added
 

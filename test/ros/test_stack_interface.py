@@ -351,3 +351,13 @@ def test_a_late_markers_subscriber_gets_the_latest_plan(planner_graph):
     assert len(received) == 1  # the latest plan's only
     labels = [m.text for m in received[0].markers if m.ns == 'labels']
     assert labels == [f'finger {j}: face {f}' for j, f in enumerate(latest.face_indices)]
+
+
+def test_destroying_the_node_takes_its_action_server_and_may_be_repeated(planner_graph):
+    graph = planner_graph(subscribe=False)
+    client = graph.action_client()
+    assert client.server_is_ready()
+    graph.node.destroy_node()
+    graph.node.destroy_node()  # a second time: nothing left to destroy, no error
+    graph.nodes.remove(graph.node)
+    assert not graph.spin_until(client.server_is_ready, timeout=1.0)
