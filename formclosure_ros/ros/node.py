@@ -77,6 +77,9 @@ CLIENT_WATCH_PERIOD = 0.25
 #: Seconds an accepted goal holds its slot until it starts (a goal whose acceptance could not be sent
 #: never starts: its slot is free again after this).
 ACCEPT_WINDOW = 2.0
+#: Seconds a goal whose cancel was accepted waits for rclpy to mark it canceling, so that it ends
+#: CANCELED even when its plan ended at once.
+CANCEL_STATE_WAIT = 0.2
 #: Seconds the executor keeps spinning at shutdown once nothing is in flight, to send the last answers
 #: (a goal's result goes out in a task after its execute callback).
 ANSWER_GRACE = 0.15
@@ -299,6 +302,7 @@ class GraspPlannerNode(Node):
         with self._in_flight_lock:
             in_flight = self._goals.get(bytes(goal_handle.goal_id.uuid))
         if in_flight is not None:
+            in_flight.cancel_requested = True
             in_flight.cancel.set()
         return CancelResponse.ACCEPT
 
@@ -312,6 +316,10 @@ class GraspPlannerNode(Node):
         try:
             answer = self._serve(goal_handle.request, in_flight, feedback=goal_handle.publish_feedback,
                                  goal_handle=goal_handle)
+            if in_flight.cancel_requested:  # rclpy marks the goal canceling just after our callback
+                end = time.monotonic() + CANCEL_STATE_WAIT
+                while not goal_handle.is_cancel_requested and time.monotonic() < end:
+                    time.sleep(0.005)
             return self._finish_goal(goal_handle, answer)
         finally:
             with self._in_flight_lock:
@@ -480,7 +488,7 @@ class GraspPlannerNode(Node):
 class _InFlight:
     """A plan being served: its cancel flag and the clients that could have sent it."""
 
-    __slots__ = ('cancel', 'clients', 'orphaned', 'settled', 'watched')
+    __slots__ = ('cancel', 'clients', 'orphaned', 'settled', 'watched', 'cancel_requested')
 
     def __init__(self, clients: frozenset[bytes] = frozenset(), watched: bool = True) -> None:
         self.cancel = threading.Event()
@@ -488,6 +496,7 @@ class _InFlight:
         self.watched = watched  # False for a goal: its action client cancels it itself
         self.orphaned = False
         self.settled = False  # the clients of the first watch check were added
+        self.cancel_requested = False  # a goal's client asked to cancel it
 
 
 class _Answer:
