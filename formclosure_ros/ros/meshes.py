@@ -13,6 +13,7 @@ from ament_index_python.packages import PackageNotFoundError, get_package_share_
 
 from formclosure_ros.core.exceptions import InvalidInputError
 from formclosure_ros.core.mesh import GraspObject, load_object, object_from_arrays
+from formclosure_ros.ros.memory import release_free_memory
 
 
 def resolve_mesh_uri(uri: str) -> str:
@@ -72,6 +73,7 @@ class MeshCache:
     ctime or inode), so a changed file is always loaded again.  ``capacity_bytes`` bounds the estimated
     memory of the cached objects (:func:`object_bytes`); an object larger than it is not cached.
     ``loads`` counts the files actually loaded, ``hits`` the lookups answered from the cache.
+    After each load the freed memory is handed back to the system (:mod:`formclosure_ros.ros.memory`).
     """
 
     def __init__(self, capacity_bytes: int = 128 * 2 ** 20, loader=load_object) -> None:
@@ -121,7 +123,11 @@ class MeshCache:
                 self._entries.move_to_end(key)
                 self.hits += 1
                 return self._entries[key][0]
-        obj = load()  # outside the lock: a slow load does not block other lookups
+        try:
+            obj = load()  # outside the lock: a slow load does not block other lookups
+        except BaseException:
+            release_free_memory()  # what a failed load allocated goes back
+            raise
         size = object_bytes(obj)
         with self._lock:
             self.loads += 1
@@ -132,6 +138,7 @@ class MeshCache:
                 self._bytes += size
             while self._bytes > self.capacity_bytes:
                 self._bytes -= self._entries.popitem(last=False)[1][1]
+        release_free_memory()  # what the load freed and the meshes dropped go back to the system: a few ms
         return obj
 
 

@@ -53,7 +53,7 @@ from formclosure_ros.core.outcomes import PlanStatus
 from formclosure_ros.core.planner import fingertip_pose
 from formclosure_ros.core.result import PlanResult
 from formclosure_ros.ros import convert, diagnostics, markers
-from formclosure_ros.ros.memory import limit_malloc_arenas, release_free_memory
+from formclosure_ros.ros.memory import limit_malloc_arenas
 from formclosure_ros.ros.meshes import MeshCache, check_allowed, resolve_mesh_uri
 from formclosure_ros.ros.placement import Placement
 from formclosure_ros.ros.parameters import (DOUBLE_PARAMETERS, PARAMETER_NAMES, NodeSettings,
@@ -261,12 +261,7 @@ class GraspPlannerNode(Node):
             return self._load(settings.mesh_path, settings)
         vertices, triangles = convert.mesh_arrays(request.mesh, settings.max_triangles)
         self.meshes.capacity_bytes = settings.mesh_cache_bytes
-        hits = self.meshes.hits
-        try:
-            return 'inline mesh', self.meshes.get_inline(vertices, triangles, settings.max_triangles)
-        finally:
-            if self.meshes.hits == hits:
-                release_free_memory()
+        return 'inline mesh', self.meshes.get_inline(vertices, triangles, settings.max_triangles)
 
     # -- action ----------------------------------------------------------------------------------------
     def goals_in_flight(self) -> int:
@@ -359,15 +354,11 @@ class GraspPlannerNode(Node):
         path = resolve_mesh_uri(uri)
         check_allowed(path, uri, settings.mesh_directories)
         self.meshes.capacity_bytes = settings.mesh_cache_bytes
-        hits = self.meshes.hits
         try:
             return path, self.meshes.get(path, max_bytes=settings.max_mesh_bytes,
                                          max_triangles=settings.max_triangles)
         except InvalidInputError as exc:
             raise InvalidInputError(str(exc).replace(path, uri)) from None
-        finally:
-            if self.meshes.hits == hits:  # a file was read (and maybe a mesh evicted): give back the free
-                release_free_memory()     # memory (a few ms, against the load's tens of ms at least)
 
     def _internal_error(self, service: str, exc: Exception) -> str:
         """Log an unexpected exception with its traceback; return the text for the response."""
