@@ -26,7 +26,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from formclosure_ros.core.mesh import GraspObject
 from formclosure_ros.core.result import PlanResult
-from formclosure_ros.core.wrenches import tangent_basis
+from formclosure_ros.core.wrenches import friction_cone_edges
 from formclosure_ros.ros.convert import point_msg, quaternion_msg
 from formclosure_ros.ros.placement import Placement
 
@@ -72,9 +72,9 @@ def plan_markers(obj: GraspObject | None, result: PlanResult, placement: Placeme
     points = np.asarray(result.contact_points)
     for j, (face_index, contact) in enumerate(zip(result.face_indices, points)):
         rgb = PALETTE[j % len(PALETTE)]
-        t1, t2, n_in = tangent_basis(obj.face(face_index))
-        angles = 2 * np.pi * np.arange(cone_edges) / cone_edges
-        edges = n_in + friction_coefficient * (np.cos(angles)[:, None] * t1 + np.sin(angles)[:, None] * t2)
+        face = obj.face(face_index)
+        n_in = -np.asarray(face.normal, dtype=float)
+        edges = friction_cone_edges(face, friction_coefficient, cone_edges)  # eq. (1)
         edges /= np.linalg.norm(edges, axis=1, keepdims=True)
         centre = contact - fingertip_radius * n_in  # the fingertip's centre (the contact for radius 0)
         placed = placement.points(np.vstack([contact, contact - length * edges, contact - length * n_in,
