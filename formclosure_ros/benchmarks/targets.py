@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from formclosure_ros.benchmarks.benchmark import EXAMPLE1_OPTIONS, PAPER_FACES, _median_ms, example1_mesh
 from formclosure_ros.beyond.batch import plan_face_sets
 from formclosure_ros.beyond.request import plan_grasp
 from formclosure_ros.core import example1
@@ -30,31 +31,24 @@ from formclosure_ros.core.options import PlanOptions
 from formclosure_ros.core.planner import GraspPlanner, random_points_on_faces
 from formclosure_ros.core.quality import ferrari_canny_epsilon
 
-FACES = list(example1.FACES)
-#: Example 1 as the paper sets it, with the adaptive search (the benchmark's EXAMPLE1_OPTIONS).
-ADAPTIVE = PlanOptions.preset("paper", search_method="adaptive")
+FACES = PAPER_FACES
+ADAPTIVE = EXAMPLE1_OPTIONS  # Example 1 as the paper sets it, with the adaptive search
 PAPER = PlanOptions.preset("paper")
 
 
-def _median_ms(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
+def _ms(fn, repeats: int) -> float:
+    return _median_ms(fn, repeats)[0]
 
 
 def example1_plans(cube: GraspObject, repeats: int) -> dict:
     """Whole plans (planner, search, epsilon, poses) of Example 1, interleaved."""
-    good = [lambda: plan_grasp(cube, FACES, ADAPTIVE)]
-    rows = {"good_initial_ms": [], "random_adaptive_ms": [], "random_paper_ms": []}
+    plans = {"good_initial_ms": lambda: plan_grasp(cube, FACES, ADAPTIVE),
+             "random_adaptive_ms": lambda: plan_grasp(cube, FACES, ADAPTIVE, example1.RANDOM_START),
+             "random_paper_ms": lambda: plan_grasp(cube, FACES, PAPER, example1.RANDOM_START)}
+    rows = {name: [] for name in plans}
     for _ in range(3):
-        rows["good_initial_ms"].append(_median_ms(good[0], repeats))
-        rows["random_adaptive_ms"].append(_median_ms(
-            lambda: plan_grasp(cube, FACES, ADAPTIVE, example1.RANDOM_START), repeats))
-        rows["random_paper_ms"].append(_median_ms(
-            lambda: plan_grasp(cube, FACES, PAPER, example1.RANDOM_START), repeats))
+        for name, plan in plans.items():
+            rows[name].append(_ms(plan, repeats))
     return {k: min(v) for k, v in rows.items()}
 
 
@@ -80,7 +74,7 @@ def epsilon_ms(cube: GraspObject, repeats: int) -> float:
     options = PlanOptions(cone_edges=32)
     result = plan_grasp(cube, FACES, options)
     W = GraspPlanner(cube, FACES, options).model.primitive_wrenches(result.contact_points)
-    return _median_ms(lambda: ferrari_canny_epsilon(W), max(3, repeats // 10))
+    return _ms(lambda: ferrari_canny_epsilon(W), max(3, repeats // 10))
 
 
 def batch_plans_per_second(count: int) -> dict:
@@ -216,7 +210,6 @@ def main(argv=None) -> int:
     parser.add_argument("--mesh", default=None, help="Example 1 cube (default: the installed one)")
     parser.add_argument("--json", help="also write the figures to FILE")
     args = parser.parse_args(argv)
-    from formclosure_ros.benchmarks.benchmark import example1_mesh
     figures = measure(str(args.mesh or example1_mesh()), args.quick, not args.no_large, not args.no_node)
     print_table(figures)
     if args.json:
