@@ -217,7 +217,7 @@ def long_goal(args) -> ComputeGrasp.Goal:
     return ComputeGrasp.Goal(friction_coefficient=float(args.mu), max_grasps=100, mesh=mesh)
 
 
-def print_goal(title: str, status, result) -> None:
+def print_goal(status, result) -> None:
     if result is None:
         print('   no result in time\n')
         return
@@ -312,11 +312,11 @@ def main(args=None) -> int:
             statuses.append(None if response is None else response.status)
         print('== goal 3: ComputeGrasp, 3 ranked grasps on the node\'s mesh placed in "world"', flush=True)
         ranked_status, ranked = client.run_goal(ranked_goal(options), options.timeout)
-        print_goal('', ranked_status, ranked)
+        print_goal(ranked_status, ranked)
         print(f'== goal 4: ComputeGrasp, 100 grasps on an inline sphere of 1280 triangles, cancelled after '
               f'{options.cancel_after} feedback messages', flush=True)
         long_status, long = client.run_goal(long_goal(options), options.timeout, options.cancel_after)
-        print_goal('', long_status, long)
+        print_goal(long_status, long)
         if None in statuses or ranked is None or long is None:
             return 2
         ok = (all(s == PlanGrasp.Response.FORM_CLOSURE for s in statuses) and
