@@ -85,3 +85,70 @@ def test_a_hull_with_an_invalid_facet_is_not_used(monkeypatch):
     monkeypatch.setattr(quality, 'ConvexHull', CorruptedQ0)
     assert ferrari_canny_epsilon(W) == pytest.approx(brute_force_epsilon(W), rel=1e-9)
     assert calls == ['Q0', None]
+
+
+def _largest_sets(seed, count, cone_edges):
+    """Form-closure sets of 4 fingers on a box and a sphere with many cone edges (N = 4 * cone_edges)."""
+    rng = np.random.default_rng(seed)
+    objects = [object_from_mesh(trimesh.creation.box(extents=(4, 3, 2))),
+               object_from_mesh(trimesh.creation.icosphere(2, radius=30.0))]
+    test = QualitativeTest()
+    found = []
+    while len(found) < count:
+        obj = objects[len(found) % 2]
+        faces = [obj.face(int(i)) for i in rng.choice(len(obj.faces), 4, replace=False)]
+        model = ContactWrenchModel(faces, 0.6, cone_edges, obj.center_of_mass,
+                                   1.0 / obj.characteristic_length)
+        W = model.primitive_wrenches(random_points_on_faces(faces, rng))
+        if test(W).form_closure:
+            found.append(W)
+    return found
+
+
+def _hull_sizes(monkeypatch):
+    """Record the number of points of every hull computed."""
+    sizes = []
+    original = quality._verified_facet_normals
+
+    def recorded(W):
+        sizes.append(len(W))
+        return original(W)
+
+    monkeypatch.setattr(quality, '_verified_facet_normals', recorded)
+    return sizes
+
+
+def test_the_growing_subset_equals_the_brute_force_hull(monkeypatch):
+    """From a first subset of 8 points, grown as far as needed, sets of 16-24 wrenches: same epsilon."""
+    monkeypatch.setattr(quality, 'SUBSET_SIZE', 8)
+    monkeypatch.setattr(quality, 'SUBSET_LIMIT', 1.0)
+    sizes = _hull_sizes(monkeypatch)
+    solved_on_subsets = 0
+    for W in _wrench_sets(2, 10):
+        sizes.clear()
+        assert ferrari_canny_epsilon(W) == pytest.approx(brute_force_epsilon(W), rel=1e-9)
+        solved_on_subsets += max(sizes) < len(W)
+    assert solved_on_subsets >= 1
+
+
+@pytest.mark.parametrize('cone_edges', [16, 32])
+def test_the_growing_subset_equals_the_whole_hull_at_many_cone_edges(monkeypatch, cone_edges):
+    sizes = _hull_sizes(monkeypatch)
+    for W in _largest_sets(cone_edges, 4, cone_edges):
+        sizes.clear()
+        eps = ferrari_canny_epsilon(W)
+        assert max(sizes) < len(W)                         # never the whole hull
+        whole = QhullConvexHull(W).equations[:, :-1]       # qhull's defaults on every point
+        assert eps == pytest.approx((W @ whole.T).max(axis=0).min(), rel=1e-12)
+        assert eps > 0.0
+
+
+def test_the_growing_subset_certifies_an_origin_outside():
+    """Moving the set just past its nearest facet (from qhull's whole hull) puts the origin outside."""
+    W = _largest_sets(4, 1, 32)[0]
+    whole = QhullConvexHull(W).equations[:, :-1]
+    support = (W @ whole.T).max(axis=0)
+    eps, nearest = support.min(), whole[support.argmin()]
+    assert ferrari_canny_epsilon(W - 1.001 * eps * nearest) == 0.0
+    assert ferrari_canny_epsilon(W - 0.999 * eps * nearest) == pytest.approx(0.001 * eps, rel=1e-6)
+    assert ferrari_canny_epsilon(W[:, [0, 1, 2, 3, 4, 4]]) == 0.0           # flat: 5-dimensional

@@ -11,6 +11,15 @@ return facets that some points lie beyond (measured: 0.044 beyond, on a real mes
 therefore checked (no point beyond any facet by more than ``1e-10`` of the set's size); a hull that
 fails is recomputed with qhull's defaults (exact pre-merging), then with joggled input (``QJ``, whose
 facets are valid by construction, to about 1e-9 relative).
+
+A hull's facets grow about as N^3 (30,000 at 4 fingers x 32 cone edges, a quarter of a second), but only
+the facet nearest the origin matters.  Above ``SUBSET_SIZE`` wrenches, epsilon is therefore found on a
+growing subset ``S``: ``epsilon(S)`` (the minimum over the facets of hull(S)) never exceeds epsilon(W),
+because hull(S) lies in hull(W), and ``min over those normals of max_{w in W} w . n`` is never below it.
+While a facet of hull(S) lies nearer than that upper bound, it is not a facet of hull(W), so the point of W
+farthest beyond it is added and the hull recomputed.  When no such facet is left the two bounds agree (to
+``1e-12`` of the set's size) and the value is the full hull's.  The loop must add a point each round, so
+it ends; past ``SUBSET_LIMIT`` of the set it stops and the whole hull is computed instead.
 """
 
 from __future__ import annotations
@@ -22,6 +31,12 @@ from scipy.spatial import ConvexHull, QhullError
 FACET_TOLERANCE = 1e-10
 #: qhull options, fastest first; each result is verified before it is used.
 _ATTEMPTS = ("Q0", None, "QJ")
+#: Sets larger than this are solved on a growing subset (see the module docstring); also its first size.
+SUBSET_SIZE = 24
+#: Past this fraction of the set, the subset is dropped for the whole hull (cheaper than more rounds).
+SUBSET_LIMIT = 0.75
+#: The subset's bounds agree to this, relative to the largest coordinate of the set.
+BOUND_TOLERANCE = 1e-12
 
 
 def ferrari_canny_epsilon(W: np.ndarray) -> float:
@@ -41,21 +56,55 @@ def ferrari_canny_epsilon(W: np.ndarray) -> float:
         is not strictly inside or the hull is not six-dimensional.
     """
     W = np.asarray(W, dtype=float)
-    normals = _verified_facet_normals(W)
+    if not _full_dimensional(W):
+        return 0.0  # a hull of lower dimension holds no ball (joggling would invent one)
+    normals = _nearest_facet_normals(W) if len(W) > SUBSET_SIZE else None
+    if normals is None:
+        normals = _verified_facet_normals(W)
     if normals is None:
         return 0.0
     support = (W @ normals.T).max(axis=0)
     return float(max(support.min(), 0.0))
 
 
-def _verified_facet_normals(W: np.ndarray) -> np.ndarray | None:
-    """Unit facet normals of a hull of ``W`` that no point lies beyond; None for a degenerate set."""
-    scale = np.abs(W).max(initial=0.0)
-    if W.ndim != 2 or len(W) <= W.shape[1] or scale == 0.0:
-        return None
+def _full_dimensional(W: np.ndarray) -> bool:
+    """True when the points span their space (a hull of lower dimension holds no ball)."""
+    if W.ndim != 2 or len(W) <= W.shape[1] or np.abs(W).max(initial=0.0) == 0.0:
+        return False
     sv = np.linalg.svd(W - W.mean(axis=0), compute_uv=False)
-    if sv[-1] <= 1e-9 * sv[0]:
-        return None  # a hull of lower dimension holds no ball (joggling would invent one)
+    return bool(sv[-1] > 1e-9 * sv[0])
+
+
+def _nearest_facet_normals(W: np.ndarray) -> np.ndarray | None:
+    """Facet normals of the hull of a subset of ``W`` that holds W's facet nearest the origin.
+
+    None when the subset grows past ``SUBSET_LIMIT`` of ``W`` or its hull is degenerate (then the whole
+    hull is used).
+    """
+    tolerance = BOUND_TOLERANCE * np.abs(W).max()
+    chosen = np.zeros(len(W), dtype=bool)
+    chosen[np.linspace(0, len(W) - 1, SUBSET_SIZE).round().astype(int)] = True
+    while chosen.sum() <= SUBSET_LIMIT * len(W):
+        S = W[chosen]
+        if not _full_dimensional(S):
+            return None
+        normals = _verified_facet_normals(S)
+        if normals is None:
+            return None
+        support_S = (S @ normals.T).max(axis=0)
+        along = W @ normals.T
+        upper = along.max(axis=0).min()              # epsilon(W) <= this
+        nearer = support_S < upper - tolerance      # not facets of hull(W): the bound is not yet met
+        if upper <= tolerance or not nearer.any():  # the origin is not strictly inside, or epsilon is met
+            return normals
+        beyond = np.unique(along[:, nearer].argmax(axis=0))
+        chosen[beyond] = True                        # outside S: each is beyond a facet of hull(S)
+    return None
+
+
+def _verified_facet_normals(W: np.ndarray) -> np.ndarray | None:
+    """Unit facet normals of a hull of ``W`` that no point lies beyond; None if qhull finds none."""
+    scale = np.abs(W).max()
     last = None
     for options in _ATTEMPTS:
         try:
