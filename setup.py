@@ -1,6 +1,6 @@
 from glob import glob
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
 
 package_name = 'formclosure_ros'
 
@@ -19,6 +19,9 @@ setup(
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/meshes', glob('meshes/*')),
     ],
+    # Liu's ray-shooting LP in C, loaded with ctypes (no Python API); closure.py uses HiGHS without it.
+    ext_modules=[Extension('formclosure_ros.core._ray_lp', ['formclosure_ros/core/_ray_lp.c'],
+                           extra_compile_args=['-O2'], libraries=['m'])],
     install_requires=['setuptools'],
     # pip names of the optional parts (package.xml lists them as test_depend): --plot, make benchmark.
     extras_require={
@@ -26,7 +29,7 @@ setup(
         'benchmark': ['psutil'],
         'test': ['pytest', 'pyyaml', 'flake8', 'matplotlib', 'psutil'],
     },
-    zip_safe=True,
+    zip_safe=False,
     maintainer='formclosure_ros maintainers',
     maintainer_email='maintainers@formclosure-ros.dev',
     description=('Fingertip positions for a form-closure grasp on a polyhedral object '

@@ -17,13 +17,21 @@ six-dimensional.  :class:`QualitativeTest` checks ``rank(W - P) = 6`` first
 ``P`` at the origin and an LP that HiGHS reports unbounded, and refuses to
 call form closure a grasp whose ``|PO| / |PQ|`` is within ``boundary_tol``
 of 1.
+
+The LP is solved by a small active-set solver in C (``_ray_lp.c``, built with the package: 5-10 us
+against HiGHS's 200-300 us at 32 wrenches).  Its answer is used only when the optimal vertex is unique
+(every multiplier clearly positive) and feasible on re-check; then it is HiGHS's vertex too (to rounding).
+Ties between optimal vertices, unbounded or numerically hard LPs, and a missing build go to HiGHS, so the
+search direction of a tie is the one HiGHS picks, as before.
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
 import threading
 from dataclasses import dataclass
+from pathlib import Path
 
 import highspy
 import numpy as np
@@ -52,6 +60,57 @@ def _quiet_highs() -> highspy.Highs:
             _banner_done = True
     h.setOptionValue("output_flag", False)
     return h
+
+
+def _load_compiled_lp():
+    """The C solver's ``ray_lp`` function, or None when the package was installed without it."""
+    for path in sorted(Path(__file__).parent.glob("_ray_lp*.so")):
+        try:
+            function = ctypes.CDLL(str(path)).ray_lp
+        except (OSError, AttributeError):
+            continue
+        function.restype = ctypes.c_int
+        function.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double,
+                             ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+        return function
+    return None
+
+
+_COMPILED_RAY_LP = _load_compiled_lp()
+#: True when the compiled ray-shooting LP is in use (HiGHS then solves only what it hands back).
+COMPILED_LP = _COMPILED_RAY_LP is not None
+#: Largest dimension the compiled solver takes (``RAY_LP_MAX_DIM`` in ``_ray_lp.c``).
+_COMPILED_MAX_DIM = 8
+#: A multiplier below this fraction of the largest means optimal vertices may tie: HiGHS decides.
+_TIE_TOLERANCE = 1e-9
+
+
+class _CompiledRayLP:
+    """Work arrays of one caller of the C solver (a :class:`QualitativeTest` is used by one thread)."""
+
+    def __init__(self) -> None:
+        self.x = np.zeros(_COMPILED_MAX_DIM)
+        self.multipliers = np.zeros(_COMPILED_MAX_DIM)
+        self.active = np.zeros(_COMPILED_MAX_DIM, dtype=np.int32)
+        self.pivots = np.zeros(1, dtype=np.int32)
+        self._addresses = (self.x.ctypes.data, self.multipliers.ctypes.data, self.active.ctypes.data,
+                           self.pivots.ctypes.data)
+
+    def __call__(self, D: np.ndarray, t: np.ndarray) -> np.ndarray | None:
+        """The unique optimal ``x``, checked feasible; None when HiGHS must decide."""
+        n_rows, n_cols = D.shape
+        if n_cols > _COMPILED_MAX_DIM:
+            return None
+        D = np.ascontiguousarray(D, dtype=float)
+        t = np.ascontiguousarray(t, dtype=float)
+        status = _COMPILED_RAY_LP(n_rows, n_cols, D.ctypes.data, t.ctypes.data, _TIE_TOLERANCE,
+                                  50 + 10 * n_rows, *self._addresses)
+        if status != 0:
+            return None
+        x = self.x[:n_cols].copy()
+        if (D @ x).max() > 1.0 + 1e-9:
+            return None
+        return x
 
 
 @dataclass(frozen=True)
@@ -115,6 +174,7 @@ class QualitativeTest:
         self._highs = _quiet_highs()
         self._highs.setOptionValue("presolve", "off")
         self._lps: dict[tuple[int, int], highspy.HighsLp] = {}
+        self._compiled = _CompiledRayLP() if COMPILED_LP else None
 
     def __call__(self, W: np.ndarray) -> ClosureTest:
         """Test the wrench set ``W`` (shape ``(N, d)``, one row per wrench; d = 6 for wrenches)."""
@@ -166,9 +226,18 @@ class QualitativeTest:
     def _ray_lp(self, D: np.ndarray, t: np.ndarray) -> tuple[str, np.ndarray, float]:
         """Solve ``max t'x s.t. D x <= 1`` (eqs. 6-7); return status, x and t'x.
 
-        HiGHS's simplex without presolve (nothing to remove in a dense LP of 6 columns: 1.4 times
-        faster), on a model whose structure is kept per shape: only the costs and the matrix change.
+        The compiled solver first (see the module docstring); otherwise HiGHS's simplex without
+        presolve (nothing to remove in a dense LP of 6 columns: 1.4 times faster), on a model whose
+        structure is kept per shape: only the costs and the matrix change.
         """
+        if self._compiled is not None:
+            x = self._compiled(D, t)
+            if x is not None:
+                return "optimal", x, float(t @ x)
+        return self._highs_ray_lp(D, t)
+
+    def _highs_ray_lp(self, D: np.ndarray, t: np.ndarray) -> tuple[str, np.ndarray, float]:
+        """:meth:`_ray_lp` by HiGHS."""
         n_rows, n_cols = D.shape
         lp = self._lp(n_rows, n_cols)
         lp.col_cost_ = np.ascontiguousarray(t, dtype=float)

@@ -400,6 +400,12 @@ class GraspPlanner:
         while True:
             trial = self._trial(points, test.direction, step, clock)
             solves += 1
+            if trial is not None and adaptive and trial.level_with(test):
+                # A plateau (the origin on a facet that small steps keep it on, as in Example 1):
+                # rounding decides "better", so look further along before looking closer.
+                further, more = self._beyond_plateau(points, test, step, clock)
+                solves += more
+                trial = further or trial
             if trial is not None and (not adaptive or trial.improves(test)):
                 break
             step *= 0.5
@@ -414,6 +420,16 @@ class GraspPlanner:
                 break
             trial = bigger
         return trial, None, solves
+
+    def _beyond_plateau(self, points, test: ClosureTest, step: float, clock: dict):
+        """The first of up to 4 doublings of ``step`` that improves on ``test`` by more than rounding."""
+        for k in range(1, 5):
+            trial = self._trial(points, test.direction, step * 2.0 ** k, clock)
+            if trial is None or not (trial.improves(test) or trial.level_with(test)):
+                return None, k
+            if not trial.level_with(test):
+                return trial, k
+        return None, 4
 
     def _trial(self, points, direction, step: float, clock: dict) -> "_Trial | None":
         """Solve the step QP (eqs. 10-13), put the points on their faces and test them; None if infeasible."""
@@ -445,6 +461,11 @@ class _Trial:
 
     def improves(self, than: ClosureTest) -> bool:
         return self.test.form_closure or self.test.distance_difference < than.distance_difference
+
+    def level_with(self, than: ClosureTest) -> bool:
+        """Not form closure, and ``|PO| - |PQ|`` equal to ``than``'s but for rounding."""
+        a, b = self.test.distance_difference, than.distance_difference
+        return not self.test.form_closure and abs(a - b) <= 1e-12 * max(1.0, abs(a), abs(b))
 
 
 @dataclass(frozen=True)
