@@ -195,6 +195,18 @@ def test_restarts_are_deterministic_and_counted(cube):
     assert sorted({r.start for r in a.history}) == [0, 1, 2, 3]
 
 
+def test_a_reused_planner_replays_exactly_what_a_fresh_one_does(cube):
+    """The kept eq.-(14) solution and its replay before a restart's eq.-(14) solve change nothing."""
+    options = PlanOptions(max_restarts=3, seed=42, certificates=False, max_iterations=20)
+    fresh = [GraspPlanner(cube, [0, 1, 2], options).plan() for _ in range(2)]
+    reused = GraspPlanner(cube, [0, 1, 2], options)
+    for result in fresh + [reused.plan() for _ in range(3)]:
+        assert result.starts_used == 4
+        assert [r.qp_status for r in result.history] == [r.qp_status for r in fresh[0].history]
+        for mine, theirs in zip(result.history, fresh[0].history, strict=True):
+            np.testing.assert_array_equal(mine.points, theirs.points)
+
+
 def test_a_restart_rescues_a_bad_start(cube, paper_faces, paper_random_start, paper_options):
     # Start the paper's fixed-step search where it fails (tiny step, few iterations) and
     # let restarts from other "good" initial grasps finish the job.

@@ -121,6 +121,7 @@ def _hull_sizes(monkeypatch):
 def test_the_growing_subset_equals_the_brute_force_hull(monkeypatch):
     """From a first subset of 8 points, grown as far as needed, sets of 16-24 wrenches: same epsilon."""
     monkeypatch.setattr(quality, 'SUBSET_SIZE', 8)
+    monkeypatch.setattr(quality, 'SUBSETS_ABOVE', 8)
     monkeypatch.setattr(quality, 'SUBSET_LIMIT', 1.0)
     sizes = _hull_sizes(monkeypatch)
     solved_on_subsets = 0

@@ -38,7 +38,7 @@ from formclosure_ros.core.faces import Face
 from formclosure_ros.core.mesh import GraspObject
 from formclosure_ros.core.options import PlanOptions, is_integer
 from formclosure_ros.core.outcomes import ClosureStatus, PlanStatus, Termination
-from formclosure_ros.core.qp import InitialGraspQP, SearchStepQP
+from formclosure_ros.core.qp import FaceRows, InitialGraspQP, SearchStepQP
 from formclosure_ros.core.quality import ferrari_canny_epsilon
 from formclosure_ros.core.result import FingertipPose, IterationRecord, PlanResult
 from formclosure_ros.core.wrenches import ContactWrenchModel, tangent_basis
@@ -148,8 +148,10 @@ class GraspPlanner:
         self.torque_scale = options.torque_scale_for(length)
         self.model = ContactWrenchModel(self.faces, options.friction_coefficient, options.cone_edges,
                                         obj.center_of_mass, self.torque_scale)
-        self.initial_qp = InitialGraspQP(self.model, length)
-        self.step_qp = SearchStepQP(self.model, length, options.constraint11)
+        face_rows = FaceRows(self.model, length)
+        self.initial_qp = InitialGraspQP(self.model, length, face_rows=face_rows)
+        self._frames: list | None = None
+        self.step_qp = SearchStepQP(self.model, length, options.constraint11, face_rows=face_rows)
         self._length = length
         self._min_distance = options.min_contact_distance * length
         self._infeasibility: str | None | object = _UNCHECKED
@@ -208,7 +210,11 @@ class GraspPlanner:
     def poses(self, points: np.ndarray) -> tuple[FingertipPose, ...]:
         """The fingertip pose of each finger touching at ``points`` (``fingertip_radius`` out)."""
         radius = self.options.fingertip_radius
-        return tuple(fingertip_pose(f, p, radius) for f, p in zip(self.faces, points))
+        if self._frames is None:  # a face's frame and quaternion do not depend on the point
+            self._frames = [(tangent_basis(f)[2], fingertip_pose(f, f.centroid).orientation)
+                            for f in self.faces]
+        return tuple(FingertipPose(np.asarray(p, dtype=float) - radius * n_in, quat)
+                     for (n_in, quat), p in zip(self._frames, points))
 
     def record(self, test: ClosureTest, points, *, k: int, start: int, step_size: float = 0.0,
                qp_status: str) -> IterationRecord:

@@ -52,8 +52,29 @@ class QPSolution:
     ok: bool
 
 
-class _FaceRows:
-    """Rows of constraints (12) and (13) in the scaled variables, shared by both QPs."""
+def _coo_csc(vals, rows, cols, shape) -> sp.csc_matrix:
+    """``sp.csc_matrix((vals, (rows, cols)), shape)`` for distinct entries, without scipy's COO round trip.
+
+    The same arrays (entries in column order, rows sorted, explicit zeros kept) at a tenth of the cost.
+    """
+    rows, cols = np.asarray(rows, dtype=np.int32), np.asarray(cols, dtype=np.int32)
+    order = np.lexsort((rows, cols))
+    indptr = np.zeros(shape[1] + 1, dtype=np.int32)
+    np.cumsum(np.bincount(cols, minlength=shape[1]), out=indptr[1:])
+    return sp.csc_matrix((np.asarray(vals, dtype=float)[order], rows[order], indptr), shape=shape)
+
+
+def _dense_upper_csc(H: np.ndarray) -> sp.csc_matrix:
+    """``sp.triu(sp.csc_matrix(H), format="csc")``: the nonzero upper triangle of a dense matrix."""
+    upper = np.triu(H)
+    cols, rows = np.nonzero(upper.T)  # column-major: CSC order, rows ascending
+    indptr = np.zeros(H.shape[1] + 1, dtype=np.int32)
+    np.cumsum(np.bincount(cols, minlength=H.shape[1]), out=indptr[1:])
+    return sp.csc_matrix((upper[rows, cols], rows.astype(np.int32), indptr), shape=H.shape)
+
+
+class FaceRows:
+    """Rows of constraints (12) and (13) in the scaled variables, shared by both QPs (built once)."""
 
     def __init__(self, model: ContactWrenchModel, length: float) -> None:
         rows, cols, vals, lower, upper = [], [], [], [], []
@@ -105,21 +126,67 @@ class _Scaling:
 
 
 class _Workspace:
-    """An OSQP workspace set up on first use after each :meth:`reset`."""
+    """An OSQP workspace set up on first use after each :meth:`reset`.
+
+    ``OSQP.setup`` spends most of its 0.7 ms checking and converting the matrices in Python.  They are
+    converted once here, as ``setup`` converts them (upper triangle of P, CSC, bounds clipped to
+    OSQP's infinity), and each set-up makes the solver from them with the settings ``setup`` would
+    make: the same solver, so the same iterates (a test compares them bit for bit).  ``FAST_SETUP =
+    False``, or an osqp without these internals, uses ``setup`` itself.
+    """
+
+    FAST_SETUP = True
 
     def __init__(self, P, q, A, lower, upper) -> None:
         self._data = (P, q, A, lower, upper)
         self._prob: osqp.OSQP | None = None
+        self._converted = None
 
     def reset(self) -> None:
         """Forget the warm start and OSQP's adapted rho: the next plan starts cold."""
         self._prob = None
 
+    @property
+    def cold(self) -> bool:
+        """True when the next :meth:`get` sets OSQP up afresh."""
+        return self._prob is None
+
     def get(self) -> osqp.OSQP:
         if self._prob is None:
-            self._prob = osqp.OSQP(algebra="builtin")
-            self._prob.setup(*self._data, **_OSQP_SETTINGS)
+            prob = osqp.OSQP(algebra="builtin")
+            if not (self.FAST_SETUP and self._fast_setup(prob)):
+                prob = osqp.OSQP(algebra="builtin")
+                prob.setup(*self._data, **_OSQP_SETTINGS)
+            self._prob = prob
         return self._prob
+
+    def _fast_setup(self, prob: osqp.OSQP) -> bool:
+        """What ``prob.setup(*self._data, **_OSQP_SETTINGS)`` does, with the matrices converted once."""
+        try:
+            ext = prob.ext
+            if self._converted is None:
+                P, q, A, lower, upper = self._data
+                infinity = prob.constant("OSQP_INFTY")
+                entry_cols = np.repeat(np.arange(P.shape[1]), np.diff(P.indptr))
+                if (P.indices > entry_cols).any():  # the QPs pass the upper triangle already
+                    P = sp.triu(P, format="csc")
+                P, A = P.astype(np.float64), A.astype(np.float64)
+                q = np.asarray(q, dtype=np.float64)
+                lower = np.maximum(lower, -infinity).astype(np.float64)
+                upper = np.minimum(upper, infinity).astype(np.float64)
+                self._converted = (P, q, A, lower, upper, ext.CSC(P), ext.CSC(A))
+            P, q, A, lower, upper, P_ext, A_ext = self._converted
+            prob.settings = ext.OSQPSettings()
+            ext.osqp_set_default_settings(prob.settings)
+            prob.update_settings(**_OSQP_SETTINGS)
+            prob.m, prob.n = A.shape[0], P.shape[0]
+            # update() keeps the data it is given here (for derivatives): a copy of A, whose values change
+            prob._derivative_cache.update({"P": P, "q": q, "A": A.copy(), "l": lower, "u": upper})
+            prob._solver = prob.raises_error(ext.OSQPSolver, P_ext, q, A_ext, lower, upper, prob.m, prob.n,
+                                             prob.settings)
+        except AttributeError:
+            return False
+        return True
 
 
 def _solution(prob: osqp.OSQP, scaling: _Scaling) -> QPSolution:
@@ -128,6 +195,10 @@ def _solution(prob: osqp.OSQP, scaling: _Scaling) -> QPSolution:
     ok = status in ("solved", "solved inaccurate") and res.x is not None and np.all(np.isfinite(res.x))
     points = scaling.to_points(res.x) if ok else np.full((scaling.n, 3), np.nan)
     return QPSolution(points, status, ok)
+
+
+def _copy(solution: QPSolution) -> QPSolution:
+    return QPSolution(solution.points.copy(), solution.status, solution.ok)
 
 
 class InitialGraspQP:
@@ -150,7 +221,8 @@ class InitialGraspQP:
         Weight of the tie-breaking term, relative to the centroid distance.
     """
 
-    def __init__(self, model: ContactWrenchModel, length: float, tie_weight: float = 1e-6) -> None:
+    def __init__(self, model: ContactWrenchModel, length: float, tie_weight: float = 1e-6,
+                 face_rows: "FaceRows | None" = None) -> None:
         self.scaling = _Scaling(model, length)
         self.tie_weight = float(tie_weight)
         n = model.n_fingers
@@ -159,21 +231,39 @@ class InitialGraspQP:
         # about c of a contact at c vanishes, so minimizing |K u|^2 is eq. (14).
         _, B = model.centroid_map()
         K = B[3:] * length
-        rows = _FaceRows(model, length)
-        A = sp.csc_matrix((rows.vals, (rows.rows, rows.cols)), shape=(rows.n_rows, 3 * n))
-        H = sp.csc_matrix(2.0 * (K.T @ K + self.tie_weight * np.eye(3 * n)))
+        rows = face_rows or FaceRows(model, length)
+        A = _coo_csc(rows.vals, rows.rows, rows.cols, (rows.n_rows, 3 * n))
+        H = _dense_upper_csc(2.0 * (K.T @ K + self.tie_weight * np.eye(3 * n)))
         self._centroids = np.array([f.centroid for f in model.faces])
         self._workspace = _Workspace(H, self._q(self._centroids), A, rows.lower, rows.upper)
+        # The cold solve toward the centroids (every plan's first) is deterministic: it is kept, and
+        # replayed only when a later solve of the same plan must start from the state it leaves.
+        self._cold_solution: QPSolution | None = None
+        self._replay = False
 
     def reset(self) -> None:
         """Start the next solve cold, so that a plan does not depend on earlier ones."""
         self._workspace.reset()
+        self._replay = False
 
     def _q(self, targets: np.ndarray) -> np.ndarray:
         return -2.0 * self.tie_weight * self.scaling.to_u(targets)
 
     def solve(self, targets: np.ndarray | None = None) -> QPSolution:
         """Solve eq. (14); ties broken toward ``targets`` (default: face centroids)."""
+        cold = self._workspace.cold
+        if targets is None and cold and self._cold_solution is not None:
+            self._replay = True
+            return _copy(self._cold_solution)
+        if self._replay:
+            self._replay = False
+            self._solve(None)  # the warm start and rho that solve left, as if it had just run
+        solution = self._solve(targets)
+        if targets is None and cold:
+            self._cold_solution = _copy(solution)
+        return solution
+
+    def _solve(self, targets: np.ndarray | None) -> QPSolution:
         prob = self._workspace.get()
         prob.update(q=self._q(self._centroids if targets is None else targets))
         return _solution(prob, self.scaling)
@@ -199,7 +289,8 @@ class SearchStepQP:
 
     READINGS = CONSTRAINT11_READINGS
 
-    def __init__(self, model: ContactWrenchModel, length: float, reading: str = "progress") -> None:
+    def __init__(self, model: ContactWrenchModel, length: float, reading: str = "progress",
+                 face_rows: "FaceRows | None" = None) -> None:
         if reading not in self.READINGS:
             raise ValueError(f"constraint (11) reading must be one of {self.READINGS}, not {reading!r}")
         self.reading = reading
@@ -211,23 +302,20 @@ class SearchStepQP:
         for j in range(n):
             Mj = self._M[model.finger_of == j]
             H[3 * j:3 * j + 3, 3 * j:3 * j + 3] = 2.0 * np.einsum("iab,iac->bc", Mj, Mj)
-        faces = _FaceRows(model, length)
+        faces = face_rows or FaceRows(model, length)
         # Rows 0..N-1: constraint (11), three entries per row (the finger's variables).
         cols11 = (3 * model.finger_of[:, None] + np.arange(3)).ravel()
         rows11 = np.repeat(np.arange(N), 3)
         rows = np.concatenate([rows11, faces.rows + N])
         cols = np.concatenate([cols11, faces.cols])
-        # Mark each entry with its position to learn OSQP's (CSC) order of the values.
-        marks = sp.csc_matrix((np.arange(1, rows.size + 1, dtype=float), (rows, cols)),
-                              shape=(N + faces.n_rows, 3 * n))
-        self._order = marks.data.astype(int) - 1
+        self._order = np.lexsort((rows, cols))  # OSQP's (CSC) order of the values
         self._values = np.concatenate([np.ones(3 * N), faces.vals])
-        A = sp.csc_matrix((self._values[self._order], marks.indices, marks.indptr), shape=marks.shape)
+        A = _coo_csc(self._values, rows, cols, (N + faces.n_rows, 3 * n))
         self._lower = np.concatenate([np.zeros(N), faces.lower])
         self._upper = np.concatenate([np.full(N, np.inf), faces.upper])
         self._N = N
         # Within a plan the workspace is only updated (and warm-started) between iterations.
-        self._workspace = _Workspace(sp.csc_matrix(H), np.zeros(3 * n), A, self._lower.copy(), self._upper)
+        self._workspace = _Workspace(_dense_upper_csc(H), np.zeros(3 * n), A, self._lower.copy(), self._upper)
 
     def reset(self) -> None:
         """Start the next solve cold, so that a plan does not depend on earlier ones."""

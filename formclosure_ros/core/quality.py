@@ -13,7 +13,7 @@ fails is recomputed with qhull's defaults (exact pre-merging), then with joggled
 facets are valid by construction, to about 1e-9 relative).
 
 A hull's facets grow about as N^3 (30,000 at 4 fingers x 32 cone edges, a quarter of a second), but only
-the facet nearest the origin matters.  Above ``SUBSET_SIZE`` wrenches, epsilon is therefore found on a
+the facet nearest the origin matters.  Above ``SUBSETS_ABOVE`` wrenches, epsilon is therefore found on a
 growing subset ``S``: ``epsilon(S)`` (the minimum over the facets of hull(S)) never exceeds epsilon(W),
 because hull(S) lies in hull(W), and ``min over those normals of max_{w in W} w . n`` is never below it.
 While a facet of hull(S) lies nearer than that upper bound, it is not a facet of hull(W), so the point of W
@@ -31,8 +31,10 @@ from scipy.spatial import ConvexHull, QhullError
 FACET_TOLERANCE = 1e-10
 #: qhull options, fastest first; each result is verified before it is used.
 _ATTEMPTS = ("Q0", None, "QJ")
-#: Sets larger than this are solved on a growing subset (see the module docstring); also its first size.
-SUBSET_SIZE = 24
+#: Sets larger than this are solved on a growing subset (see the module docstring) ...
+SUBSETS_ABOVE = 32
+#: ... of this many points at first (measured best from 33 to 128 wrenches; 0.9 ms for a whole hull of 32).
+SUBSET_SIZE = 16
 #: Past this fraction of the set, the subset is dropped for the whole hull (cheaper than more rounds).
 SUBSET_LIMIT = 0.75
 #: The subset's bounds agree to this, relative to the largest coordinate of the set.
@@ -58,7 +60,7 @@ def ferrari_canny_epsilon(W: np.ndarray) -> float:
     W = np.asarray(W, dtype=float)
     if not _full_dimensional(W):
         return 0.0  # a hull of lower dimension holds no ball (joggling would invent one)
-    normals = _nearest_facet_normals(W) if len(W) > SUBSET_SIZE else None
+    normals = _nearest_facet_normals(W) if len(W) > SUBSETS_ABOVE else None
     if normals is None:
         normals = _verified_facet_normals(W)
     if normals is None:
