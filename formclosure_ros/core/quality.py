@@ -32,8 +32,9 @@ FACET_TOLERANCE = 1e-10
 #: qhull options, fastest first; each result is verified before it is used.
 _ATTEMPTS = ("Q0", None, "QJ")
 #: Sets larger than this are solved on a growing subset (see the module docstring) ...
-SUBSETS_ABOVE = 32
-#: ... of this many points at first (measured best from 33 to 128 wrenches; 0.9 ms for a whole hull of 32).
+SUBSETS_ABOVE = 28
+#: ... of this many points at first.  Medians of 40-80 random form-closure sets per size: at 4 x 8 wrenches
+#: 1.0 ms against 1.6 for the whole hull, at 5 x 8 1.7 against 2.8; at 24 the whole hull is faster.
 SUBSET_SIZE = 16
 #: Past this fraction of the set, the subset is dropped for the whole hull (cheaper than more rounds).
 SUBSET_LIMIT = 0.75

@@ -435,8 +435,9 @@ class GraspPlannerNode(Node):
         stamp = self._now()
         if result.fingertip_poses:
             self._poses_pub.publish(convert.result_pose_array(result, placement, stamp))
-        self._diagnostics_pub.publish(diagnostics.result_diagnostics(result, DIAGNOSTIC_NAME, hardware_id,
-                                                                     stamp, planning_time))
+        if self._diagnostics_pub.get_subscription_count() > 0:  # volatile: nobody would get it
+            self._diagnostics_pub.publish(diagnostics.result_diagnostics(result, DIAGNOSTIC_NAME, hardware_id,
+                                                                         stamp, planning_time))
         # The markers cost about 1.5 ms: built by the executor after the answer is sent, and only for a
         # subscriber; without one they wait (the latest plan's) until one comes (see _markers_for_late).
         markers_of_plan = (obj, result, placement, stamp, settings.plan)
@@ -525,17 +526,20 @@ class _IterationPublisher:
             self.cancel.set()  # a cancel that came before the goal was registered
         if self.cancel.is_set():
             return
-        stamp = self.node._now()
-        faces = [self.obj.face(i) for i in record.face_indices]
-        centres = record.points + self.radius * np.array([f.normal for f in faces])
-        orientations = [self._orientation(f) for f in faces]
-        placed = self.placement
-        poses = convert.pose_array_msg(placed.points(centres), placed.orientations(orientations),
-                                       placed.frame_id, stamp)
+        node = self.node
+        # Messages only for readers: the poses topic keeps the final result for late ones anyway, and
+        # the diagnostics are volatile (0.3 ms a record otherwise).
+        to_poses = node._poses_pub.get_subscription_count() > 0
+        to_diagnostics = node._diagnostics_pub.get_subscription_count() > 0
+        stamp = node._now()
         try:
-            self.node._poses_pub.publish(poses)
-            self.node._diagnostics_pub.publish(diagnostics.iteration_diagnostics(
-                record, self.count, DIAGNOSTIC_NAME, self.hardware_id, stamp))
+            if to_poses or self.feedback is not None:
+                poses = self._poses(record, stamp)
+                if to_poses:
+                    node._poses_pub.publish(poses)
+            if to_diagnostics:
+                node._diagnostics_pub.publish(diagnostics.iteration_diagnostics(
+                    record, self.count, DIAGNOSTIC_NAME, self.hardware_id, stamp))
             if self.feedback is not None:
                 self.feedback(convert.feedback_msg(record, self.best_epsilon, poses))
         except Exception:  # the context is shutting down (SIGINT): stop the plan, print nothing
@@ -543,6 +547,14 @@ class _IterationPublisher:
                 raise
             self.cancel.set()
         self.count += 1
+
+    def _poses(self, record, stamp) -> PoseArray:
+        faces = [self.obj.face(i) for i in record.face_indices]
+        centres = record.points + self.radius * np.array([f.normal for f in faces])
+        orientations = [self._orientation(f) for f in faces]
+        placed = self.placement
+        return convert.pose_array_msg(placed.points(centres), placed.orientations(orientations),
+                                      placed.frame_id, stamp)
 
     def _orientation(self, face):
         if face.index not in self._orientations:

@@ -9,6 +9,7 @@ The transform is exact to floating point: REP 103 frames, right-handed, the mesh
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -29,12 +30,15 @@ class Placement:
     quaternion: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 0.0, 1.0]))
     translation: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
-    def __post_init__(self) -> None:
-        rotation = Rotation.from_quat(self.quaternion)
-        object.__setattr__(self, '_rotation', rotation)
-        object.__setattr__(self, '_matrix', rotation.as_matrix())
+    @cached_property
+    def _rotation(self) -> Rotation:
+        return Rotation.from_quat(self.quaternion)
 
-    @property
+    @cached_property
+    def _matrix(self) -> np.ndarray:
+        return self._rotation.as_matrix()
+
+    @cached_property
     def is_identity(self) -> bool:
         return bool(np.array_equal(self.translation, np.zeros(3)) and
                     np.array_equal(self.quaternion, [0.0, 0.0, 0.0, 1.0]))
@@ -64,11 +68,15 @@ class Placement:
     def points(self, points) -> np.ndarray:
         """``(n, 3)`` mesh-frame points in ``frame_id``."""
         p = np.asarray(points, dtype=float).reshape(-1, 3)
+        if self.is_identity:  # equal to the product by the identity matrix, without scipy
+            return p.copy()
         return p @ self._matrix.T + self.translation
 
     def to_mesh(self, points) -> np.ndarray:
         """``(n, 3)`` points of ``frame_id`` in the mesh frame (the inverse of :meth:`points`)."""
         p = np.asarray(points, dtype=float).reshape(-1, 3)
+        if self.is_identity:
+            return p.copy()
         return (p - self.translation) @ self._matrix
 
     def orientations(self, quaternions) -> np.ndarray:
