@@ -148,10 +148,10 @@ class GraspPlanner:
         self.torque_scale = options.torque_scale_for(length)
         self.model = ContactWrenchModel(self.faces, options.friction_coefficient, options.cone_edges,
                                         obj.center_of_mass, self.torque_scale)
-        face_rows = FaceRows(self.model, length)
-        self.initial_qp = InitialGraspQP(self.model, length, face_rows=face_rows)
+        self._face_rows = FaceRows(self.model, length)
+        self.initial_qp = InitialGraspQP(self.model, length, face_rows=self._face_rows)
+        self._step_qp: SearchStepQP | None = None
         self._frames: list | None = None
-        self.step_qp = SearchStepQP(self.model, length, options.constraint11, face_rows=face_rows)
         self._length = length
         self._min_distance = options.min_contact_distance * length
         self._infeasibility: str | None | object = _UNCHECKED
@@ -164,6 +164,15 @@ class GraspPlanner:
         return shared_test(self.options.boundary_tol)
 
     # -- helpers ---------------------------------------------------------------------------------
+    @property
+    def step_qp(self) -> SearchStepQP:
+        """The step QP (eqs. 10-13), built on first use: a grasp that is form closure from eq. (14), or
+        a face set the certificates refuse, never needs it."""
+        if self._step_qp is None:
+            self._step_qp = SearchStepQP(self.model, self._length, self.options.constraint11,
+                                         face_rows=self._face_rows)
+        return self._step_qp
+
     def snap(self, points: np.ndarray) -> np.ndarray:
         """Put each point exactly on its face's contact region."""
         return np.array([f.project(p) for f, p in zip(self.faces, points)])
@@ -250,7 +259,8 @@ class GraspPlanner:
         t_start = time.perf_counter()
         clock = {"lp": 0.0, "qp": 0.0, "initial": 0.0}
         self.initial_qp.reset()
-        self.step_qp.reset()
+        if self._step_qp is not None:
+            self._step_qp.reset()
         user_start = None if initial_points is None else self.check_initial_points(initial_points)
         rng = np.random.default_rng(opts.seed)
         history: list[IterationRecord] = []
