@@ -142,6 +142,18 @@ def test_the_default_torque_scale_makes_the_grasp_scale_with_the_mesh(cube, pape
     assert b.torque_scale == pytest.approx(a.torque_scale / 1000.0)
 
 
+def test_planner_poses_are_fingertip_pose_exactly():
+    """The planner keeps each face's quaternion; the poses are fingertip_pose's, bit for bit."""
+    from formclosure_ros.core.planner import fingertip_pose
+    obj = object_from_mesh(trimesh.creation.icosphere(subdivisions=2))
+    planner = GraspPlanner(obj, [3, 40, 77, 150, 301], PlanOptions(fingertip_radius=0.013))
+    points = planner.snap(np.array([f.centroid for f in planner.faces]) + 0.01)
+    for pose, face, point in zip(planner.poses(points), planner.faces, points, strict=True):
+        expected = fingertip_pose(face, point, 0.013)
+        np.testing.assert_array_equal(pose.position, expected.position)
+        np.testing.assert_array_equal(pose.orientation, expected.orientation)
+
+
 def test_fingertip_pose_z_axis_is_the_inward_normal(cube, paper_faces):
     result = plan_grasp(cube, paper_faces)
     for i, pose in zip(result.face_indices, result.fingertip_poses):

@@ -58,3 +58,4 @@ def test_the_model_is_built_from_the_per_face_formulas_exactly():
     np.testing.assert_array_equal(model.edges, np.stack([friction_cone_edges(f, 0.37, 7) for f in faces]))
     np.testing.assert_array_equal(model.torque_maps,
                                   -0.61 * np.stack([skew(s) for s in model.edges.reshape(-1, 3)]))
+    np.testing.assert_array_equal(model.frames, np.stack([np.stack(tangent_basis(f)) for f in faces]))

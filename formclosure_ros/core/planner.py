@@ -220,8 +220,7 @@ class GraspPlanner:
         """The fingertip pose of each finger touching at ``points`` (``fingertip_radius`` out)."""
         radius = self.options.fingertip_radius
         if self._frames is None:  # a face's frame and quaternion do not depend on the point
-            self._frames = [(tangent_basis(f)[2], fingertip_pose(f, f.centroid).orientation)
-                            for f in self.faces]
+            self._frames = [(frame[2], matrix_quaternion(frame.T)) for frame in self.model.frames]
         return tuple(FingertipPose(np.asarray(p, dtype=float) - radius * n_in, quat)
                      for (n_in, quat), p in zip(self._frames, points))
 

@@ -77,14 +77,19 @@ def friction_cone_edges(face: Face, mu: float, m: int) -> np.ndarray:
     return n_in + mu * (np.cos(theta)[:, None] * t1 + np.sin(theta)[:, None] * t2)
 
 
-def _cone_edges(faces: Sequence[Face], mu: float, m: int) -> np.ndarray:
-    """``(n, m, 3)``: :func:`friction_cone_edges` of each face, the same floats, in one pass."""
+def _basis_rows(faces: Sequence[Face]) -> np.ndarray:
+    """``(n, 3, 3)`` rows ``(t1, t2, n_in)``: :func:`tangent_basis` of each face, the same floats."""
     n_in = -np.array([f.normal for f in faces], dtype=float)
     edge = np.array([f.vertices[1] - f.vertices[0] for f in faces], dtype=float)
     # Row by row, the dot and the norm of tangent_basis (a vectorized sum rounds differently).
     t1 = edge - np.array([e @ n for e, n in zip(edge, n_in)])[:, None] * n_in
     t1 /= np.array([np.linalg.norm(t) for t in t1])[:, None]
-    t2 = np.cross(n_in, t1)
+    return np.stack([t1, np.cross(n_in, t1), n_in], axis=1)
+
+
+def _cone_edges(frames: np.ndarray, mu: float, m: int) -> np.ndarray:
+    """``(n, m, 3)``: :func:`friction_cone_edges` of each face of ``frames`` (:func:`_basis_rows`)."""
+    t1, t2, n_in = frames[:, 0], frames[:, 1], frames[:, 2]
     theta = 2.0 * np.pi * np.arange(m) / m
     cos, sin = np.cos(theta)[None, :, None], np.sin(theta)[None, :, None]
     return n_in[:, None, :] + mu * (cos * t1[:, None, :] + sin * t2[:, None, :])
@@ -122,7 +127,8 @@ class ContactWrenchModel:
         self.mu = float(mu)
         self.center = np.asarray(center, dtype=float)
         self.torque_scale = float(torque_scale)
-        self.edges = _cone_edges(self.faces, self.mu, self.m)  # (n, m, 3)
+        self.frames = _basis_rows(self.faces)  # (n, 3, 3): rows t1, t2, n_in of each face (tangent_basis)
+        self.edges = _cone_edges(self.frames, self.mu, self.m)  # (n, m, 3)
         s = self.edges.reshape(-1, 3)
         # T[i] maps the finger's point (relative to the centre) to wrench i's torque: -lambda skew(s_i).
         skews = np.zeros((len(s), 3, 3))
