@@ -34,6 +34,10 @@
   <!-- used by trimesh: fix_normals (winding of closed meshes), text decoding of ASCII mesh files -->
   <exec_depend>python3-networkx</exec_depend>
   <exec_depend>python3-charset-normalizer</exec_depend>
+  <!-- formclosure-batch: Dask (a local or remote cluster); Parquet: the grasp database (the node reads it) -->
+  <exec_depend>python3-dask</exec_depend>
+  <exec_depend>python3-distributed</exec_depend>
+  <exec_depend>python3-pyarrow-pip</exec_depend>
 
   <!-- Tests, and the optional parts the tests run: the CLI's figure (setup.py extra "plot") and the
        benchmarks (extra "benchmark"). -->

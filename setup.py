@@ -38,6 +38,7 @@ setup(
     entry_points={
         'console_scripts': [
             'formclosure-plan = formclosure_ros.cli.main:main',
+            'formclosure-batch = formclosure_ros.cli.batch:main',
             'grasp_planner_node = formclosure_ros.ros.node:main',
             'formclosure-demo-client = formclosure_ros.ros.demo_client:main',
         ],

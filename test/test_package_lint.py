@@ -27,6 +27,9 @@ MODULE_TO_KEY = {
     'osqp': 'python3-osqp-pip',
     'highspy': 'python3-highspy-pip',
     'pytest': 'python3-pytest',
+    'dask': 'python3-dask',
+    'distributed': 'python3-distributed',
+    'pyarrow': 'python3-pyarrow-pip',
 }
 #: Run dependencies that a library of ours loads for us, not imported by name: key -> what loads it.
 INDIRECT = {'python3-manifold3d-pip': 'trimesh.boolean.union(engine="manifold") in core/surface.py',

@@ -1,0 +1,169 @@
+"""A grasp catalogue: the ranked grasps of one object, verified, as rows of the grasp database.
+
+:func:`object_rows` is the unit of work of ``formclosure-batch`` (one Dask task per object): it reads the
+mesh, then for each requested finger count and friction coefficient chooses the faces automatically and
+plans up to ``max_grasps`` ranked grasps (:func:`formclosure_ros.beyond.request.plan_grasp`, exactly as
+the node and the CLI plan a request without faces).  Every grasp is checked by the independent checks of
+:mod:`formclosure_ros.core.verification` before it becomes a row; a grasp that fails them is dropped and
+counted.  One row per grasp (``status`` ``"grasp"``, ``rank`` 0 = best); a combination without a grasp
+gives one ``"no_grasp"`` row with the planner's message, an object that cannot be read one ``"failed"``
+row with the reason, so that a batch records everything it tried and a resumed batch skips it.
+
+A row is keyed by ``mesh_sha256`` (the file's bytes), ``fingers``, ``mu`` and ``options_hash``: the hash
+of every plan option except the time limit, and of :data:`SOLVER_VERSION`.  The same file with the same
+options gives the same rows (the planner is seeded by ``seed``), as long as no plan reaches its time
+limit (``time_limited`` says when one did).  Points and poses are in the mesh file's frame and units.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import time
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from formclosure_ros.beyond.auto_faces import SAMPLING_SHARE
+from formclosure_ros.beyond.request import plan_grasp
+from formclosure_ros.core.exceptions import InvalidInputError
+from formclosure_ros.core.mesh import GraspObject, load_object
+from formclosure_ros.core.options import PlanOptions
+from formclosure_ros.core.outcomes import Termination
+from formclosure_ros.core.verification import contact_problems
+
+#: Changes when a change of the solver may change its answers: rows of another version are not served.
+SOLVER_VERSION = "formclosure_ros 0.1.0 (catalogue 1)"
+#: Options that do not enter ``options_hash``: they bound the work, not the answer.
+UNHASHED_OPTIONS = ("max_planning_time",)
+#: The columns of a row, in order.
+COLUMNS = ("mesh_sha256", "mesh_path", "status", "reason", "fingers", "mu", "cone_edges", "torque_scale",
+           "options_hash", "solver_version", "rank", "epsilon", "distance_difference", "face_indices",
+           "contact_points", "fingertip_poses", "triangles", "bodies", "extent", "time_limited",
+           "unverified_dropped", "options_json", "plan_seconds")
+
+
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 of a file's bytes (hex), read in 1 MiB blocks."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def hashed_options(options: PlanOptions) -> dict:
+    """The options ``options_hash`` covers (all but :data:`UNHASHED_OPTIONS`), JSON-ready."""
+    return {k: v for k, v in dataclasses.asdict(options).items() if k not in UNHASHED_OPTIONS}
+
+
+def options_hash(options: PlanOptions) -> str:
+    """A short hash of :func:`hashed_options` and :data:`SOLVER_VERSION` (16 hex digits)."""
+    text = json.dumps({"options": hashed_options(options), "solver": SOLVER_VERSION}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def combination_options(options: PlanOptions, fingers: int, mu: float) -> PlanOptions:
+    """``options`` for one finger count and friction coefficient of a batch."""
+    return dataclasses.replace(options, finger_count=int(fingers), friction_coefficient=float(mu))
+
+
+def combinations(fingers: Sequence[int], mus: Sequence[float]) -> list[tuple[int, float]]:
+    """Every (finger count, friction coefficient) pair of a batch, in order."""
+    return [(int(f), float(mu)) for f in fingers for mu in mus]
+
+
+def object_rows(path: str, pairs: Sequence[tuple[int, float]], options: PlanOptions,
+                mesh_sha256: str | None = None, max_triangles: int | None = None) -> list[dict]:
+    """The rows of one mesh file: its verified ranked grasps for every (finger count, ``mu``) pair.
+
+    Parameters
+    ----------
+    path
+        The mesh file.
+    pairs
+        Finger counts and friction coefficients to plan (see :func:`combinations`).
+    options
+        Plan options (``max_grasps`` grasps are asked for each pair).
+    mesh_sha256
+        The file's hash if the caller has it (else it is computed here).
+    max_triangles
+        Refuse larger meshes (a ``"failed"`` row).
+
+    Returns
+    -------
+    list of dict
+        Rows with the keys :data:`COLUMNS`; never raises for a bad mesh or a failed plan.
+    """
+    base = {"mesh_path": str(path), "solver_version": SOLVER_VERSION}
+    each = [combination_options(options, count, mu) for count, mu in pairs]
+    try:
+        base["mesh_sha256"] = mesh_sha256 or file_sha256(path)
+        obj = load_object(path, max_triangles=max_triangles)
+    except OSError as exc:
+        reason = f"cannot read {path}: {exc.strerror}"
+        return [_row(base, **_key(o), status="failed", reason=reason) for o in each]
+    except InvalidInputError as exc:
+        return [_row(base, **_key(o), status="failed", reason=" ".join(str(exc).split())) for o in each]
+    base.update(_summary(obj))
+    rows = []
+    for combination in each:
+        rows += _combination_rows(obj, base, combination)
+    return rows
+
+
+def _key(options: PlanOptions) -> dict:
+    return {"fingers": options.finger_count, "mu": options.friction_coefficient,
+            "cone_edges": options.cone_edges, "options_hash": options_hash(options),
+            "options_json": json.dumps(hashed_options(options), sort_keys=True)}
+
+
+def _combination_rows(obj: GraspObject, base: dict, options: PlanOptions) -> list[dict]:
+    key = _key(options)
+    t0 = time.perf_counter()
+    try:
+        result = plan_grasp(obj, None, options)
+    except InvalidInputError as exc:
+        return [_row(base, **key, status="failed", reason=" ".join(str(exc).split()))]
+    seconds = time.perf_counter() - t0
+    # The face search stops its random draws at a share of the time limit: past that share, the answer
+    # may depend on the machine's speed.
+    key.update(torque_scale=float(result.torque_scale), plan_seconds=seconds,
+               time_limited=result.termination is Termination.TIME_LIMIT
+               or seconds >= SAMPLING_SHARE * options.max_planning_time)
+    rows, dropped = [], 0
+    for grasp in result.grasps if result.success else ():
+        if contact_problems(obj, grasp.face_indices, grasp.contact_points, result.torque_scale, options):
+            dropped += 1
+            continue
+        rows.append(_row(base, **key, status="grasp", rank=len(rows), epsilon=float(grasp.epsilon),
+                         distance_difference=float(grasp.distance_difference),
+                         face_indices=list(grasp.face_indices), contact_points=grasp.contact_points.tolist(),
+                         fingertip_poses=[[*p.position.tolist(), *p.orientation.tolist()]
+                                          for p in grasp.fingertip_poses]))
+    for row in rows:
+        row["unverified_dropped"] = dropped
+    if not rows:
+        reason = result.message if not dropped else f"{dropped} grasp(s) failed the independent checks"
+        rows.append(_row(base, **key, status="no_grasp", reason=reason, unverified_dropped=dropped))
+    return rows
+
+
+def _summary(obj: GraspObject) -> dict:
+    corners = np.asarray(obj.mesh.vertices)
+    report = obj.report
+    return {"triangles": int(len(obj.mesh.faces)), "bodies": int(report.bodies_in_file) if report else 1,
+            "extent": np.ptp(corners, axis=0).tolist()}
+
+
+def _row(base: dict, **values) -> dict:
+    row = {"mesh_sha256": "", "mesh_path": "", "status": "", "reason": "", "fingers": 0, "mu": float("nan"),
+           "cone_edges": 0, "torque_scale": float("nan"), "options_hash": "", "solver_version": "",
+           "rank": -1, "epsilon": 0.0, "distance_difference": float("nan"), "face_indices": [],
+           "contact_points": [], "fingertip_poses": [], "triangles": 0, "bodies": 0, "extent": [],
+           "time_limited": False, "unverified_dropped": 0, "options_json": "", "plan_seconds": 0.0}
+    row.update(base)
+    row.update(values)
+    return row
