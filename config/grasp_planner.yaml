@@ -10,6 +10,7 @@ grasp_planner:
     max_triangles: 200000
     mesh_directories: ""         # ':'-separated; empty: any
     mesh_cache_bytes: 134217728  # 128 MiB
+    grasp_database: ""           # formclosure-batch's Parquet folder; empty: plan every request
     max_concurrent_goals: 1      # ~/compute_grasp goals at once; more are rejected
     # plan options (the library's PlanOptions and the CLI's flags, same names)
     friction_coefficient: 0.1

@@ -53,6 +53,7 @@ from formclosure_ros.core.outcomes import PlanStatus
 from formclosure_ros.core.planner import fingertip_pose
 from formclosure_ros.core.result import PlanResult
 from formclosure_ros.ros import convert, diagnostics, markers
+from formclosure_ros.ros.grasp_database import DatabaseSource
 from formclosure_ros.ros.memory import limit_malloc_arenas
 from formclosure_ros.ros.meshes import MeshCache, check_allowed, resolve_mesh_uri
 from formclosure_ros.ros.placement import Placement
@@ -108,6 +109,7 @@ class GraspPlannerNode(Node):
         self.face_orientations: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self._settings = NodeSettings()
         self._settings_lock = threading.Lock()
+        self._grasp_database: DatabaseSource | None = None
         self._declaring = False
         self._untyped_empty_faces = False
         self.add_pre_set_parameters_callback(self._coerce_parameters)
@@ -234,11 +236,16 @@ class GraspPlannerNode(Node):
             settings = convert.apply_plan_request(settings, request)
             placement = Placement.of_request(request.object_pose, settings.frame_id)
             hardware_id, obj = self._object_of(request, settings)
-            publisher = _IterationPublisher(self, obj, placement, settings.plan.fingertip_radius, hardware_id,
-                                            in_flight.cancel, feedback, goal_handle)
-            result = plan_grasp(obj, settings.face_indices, settings.plan,
-                                convert.initial_points(request, placement), publisher, in_flight.cancel,
-                                started, on_grasp=publisher.found)
+            initial_points = convert.initial_points(request, placement)
+            result = None
+            if settings.grasp_database and not settings.face_indices and initial_points is None \
+                    and not convert.has_inline_mesh(request):
+                result = self._database(settings.grasp_database).answer(hardware_id, obj, settings.plan)
+            if result is None:
+                publisher = _IterationPublisher(self, obj, placement, settings.plan.fingertip_radius,
+                                                hardware_id, in_flight.cancel, feedback, goal_handle)
+                result = plan_grasp(obj, settings.face_indices, settings.plan, initial_points, publisher,
+                                    in_flight.cancel, started, on_grasp=publisher.found)
         except InvalidInputError as exc:
             result = PlanResult.invalid(' '.join(str(exc).split()))
         except Exception as exc:  # never let a request take the executor down
@@ -254,6 +261,13 @@ class GraspPlannerNode(Node):
             self._publish_result(result, placement, hardware_id, planning_time, obj, settings)
             self._log_outcome(result)
         return _Answer(result, placement, self._now(), planning_time)
+
+    def _database(self, path: str) -> DatabaseSource:
+        """The grasp database at ``path`` (a new source when the parameter names another folder)."""
+        with self._settings_lock:
+            if self._grasp_database is None or self._grasp_database.path != path:
+                self._grasp_database = DatabaseSource(path)
+            return self._grasp_database
 
     def _object_of(self, request, settings: NodeSettings) -> tuple[str, GraspObject]:
         """The request's object and how diagnostics name it: its inline mesh, or the mesh file."""

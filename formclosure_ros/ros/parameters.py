@@ -1,7 +1,7 @@
 """The node's parameters: the library's plan options plus the node's own, from one declaration each.
 
 Every parameter comes from an :class:`~formclosure_ros.core.options.Option`: the plan options of
-:class:`~formclosure_ros.core.options.PlanOptions` and the three of :class:`NodeSettings` below.  From
+:class:`~formclosure_ros.core.options.PlanOptions` and the node's own of :class:`NodeSettings` below.  From
 them: the declared defaults, the descriptors (type, description, range, ``additional_constraints``) and
 the check of every set (:func:`settings_with`), which is the library's own check.
 """
@@ -52,6 +52,11 @@ class NodeSettings:
         128 * 2 ** 20, 'Memory the cache of loaded meshes may hold (estimated: 380 bytes a triangle and '
         '1.2 kB a face, as measured); 0 = no cache.',
         unit='bytes', low=0, high=2 ** 40, cli=None)
+    grasp_database: str = option(
+        '', 'Grasp database written by formclosure-batch (a folder of Parquet files): a request for '
+        "automatic faces on a mesh file whose content and plan options are in it is answered from it (the "
+        "message says so); read again when its files change. Empty: off.", cli=None,
+        allowed='a folder, or empty')
     max_concurrent_goals: int = option(
         1, 'Goals of ~/compute_grasp planned at once; a goal sent while that many run is rejected (the '
         'client may send it again). Read-only: set at start-up, it sizes the executor.', low=1, high=8,
