@@ -1,4 +1,5 @@
-"""Benchmark: ``python -m formclosure_ros.benchmarks.benchmark [--quick] [--json FILE] [--no-suite]``.
+"""Benchmark: ``python -m formclosure_ros.benchmarks.benchmark [--quick] [--json FILE] [--no-suite]``
+(also ``--no-real``, ``--no-catalogue``, ``--no-targets``).
 
 Prints, and writes as JSON (default ``benchmark_results.json``):
 
@@ -262,6 +263,8 @@ def main(argv=None) -> int:
     parser.add_argument("--mesh", type=Path, help="Example 1 cube (default: the installed one)")
     parser.add_argument("--no-targets", action="store_true",
                         help="skip the performance-target table (benchmarks/targets.py)")
+    parser.add_argument("--no-catalogue", action="store_true",
+                        help="skip the grasp catalogue on Dask (benchmarks/catalogue_benchmark.py)")
     args = parser.parse_args(argv)
     cube_path = args.mesh or example1_mesh()
     obj = load_object(cube_path)
@@ -279,11 +282,17 @@ def main(argv=None) -> int:
     if not args.no_real:
         from formclosure_ros.benchmarks.real_objects import run
         results["real_objects"] = run(quick=args.quick)
+    if not args.no_catalogue:
+        from formclosure_ros.benchmarks import catalogue_benchmark
+        quick = args.quick
+        results["catalogue"] = catalogue_benchmark.measure(12 if quick else 24, 50 if quick else 200)
     if not args.no_targets:
         from formclosure_ros.benchmarks import targets
         results["targets"] = targets.measure(str(cube_path), quick=args.quick,
                                              suite=results.get("suite", {}).get("summary"))
     _print_report(results)
+    if "catalogue" in results:
+        catalogue_benchmark.print_report(results["catalogue"])
     if "targets" in results:
         targets.print_table(results["targets"])
     Path(args.json).write_text(json.dumps(results, indent=1))

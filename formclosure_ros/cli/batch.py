@@ -151,27 +151,32 @@ def run_batch(paths: list[str], out: str, pairs, options: PlanOptions, *, schedu
         if progress is not None:
             progress(counts["done"], len(jobs), counts["grasps"], counts["failed"])
 
+    tasks_s = 0.0
     try:
         if jobs:
-            _run(jobs, options, max_triangles, take, scheduler, workers, synchronous)
+            tasks_s = _run(jobs, options, max_triangles, take, scheduler, workers, synchronous)
     finally:
         writer.flush()
     wall = time.perf_counter() - t0
     return {"meshes": len(paths), "skipped": skipped, "planned": counts["done"], "grasps": counts["grasps"],
-            "failed": counts["failed"], "no_grasp": counts["no_grasp"], "wall_s": wall,
+            "failed": counts["failed"], "no_grasp": counts["no_grasp"], "wall_s": wall, "tasks_s": tasks_s,
             "objects_per_s": counts["done"] / wall if wall > 0 else 0.0, "parts": writer.parts}
 
 
-def _run(jobs, options, max_triangles, take, scheduler, workers, synchronous) -> None:
-    """The tasks on Dask: synchronously, on a running scheduler, or on an embedded local cluster."""
+def _run(jobs, options, max_triangles, take, scheduler, workers, synchronous) -> float:
+    """The tasks on Dask: synchronously, on a running scheduler, or on an embedded local cluster.
+
+    Returns the seconds from the first task submitted to the last result (the cluster's start excluded).
+    """
     import dask
     from formclosure_ros.beyond.catalogue import object_rows
 
     if synchronous:
+        t0 = time.perf_counter()
         for path, pairs, sha in jobs:
             take(dask.delayed(object_rows, pure=True)(path, pairs, options, sha, max_triangles)
                  .compute(scheduler="synchronous"))
-        return
+        return time.perf_counter() - t0
     from distributed import Client, LocalCluster, as_completed
 
     cluster = None
@@ -182,6 +187,11 @@ def _run(jobs, options, max_triangles, take, scheduler, workers, synchronous) ->
                                dashboard_address=None, silence_logs=logging.ERROR)
         client = Client(cluster)
     try:
+        try:  # every worker imports the solver first: a worker that cannot is reported, not retried per mesh
+            client.run(_import_solver)
+        except Exception as exc:
+            raise InvalidInputError(f"the Dask workers cannot run the solver: {type(exc).__name__}: {exc}")
+        t0 = time.perf_counter()
         futures = {client.submit(object_rows, path, pairs, options, sha, max_triangles,
                                  key=f"formclosure-object-{i}-{sha or 'unreadable'}"): (path, pairs, sha)
                    for i, (path, pairs, sha) in enumerate(jobs)}
@@ -191,10 +201,15 @@ def _run(jobs, options, max_triangles, take, scheduler, workers, synchronous) ->
             except Exception as exc:  # the worker died or the task raised: the mesh's reason is recorded
                 path, pairs, sha = futures[future]
                 take(_failed_rows(path, pairs, sha, options, f"the task failed: {type(exc).__name__}: {exc}"))
+        return time.perf_counter() - t0
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _import_solver() -> None:
+    import formclosure_ros.beyond.catalogue  # noqa: F401
 
 
 def _failed_rows(path, pairs, sha, options, reason) -> list[dict]:
