@@ -122,8 +122,9 @@ def test_winding_number_in_blocks_is_the_same(monkeypatch):
 
 
 def test_batch_on_a_local_dask_cluster_is_deterministic_and_resumable(meshes, tmp_path):
-    """Two workers (real distributed processes) write the rows the synchronous run writes; a second run
-    plans nothing; a new mesh alone is planned on the third; the broken file is recorded."""
+    """Two workers (real distributed processes), embedded or behind a scheduler address, write the rows
+    the synchronous run writes; a second run plans nothing; a new mesh alone is planned on the third;
+    the broken file is recorded."""
     paths = batch.expand_inputs([str(meshes)])
     assert [p.rsplit("/", 1)[1] for p in paths] == ["box.stl", "broken.stl", "cylinder.stl", "sphere.obj"]
     local = batch.run_batch(paths, str(tmp_path / "local"), PAIRS, OPTIONS, workers=2)
@@ -132,6 +133,12 @@ def test_batch_on_a_local_dask_cluster_is_deterministic_and_resumable(meshes, tm
     assert _canonical(grasp_db.GraspDatabase.load(tmp_path / "local")) == \
         _canonical(grasp_db.GraspDatabase.load(tmp_path / "sync"))
     assert synchronous["grasps"] == 18
+    from distributed import LocalCluster
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        remote = batch.run_batch(paths, str(tmp_path / "remote"), PAIRS, OPTIONS,
+                                 scheduler=cluster.scheduler_address)
+    assert remote["grasps"] == 18 and _canonical(grasp_db.GraspDatabase.load(tmp_path / "remote")) == \
+        _canonical(grasp_db.GraspDatabase.load(tmp_path / "sync"))
     again = batch.run_batch(paths, str(tmp_path / "local"), PAIRS, OPTIONS, workers=2)
     assert (again["planned"], again["skipped"], again["parts"]) == (0, 4, 0)
     extra = tmp_path / "extra.stl"
@@ -140,7 +147,8 @@ def test_batch_on_a_local_dask_cluster_is_deterministic_and_resumable(meshes, tm
     assert (more["planned"], more["skipped"]) == (1, 4)
 
 
-def test_the_command_line(meshes, tmp_path, capsys):
+def test_the_command_line(meshes, tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(batch, "SCHEDULER_TIMEOUT", 1)
     manifest = tmp_path / "meshes.txt"
     manifest.write_text(f"# two meshes\n{meshes / 'box.stl'}\n\n{meshes / 'broken.stl'}\n")
     out = str(tmp_path / "db")
@@ -154,7 +162,9 @@ def test_the_command_line(meshes, tmp_path, capsys):
     for argv, words in ((["--out", out], "at least one INPUT"), ([str(meshes)], "--out"),
                         ([str(tmp_path / "nothing"), "--out", out], "no such file"),
                         ([str(meshes), "--out", out, "--fingers", "2"], "finger"),
-                        ([str(meshes), "--out", out, "--mu", "-1"], "friction_coefficient")):
+                        ([str(meshes), "--out", out, "--mu", "-1"], "friction_coefficient"),
+                        ([str(meshes), "--out", str(tmp_path / "db2"), "--scheduler", "tcp://127.0.0.1:9"],
+                         "cannot reach the Dask scheduler")):
         assert batch.main(argv) == batch.EXIT_BAD_INPUT, argv
         err = capsys.readouterr().err.strip()
         assert err.startswith("formclosure-batch: error:") and words in err and "\n" not in err, err

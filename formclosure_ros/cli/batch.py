@@ -36,6 +36,8 @@ MANIFEST_SUFFIXES = (".txt", ".list", ".manifest")
 _OWN_FLAGS = ("finger_count", "friction_coefficient", "max_grasps")
 #: Seconds between two parts written while a batch runs (and at most PART_ROWS rows each).
 FLUSH_SECONDS = 30.0
+#: Seconds to wait for a --scheduler to answer.
+SCHEDULER_TIMEOUT = 5
 
 
 class _UsageError(Exception):
@@ -181,7 +183,10 @@ def _run(jobs, options, max_triangles, take, scheduler, workers, synchronous) ->
 
     cluster = None
     if scheduler:
-        client = Client(scheduler, timeout="30s")
+        try:
+            client = Client(scheduler, timeout=f"{SCHEDULER_TIMEOUT}s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise InvalidInputError(f"cannot reach the Dask scheduler {scheduler}: {exc}") from None
     else:
         cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                                dashboard_address=None, silence_logs=logging.ERROR)
