@@ -62,3 +62,24 @@ def test_fast_osqp_setup_gives_the_iterates_of_osqp_setup(monkeypatch, method):
     monkeypatch.setattr(qp._Workspace, "FAST_SETUP", False)
     assert histories() == fast
     assert sum(len(h) for h in fast) > 3 * len(fast)  # the searches ran their QPs
+
+
+def test_a_sigint_osqp_caught_is_given_back_to_the_process():
+    """OSQP takes SIGINT while it solves (status OSQP_SIGINT): the process's handler must still run."""
+    import signal
+    import types
+
+    import osqp
+
+    received = []
+    info = types.SimpleNamespace(status_val=osqp.SolverStatus.OSQP_SIGINT, status="interrupted")
+    interrupted = types.SimpleNamespace(solve=lambda raise_error: types.SimpleNamespace(info=info, x=None))
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: received.append(signum))
+    try:
+        solution = qp._solution(interrupted, types.SimpleNamespace(n=3))
+        for _ in range(100):  # the handler runs in the main thread at the next bytecode boundary
+            if received:
+                break
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert received == [signal.SIGINT] and not solution.ok

@@ -19,6 +19,8 @@ values of the constraint-(11) rows) are updated between iterations.
 
 from __future__ import annotations
 
+import os
+import signal
 from dataclasses import dataclass
 
 import numpy as np
@@ -191,6 +193,10 @@ class _Workspace:
 
 def _solution(prob: osqp.OSQP, scaling: _Scaling) -> QPSolution:
     res = prob.solve(raise_error=False)
+    if res.info.status_val == osqp.SolverStatus.OSQP_SIGINT:
+        # OSQP catches SIGINT while it solves and keeps it: give it back to the process, whose handler
+        # (the node's shutdown, Python's KeyboardInterrupt) would otherwise never see it.
+        os.kill(os.getpid(), signal.SIGINT)
     status = str(res.info.status).lower()
     ok = status in ("solved", "solved inaccurate") and res.x is not None and np.all(np.isfinite(res.x))
     points = scaling.to_points(res.x) if ok else np.full((scaling.n, 3), np.nan)
