@@ -18,6 +18,7 @@ limit (``time_limited`` says when one did).  Points and poses are in the mesh fi
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import time
@@ -59,6 +60,7 @@ def hashed_options(options: PlanOptions) -> dict:
     return {k: v for k, v in dataclasses.asdict(options).items() if k not in UNHASHED_OPTIONS}
 
 
+@functools.lru_cache(maxsize=256)
 def options_hash(options: PlanOptions) -> str:
     """A short hash of :func:`hashed_options` and :data:`SOLVER_VERSION` (16 hex digits)."""
     text = json.dumps({"options": hashed_options(options), "solver": SOLVER_VERSION}, sort_keys=True)

@@ -152,23 +152,31 @@ def finite(x, default: float = 0.0) -> float:
 
 
 def fill_plan_response(response, result: PlanResult, placement: Placement, stamp,
-                       planning_time: float = 0.0):
+                       planning_time: float = 0.0, poses: PoseArray | None = None):
     """Fill every field of a PlanGrasp response (or ComputeGrasp result) from a result, every point and
     pose in the placement's frame; non-finite floats become 0.0.
 
-    ``planning_time`` is the wall-clock time of the request as the node measured it, from its arrival.
+    ``planning_time`` is the wall-clock time of the request as the node measured it, from its arrival;
+    ``poses`` the result's :func:`result_pose_array` if it was built already.
     """
     response.success = bool(result.success)
     response.status = STATUS_CODES[result.status]
     response.message = result.message
     response.termination_reason = termination_reason(result)
-    response.fingertip_poses = result_pose_array(result, placement, stamp)
+    response.fingertip_poses = poses if poses is not None else result_pose_array(result, placement, stamp)
     response.contact_points = placed_points(result.contact_points, placement)
-    response.grasps = [GraspMsg(face_indices=[int(i) for i in g.face_indices],
-                                contact_points=placed_points(g.contact_points, placement),
-                                fingertip_poses=placed_pose_array(g.fingertip_poses, placement, stamp),
-                                epsilon=finite(g.epsilon), distance_difference=finite(g.distance_difference))
-                       for g in result.grasps]
+
+    def grasp_msg(g) -> GraspMsg:
+        if _same_grasp(g, result):  # grasps[0] is the result's own grasp: its messages once
+            points, placed = response.contact_points, response.fingertip_poses
+        else:
+            points = placed_points(g.contact_points, placement)
+            placed = placed_pose_array(g.fingertip_poses, placement, stamp)
+        return GraspMsg(face_indices=[int(i) for i in g.face_indices], contact_points=points,
+                        fingertip_poses=placed, epsilon=finite(g.epsilon),
+                        distance_difference=finite(g.distance_difference))
+
+    response.grasps = [grasp_msg(g) for g in result.grasps]
     response.face_indices = [int(i) for i in result.face_indices]
     response.iterations = int(result.iterations)
     response.distance_difference = finite(result.distance_difference)
@@ -178,6 +186,14 @@ def fill_plan_response(response, result: PlanResult, placement: Placement, stamp
     response.starts_used = int(result.starts_used)
     response.planning_time = finite(planning_time)
     return response
+
+
+def _same_grasp(grasp, result: PlanResult) -> bool:
+    return (grasp.face_indices == result.face_indices
+            and np.array_equal(grasp.contact_points, result.contact_points)
+            and len(grasp.fingertip_poses) == len(result.fingertip_poses)
+            and all(np.array_equal(a.position, b.position) and np.array_equal(a.orientation, b.orientation)
+                    for a, b in zip(grasp.fingertip_poses, result.fingertip_poses)))
 
 
 def feedback_msg(record: IterationRecord, best_epsilon: float, poses: PoseArray) -> ComputeGrasp.Feedback:

@@ -57,8 +57,8 @@ class DatabaseSource:
 
     def mesh_sha256(self, path: str) -> str:
         """SHA-256 of a mesh file's bytes, computed once per version of the file."""
-        st = os.stat(path)
-        key = (os.path.realpath(path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+        st = os.stat(path)  # follows links: the inode names the file's version
+        key = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
         if key not in self._hashes:
             if len(self._hashes) > 1024:
                 self._hashes.clear()

@@ -258,8 +258,11 @@ class GraspPlannerNode(Node):
             if in_flight.orphaned:
                 self.get_logger().info('plan_grasp: stopped, every client that could have sent the request '
                                        'has gone')
-            self._publish_result(result, placement, hardware_id, planning_time, obj, settings)
+            stamp = self._now()
+            poses = convert.result_pose_array(result, placement, stamp)  # published and answered: one message
+            self._publish_result(result, placement, hardware_id, planning_time, obj, settings, stamp, poses)
             self._log_outcome(result)
+            return _Answer(result, placement, stamp, planning_time, poses)
         return _Answer(result, placement, self._now(), planning_time)
 
     def _database(self, path: str) -> DatabaseSource:
@@ -445,10 +448,10 @@ class GraspPlannerNode(Node):
             self.get_logger().info(text)
 
     def _publish_result(self, result: PlanResult, placement: Placement, hardware_id: str,
-                        planning_time: float, obj: GraspObject | None, settings: NodeSettings) -> None:
-        stamp = self._now()
+                        planning_time: float, obj: GraspObject | None, settings: NodeSettings, stamp,
+                        poses: PoseArray) -> None:
         if result.fingertip_poses:
-            self._poses_pub.publish(convert.result_pose_array(result, placement, stamp))
+            self._poses_pub.publish(poses)
         if self._diagnostics_pub.get_subscription_count() > 0:  # volatile: nobody would get it
             self._diagnostics_pub.publish(diagnostics.result_diagnostics(result, DIAGNOSTIC_NAME, hardware_id,
                                                                          stamp, planning_time))
@@ -508,14 +511,16 @@ class _InFlight:
 class _Answer:
     """A request's outcome, ready to fill a PlanGrasp response or a ComputeGrasp result."""
 
-    __slots__ = ('result', 'placement', 'stamp', 'planning_time')
+    __slots__ = ('result', 'placement', 'stamp', 'planning_time', 'poses')
 
-    def __init__(self, result: PlanResult, placement: Placement, stamp, planning_time: float) -> None:
+    def __init__(self, result: PlanResult, placement: Placement, stamp, planning_time: float,
+                 poses: PoseArray | None = None) -> None:
         self.result, self.placement, self.stamp, self.planning_time = result, placement, stamp, planning_time
+        self.poses = poses
 
     def fill(self, message):
         return convert.fill_plan_response(message, self.result, self.placement, self.stamp,
-                                          self.planning_time)
+                                          self.planning_time, self.poses)
 
 
 class _IterationPublisher:
