@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from formclosure_ros.beyond import catalogue, grasp_db
+from formclosure_ros.beyond import catalogue, catalogue_batch, grasp_db
 from formclosure_ros.beyond.request import plan_grasp
 from formclosure_ros.cli import batch
 from formclosure_ros.core import verification
@@ -125,30 +125,31 @@ def test_batch_on_a_local_dask_cluster_is_deterministic_and_resumable(meshes, tm
     """Two workers (real distributed processes), embedded or behind a scheduler address, write the rows
     the synchronous run writes; a second run plans nothing; a new mesh alone is planned on the third;
     the broken file is recorded."""
-    paths = batch.expand_inputs([str(meshes)])
+    paths = catalogue_batch.expand_inputs([str(meshes)])
     assert [p.rsplit("/", 1)[1] for p in paths] == ["box.stl", "broken.stl", "cylinder.stl", "sphere.obj"]
-    local = batch.run_batch(paths, str(tmp_path / "local"), PAIRS, OPTIONS, workers=2)
+    local = catalogue_batch.run_batch(paths, str(tmp_path / "local"), PAIRS, OPTIONS, workers=2)
     assert local["planned"] == 4 and local["failed"] == 1 and local["grasps"] == 18
-    synchronous = batch.run_batch(paths, str(tmp_path / "sync"), PAIRS, OPTIONS, synchronous=True)
+    synchronous = catalogue_batch.run_batch(paths, str(tmp_path / "sync"), PAIRS, OPTIONS, synchronous=True)
     assert _canonical(grasp_db.GraspDatabase.load(tmp_path / "local")) == \
         _canonical(grasp_db.GraspDatabase.load(tmp_path / "sync"))
     assert synchronous["grasps"] == 18
     from distributed import LocalCluster
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        remote = batch.run_batch(paths, str(tmp_path / "remote"), PAIRS, OPTIONS,
-                                 scheduler=cluster.scheduler_address)
+        remote = catalogue_batch.run_batch(paths, str(tmp_path / "remote"), PAIRS, OPTIONS,
+                                           scheduler=cluster.scheduler_address)
     assert remote["grasps"] == 18 and _canonical(grasp_db.GraspDatabase.load(tmp_path / "remote")) == \
         _canonical(grasp_db.GraspDatabase.load(tmp_path / "sync"))
-    again = batch.run_batch(paths, str(tmp_path / "local"), PAIRS, OPTIONS, workers=2)
+    again = catalogue_batch.run_batch(paths, str(tmp_path / "local"), PAIRS, OPTIONS, workers=2)
     assert (again["planned"], again["skipped"], again["parts"]) == (0, 4, 0)
     extra = tmp_path / "extra.stl"
     trimesh.creation.box(extents=(0.2, 0.1, 0.05)).export(extra)
-    more = batch.run_batch([*paths, str(extra)], str(tmp_path / "local"), PAIRS, OPTIONS, synchronous=True)
+    more = catalogue_batch.run_batch([*paths, str(extra)], str(tmp_path / "local"), PAIRS, OPTIONS,
+                                     synchronous=True)
     assert (more["planned"], more["skipped"]) == (1, 4)
 
 
 def test_the_command_line(meshes, tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(batch, "SCHEDULER_TIMEOUT", 1)
+    monkeypatch.setattr(catalogue_batch, "SCHEDULER_TIMEOUT", 1)
     manifest = tmp_path / "meshes.txt"
     manifest.write_text(f"# two meshes\n{meshes / 'box.stl'}\n\n{meshes / 'broken.stl'}\n")
     out = str(tmp_path / "db")

@@ -25,7 +25,7 @@ import numpy as np
 import trimesh
 
 from formclosure_ros.beyond import catalogue, grasp_db
-from formclosure_ros.cli.batch import run_batch
+from formclosure_ros.beyond.catalogue_batch import run_batch
 from formclosure_ros.core.mesh import load_object
 from formclosure_ros.core.options import PlanOptions
 from formclosure_ros.core.verification import contact_problems
