@@ -52,7 +52,8 @@ def rank_face_sets(obj: GraspObject, finger_count: int,
                    max_candidate_faces: int = 12) -> list[tuple[int, ...]]:
     """Face sets of ``finger_count`` distinct faces, most promising first."""
     check_finger_count(finger_count)
-    by_area = sorted(obj.faces, key=lambda f: (-f.area, f.index))[:max_candidate_faces]
+    largest = np.lexsort((np.arange(len(obj.faces)), -obj.faces.areas))[:max_candidate_faces]
+    by_area = [obj.faces[i] for i in largest.tolist()]  # by decreasing area, then index
     if len(by_area) < finger_count:
         raise InvalidInputError(f"the mesh has {len(obj.faces)} faces, fewer than "
                                 f"finger_count = {finger_count}")
@@ -175,7 +176,7 @@ def _no_grasp(obj, finger_count, options, results, certified, sampling, elapsed,
                           f"{finger_count} faces is certified infeasible", Termination.INFEASIBLE,
                           timings={"solve": elapsed})
     reason, note = None, ""
-    rows = sum(len(f.region_vertices) for f in obj.faces) * options.cone_edges
+    rows = int(obj.faces.region_vertex_counts.sum()) * options.cone_edges
     if rows > WHOLE_OBJECT_ROWS:
         note = f"; the whole-object certificate was not run ({rows} corner wrenches)"
     elif budget.expired():

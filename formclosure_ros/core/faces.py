@@ -44,6 +44,13 @@ Normals
     right-hand normal of its triangles.  :func:`formclosure_ros.core.mesh.object_from_mesh`
     makes the winding of a watertight mesh consistent and outward first.
 
+Built on demand
+    :func:`extract_faces` returns a :class:`FaceList`: the segmentation, the face
+    planes and, in vectorized batches, the polygons and halfspaces of convex faces of
+    up to 16 edges are computed at once; each :class:`Face` object is made the first
+    time it is asked for (a large curved mesh has hundreds of thousands of faces,
+    most of which a request never looks at).
+
 Contact regions
     For a convex face the contact region is the face polygon itself, exactly.
     A non-convex face (non-convex outline or holes) is restricted to the
@@ -59,6 +66,8 @@ Contact regions
 from __future__ import annotations
 
 import math
+import operator
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,10 +79,12 @@ from scipy.sparse.csgraph import connected_components
 from formclosure_ros.core.exceptions import InvalidInputError
 from formclosure_ros.core.polygons import (
     chain_loops,
+    cross,
     ear_clip,
     halfspaces,
     is_convex,
     largest_convex_piece,
+    norm,
     plane_basis,
     remove_collinear,
     signed_area,
@@ -83,6 +94,7 @@ __all__ = [
     "ANGLE_TOLERANCE",
     "DISTANCE_TOLERANCE",
     "Face",
+    "FaceList",
     "extract_faces",
 ]
 
@@ -207,7 +219,137 @@ class Face:
         return self.distance(point) <= tol
 
 
-def extract_faces(mesh: trimesh.Trimesh, scale: float, where: str = "") -> tuple[Face, ...]:
+class FaceList(Sequence):
+    """The planar faces of a mesh, a read-only sequence of :class:`Face` built on demand.
+
+    ``len``, indexing (negative indices too), slicing (a tuple of faces), iteration and
+    ``in`` work as on a tuple of the faces, with ``faces[i].index == i``.  The
+    segmentation, the face planes and the polygons of the faces that a vectorized pass
+    settles (convex faces of up to ``_BATCH_MAX_EDGES`` edges) are computed when the list
+    is made; a :class:`Face` is built from them, or from the face's boundary edges and
+    triangles, the first time it is asked for, and kept: later accesses return the same
+    object.  :attr:`normals`, :attr:`offsets`, :attr:`areas`, :attr:`centroids` and
+    :attr:`region_vertex_counts` give per-face arrays without building the faces.
+
+    Made by :func:`extract_faces` and :func:`formclosure_ros.core.mesh.object_from_mesh`
+    (which keeps read-only views of the object's own mesh arrays); not meant to be
+    constructed directly.
+    """
+
+    def __init__(self, normals, offsets, areas, centroids, triangle_order, triangle_starts, batch_corners,
+                 rows, batches, edge_starts, edge_ends, edge_offsets, vertices, triangles, tol):
+        """Hold the arrays the faces are built from (the arguments are kept, not copied).
+
+        Parameters
+        ----------
+        normals, offsets, areas, centroids
+            Per-face plane, area and centroid arrays.
+        triangle_order, triangle_starts
+            The triangles of face ``i`` are ``triangle_order[triangle_starts[i]:triangle_starts[i + 1]]``.
+        batch_corners
+            Corners of the polygon of a face built in a vectorized batch, 0 for the other faces.
+        rows
+            Row of each face in its batch's arrays, or in the edge table of the other faces.
+        batches
+            ``{corners: (polygons, inequality_matrices, inequality_offsets)}`` of the batches.
+        edge_starts, edge_ends, edge_offsets
+            Boundary edges of the other faces: row ``r`` has edges ``edge_offsets[r]:edge_offsets[r + 1]``.
+        vertices, triangles, tol
+            The mesh's vertex and triangle arrays and the distance tolerance.
+        """
+        for array in (normals, offsets, areas, centroids, triangle_order, vertices, triangles):
+            array.flags.writeable = False
+        self._normals, self._offsets, self._areas, self._centroids = normals, offsets, areas, centroids
+        self._triangle_order, self._triangle_starts = triangle_order, triangle_starts
+        self._batch_corners, self._rows, self._batches = batch_corners, rows, batches
+        self._edge_starts, self._edge_ends, self._edge_offsets = edge_starts, edge_ends, edge_offsets
+        self._vertices, self._triangles, self._tol = vertices, triangles, tol
+        self._built: dict[int, Face] = {}
+        self._region_counts: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self._normals)
+
+    def __getitem__(self, key):
+        if isinstance(key, slice):
+            return tuple(self._face(i) for i in range(*key.indices(len(self))))
+        try:
+            i = operator.index(key)
+        except TypeError:
+            raise TypeError(f"face indices must be integers or slices, not {type(key).__name__}") from None
+        n = len(self)
+        if not -n <= i < n:
+            raise IndexError(f"face index {i} out of range for {n} faces")
+        return self._face(i + n if i < 0 else i)
+
+    def __iter__(self):
+        return (self._face(i) for i in range(len(self)))
+
+    def __repr__(self) -> str:
+        return f"FaceList({len(self)} faces)"
+
+    @property
+    def normals(self) -> np.ndarray:
+        """(n, 3) read-only outward unit normals, ``normals[i]`` equal to ``faces[i].normal``."""
+        return self._normals
+
+    @property
+    def offsets(self) -> np.ndarray:
+        """(n,) read-only plane offsets, ``offsets[i] == faces[i].offset``."""
+        return self._offsets
+
+    @property
+    def areas(self) -> np.ndarray:
+        """(n,) read-only face areas, ``areas[i] == faces[i].area``."""
+        return self._areas
+
+    @property
+    def centroids(self) -> np.ndarray:
+        """(n, 3) read-only area centroids, ``centroids[i]`` equal to ``faces[i].centroid``."""
+        return self._centroids
+
+    @property
+    def region_vertex_counts(self) -> np.ndarray:
+        """(n,) read-only ``len(faces[i].region_vertices)``.
+
+        Builds only the faces that the vectorized pass at extraction left (non-convex
+        faces, faces with holes or many edges), usually few.
+        """
+        if self._region_counts is None:
+            counts = self._batch_corners.copy()
+            for i in np.flatnonzero(counts == 0).tolist():
+                counts[i] = len(self._face(i).region_vertices)
+            counts.flags.writeable = False
+            self._region_counts = counts
+        return self._region_counts
+
+    def _face(self, i: int) -> Face:
+        face = self._built.get(i)
+        if face is None:
+            face = self._built.setdefault(i, self._build(i))
+        return face
+
+    def _build(self, i: int) -> Face:
+        """Face ``i``: from the arrays of its vectorized batch, or by :func:`_general_face`."""
+        triangles = self._triangle_order[self._triangle_starts[i]:self._triangle_starts[i + 1]]
+        corners, row = int(self._batch_corners[i]), int(self._rows[i])
+        if corners:
+            polygons, matrices, bounds = self._batches[corners]
+            polygon = polygons[row]
+            return Face(
+                index=i, normal=self._normals[i], offset=float(self._offsets[i]), vertices=polygon,
+                centroid=self._centroids[i], area=float(self._areas[i]), triangles=triangles, convex=True,
+                inequality_matrix=matrices[row], inequality_offsets=bounds[row], region_vertices=polygon,
+            )
+        edges = slice(self._edge_offsets[row], self._edge_offsets[row + 1])
+        return _general_face(
+            i, self._triangles[triangles], self._edge_starts[edges], self._edge_ends[edges], self._vertices,
+            self._normals[i], float(self._offsets[i]), self._centroids[i], float(self._areas[i]), triangles,
+            self._tol,
+        )
+
+
+def extract_faces(mesh: trimesh.Trimesh, scale: float, where: str = "") -> FaceList:
     """Split a triangle mesh into its planar faces.
 
     The mesh's winding is used as it is (see
@@ -226,8 +368,9 @@ def extract_faces(mesh: trimesh.Trimesh, scale: float, where: str = "") -> tuple
 
     Returns
     -------
-    tuple of Face
-        Faces numbered in the order of their first triangle.
+    FaceList
+        Faces numbered in the order of their first triangle, built when first accessed (from copies
+        of the mesh's arrays: later edits of the mesh do not change them).
 
     Raises
     ------
@@ -246,13 +389,17 @@ def check_mesh(mesh: object, where: str = "") -> None:
         raise InvalidInputError(f"expected a triangle mesh{where}, got {type(mesh).__name__}")
     if len(mesh.faces) == 0:
         raise InvalidInputError(f"mesh has no triangles{where}")
-    corners = mesh.vertices[mesh.faces.ravel()]
-    if not np.all(np.isfinite(corners)):
+    V = np.asarray(mesh.vertices)
+    referenced = np.zeros(len(V), dtype=bool)
+    referenced[np.asarray(mesh.faces).ravel()] = True
+    corners = V if referenced.all() else V[referenced]
+    low, high = corners.min(axis=0), corners.max(axis=0)  # NaN and infinities propagate
+    if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
         raise InvalidInputError(f"mesh has non-finite vertex coordinates{where}")
-    if np.abs(corners).max() > MAX_COORDINATE:
+    if max(high.max(), -low.min()) > MAX_COORDINATE:
         raise InvalidInputError(f"mesh has vertex coordinates beyond {MAX_COORDINATE:g} (mesh units){where}: "
                                 "not a mesh of an object to grasp, or in the wrong units")
-    if np.ptp(corners, axis=0).max() == 0:
+    if (high - low).max() == 0:
         raise InvalidInputError(f"mesh has zero extent (all vertices coincide){where}")
 
 
@@ -280,57 +427,80 @@ def _frozen(array: np.ndarray) -> np.ndarray:
 # segmentation of the triangles into planar faces
 
 
-def _extract(mesh: trimesh.Trimesh, length: float, where: str) -> tuple[Face, ...]:
-    """Segment the mesh into planar faces and build them (see the module notes)."""
+def _extract(mesh: trimesh.Trimesh, length: float, where: str, copy: bool = True) -> FaceList:
+    """Segment the mesh into planar faces (see the module notes); the faces are built on demand.
+
+    With ``copy=False`` the face list keeps read-only views of the mesh's vertex and triangle arrays
+    instead of copies (for a mesh nobody else edits: the object's own).
+    """
     tol = DISTANCE_TOLERANCE * length
     V = np.asarray(mesh.vertices, dtype=float)
     T = np.asarray(mesh.faces, dtype=np.int64)
+    labels, valid, pairs, pair_edges, planes = _segment(mesh, V, T, tol, where)
+    normals, offsets, areas, centroids, _ = planes
+    n_faces = len(normals)
+    boundary = _boundary_edges(T, valid, labels, pairs, pair_edges, n_faces)
+    del valid, pairs, pair_edges
+    starts, ends, first, counts, successor, pinched = boundary
+    tri_order = np.argsort(labels, kind="stable")[np.count_nonzero(labels < 0):]
+    tri_starts = np.concatenate(([0], np.cumsum(np.bincount(labels[labels >= 0]))))
+
+    batch_corners = np.zeros(n_faces, dtype=np.int64)
+    rows = np.zeros(n_faces, dtype=np.int64)
+    batches = {}
+    batchable = ~pinched & (counts >= 3) & (counts <= _BATCH_MAX_EDGES)
+    for k in np.unique(counts[batchable]):
+        ids = np.nonzero(batchable & (counts == k))[0]
+        done, poly, matrices, bounds = _batch_polygons(ids, k, first, successor, starts, V, normals, offsets,
+                                                       tol)
+        batch_corners[done] = k
+        rows[done] = np.arange(len(done))
+        batches[int(k)] = (poly, matrices, bounds)
+    general = np.flatnonzero(batch_corners == 0)
+    rows[general] = np.arange(len(general))
+    edges = _ranges(first[general], counts[general])
+    if copy:
+        V, T = V.copy(), T.copy()
+    return FaceList(
+        normals, offsets, areas, centroids, tri_order, tri_starts, batch_corners, rows, batches,
+        starts[edges], ends[edges], np.concatenate(([0], np.cumsum(counts[general]))), V, T, tol,
+    )
+
+
+def _segment(mesh, V, T, tol, where):
+    """Face label of every triangle (-1: a sliver), which triangles are not slivers, the merged pairs
+    with their shared edges (:func:`_coplanar_pairs`) and the planes of the faces (:func:`_fit_planes`)."""
     tri = V[T]
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    double_area = np.linalg.norm(cross, axis=1)
-    longest = np.linalg.norm(tri - np.roll(tri, -1, axis=1), axis=2).max(axis=1)
+    area_vectors = cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    double_area = norm(area_vectors)
+    side = np.empty((len(T), 3))
+    longest = np.zeros(len(T))
+    for k in range(3):
+        np.subtract(tri[:, k], tri[:, (k + 1) % 3], out=side)
+        np.maximum(longest, norm(side), out=longest)
+    del side
     valid = double_area > tol * longest  # smallest height above the tolerance
     if not valid.any():
         raise InvalidInputError(f"mesh has only degenerate triangles{where}")
-    unit = np.zeros_like(cross)
-    unit[valid] = cross[valid] / double_area[valid, None]
+    unit = np.zeros_like(area_vectors)
+    unit[valid] = area_vectors[valid] / double_area[valid, None]
 
     pairs, pair_edges = _coplanar_pairs(mesh, V, T, unit, valid, tol)
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(T), len(T)))
     labels = _renumber(np.where(valid, connected_components(graph, directed=False)[1], -1))
-    planes = _fit_planes(V, T, cross, double_area, labels)
+    del graph
+    planes = _fit_planes(V, T, tri, area_vectors, double_area, labels)
     if np.any(planes[-1] > tol):  # some group curves: split it against seed planes
         labels = _renumber(_regrow(labels, planes[-1] > tol, pairs, unit, V, T, double_area, tol))
-        planes = _fit_planes(V, T, cross, double_area, labels)
-    normals, offsets, areas, centroids, _ = planes
-    for array in (normals, offsets, areas, centroids):
-        array.flags.writeable = False
-    n_faces = len(normals)
-    boundary = _boundary_edges(T, valid, labels, pairs, pair_edges, n_faces)
-    starts, ends, first, counts, successor, pinched = boundary
-    tri_order = np.argsort(labels, kind="stable")[np.count_nonzero(labels < 0):]
-    tri_order.flags.writeable = False
-    tri_groups = np.split(tri_order, np.cumsum(np.bincount(labels[labels >= 0]))[:-1])
+        planes = _fit_planes(V, T, tri, area_vectors, double_area, labels)
+    return labels, valid, pairs, pair_edges, planes
 
-    faces: list[Face | None] = [None] * n_faces
-    batchable = ~pinched & (counts >= 3) & (counts <= _BATCH_MAX_EDGES)
-    for k in np.unique(counts[batchable]):
-        ids = np.nonzero(batchable & (counts == k))[0]
-        batch = _batch_polygons(ids, k, first, successor, starts, V, normals, offsets, tol)
-        for f, poly, rows, bounds in zip(*batch):
-            faces[f] = Face(
-                index=int(f), normal=normals[f], offset=float(offsets[f]), vertices=poly,
-                centroid=centroids[f], area=float(areas[f]), triangles=tri_groups[f], convex=True,
-                inequality_matrix=rows, inequality_offsets=bounds, region_vertices=poly,
-            )
-    for f in range(n_faces):
-        if faces[f] is None:
-            edges = slice(first[f], first[f] + counts[f])
-            faces[f] = _general_face(
-                f, T[tri_groups[f]], starts[edges], ends[edges], V, normals[f], float(offsets[f]),
-                centroids[f], float(areas[f]), tri_groups[f], tol,
-            )
-    return tuple(faces)  # type: ignore[arg-type]
+
+def _ranges(first: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """The concatenated index ranges ``first[i] : first[i] + counts[i]``."""
+    total = int(counts.sum())
+    group_start = np.cumsum(counts) - counts
+    return np.arange(total) + np.repeat(first - group_start, counts)
 
 
 def _coplanar_pairs(mesh, V, T, unit, valid, tol):
@@ -342,24 +512,55 @@ def _coplanar_pairs(mesh, V, T, unit, valid, tol):
     ``tol`` of the other triangle's plane.
     """
     adjacency = np.asarray(mesh.face_adjacency, dtype=np.int64).reshape(-1, 2)
-    free = np.asarray(mesh.face_adjacency_unshared, dtype=np.int64).reshape(-1, 2)
+    shared = np.asarray(mesh.face_adjacency_edges, dtype=np.int64).reshape(-1, 2)
     t0, t1 = adjacency.T
-    hit0, hit1 = T[t0] == free[:, :1], T[t1] == free[:, 1:]
-    edge0, edge1 = (np.argmax(hit0, axis=1) + 1) % 3, (np.argmax(hit1, axis=1) + 1) % 3
-    gap0 = np.abs(np.einsum("ij,ij->i", unit[t0], V[free[:, 1]] - V[T[t0, 0]]))
-    gap1 = np.abs(np.einsum("ij,ij->i", unit[t1], V[free[:, 0]] - V[T[t1, 0]]))
+    T0, T1 = T[t0], T[t1]
+    rows = np.arange(len(adjacency))
+    free0, free1 = _unshared(T0, shared, rows), _unshared(T1, shared, rows)
+    hit0, hit1 = T0 == free0[:, None], T1 == free1[:, None]
+    edge0, edge1 = _after(np.argmax(hit0, axis=1)), _after(np.argmax(hit1, axis=1))
+    unit0, unit1 = unit[t0], unit[t1]
+    gap0 = np.abs(np.einsum("ij,ij->i", unit0, _difference(V, free1, T0[:, 0])))
+    gap1 = np.abs(np.einsum("ij,ij->i", unit1, _difference(V, free0, T1[:, 0])))
     merged = (
-        (hit0.sum(axis=1) == 1)
-        & (hit1.sum(axis=1) == 1)
-        & (T[t0, edge0] == T[t1, (edge1 + 1) % 3])
-        & (T[t0, (edge0 + 1) % 3] == T[t1, edge1])
+        _exactly_one(hit0)
+        & _exactly_one(hit1)
+        & (T0[rows, edge0] == T1[rows, (edge1 + 1) % 3])
+        & (T0[rows, (edge0 + 1) % 3] == T1[rows, edge1])
         & valid[t0]
         & valid[t1]
-        & (np.einsum("ij,ij->i", unit[t0], unit[t1]) >= math.cos(ANGLE_TOLERANCE))
+        & (np.einsum("ij,ij->i", unit0, unit1) >= math.cos(ANGLE_TOLERANCE))
         & (gap0 <= tol)
         & (gap1 <= tol)
     )
     return adjacency[merged], np.stack([edge0, edge1], axis=1)[merged]
+
+
+def _after(corner: np.ndarray) -> np.ndarray:
+    """``(corner + 1) % 3``, in place."""
+    corner += 1
+    corner %= 3
+    return corner
+
+
+def _difference(V: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``V[a] - V[b]`` with one temporary."""
+    out = V[a]
+    out -= V[b]
+    return out
+
+
+def _unshared(corners: np.ndarray, edges: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """The corner of each triangle not on its shared edge, -1 where not exactly one is: a column of
+    trimesh's ``face_adjacency_unshared``, from the triangles' corners at hand."""
+    off_edge = (corners != edges[:, :1]) & (corners != edges[:, 1:])
+    return np.where(_exactly_one(off_edge), corners[rows, np.argmax(off_edge, axis=1)], -1)
+
+
+def _exactly_one(flags: np.ndarray) -> np.ndarray:
+    """Rows of an (n, 3) boolean array with exactly one True."""
+    a, b, c = flags.T
+    return (a ^ b ^ c) & ~(a & b & c)
 
 
 def _boundary_edges(T, valid, labels, pairs, pair_edges, n_faces):
@@ -401,28 +602,45 @@ def _renumber(labels: np.ndarray) -> np.ndarray:
     return out
 
 
-def _fit_planes(V, T, cross, double_area, labels):
+def _fit_planes(V, T, tri, area_vectors, double_area, labels):
     """Per face: unit normal (area weighted), offset (mean vertex), area,
-    centroid (projected on the plane) and largest vertex distance from the plane."""
-    ok = labels >= 0
+    centroid (projected on the plane) and largest vertex distance from the plane.
+
+    ``tri`` is ``V[T]``; sums over the three corners of a triangle are taken left
+    to right, as ``mean`` and ``max`` over that axis do.
+    """
+    ok = slice(None) if np.all(labels >= 0) else labels >= 0
     lab, n_faces = labels[ok], labels.max() + 1
-    sums = np.stack([np.bincount(lab, cross[ok, j], n_faces) for j in range(3)], axis=1)
-    normals = sums / np.linalg.norm(sums, axis=1)[:, None]
-    corner_key = np.unique(lab[:, None] * len(V) + T[ok])
+    sums = np.stack([np.bincount(lab, area_vectors[ok, j], n_faces) for j in range(3)], axis=1)
+    normals = sums / norm(sums)[:, None]
+    corner_key = _sorted_unique(lab[:, None] * len(V) + T[ok])
     corner_face, corner_vertex = corner_key // len(V), corner_key % len(V)
     count = np.bincount(corner_face, minlength=n_faces)
     mean = np.stack([np.bincount(corner_face, V[corner_vertex, j], n_faces) for j in range(3)], 1)
     offsets = np.einsum("ij,ij->i", normals, mean / count[:, None])
     area_t = 0.5 * double_area[ok]
     areas = np.bincount(lab, area_t, n_faces)
-    centers = V[T[ok]].mean(axis=1)
+    corners = tri[ok]
+    centers = (corners[:, 0] + corners[:, 1]) + corners[:, 2]
+    centers /= 3
     centroids = np.stack([np.bincount(lab, area_t * centers[:, j], n_faces) for j in range(3)], 1)
     centroids /= areas[:, None]
     centroids -= (np.einsum("ij,ij->i", normals, centroids) - offsets)[:, None] * normals
-    dev = np.abs(np.einsum("tkj,tj->tk", V[T[ok]], normals[lab]) - offsets[lab, None]).max(axis=1)
+    heights = np.abs(np.einsum("tkj,tj->tk", corners, normals[lab]) - offsets[lab, None])
+    dev = np.maximum(np.maximum(heights[:, 0], heights[:, 1]), heights[:, 2])
     deviation = np.zeros(n_faces)
     np.maximum.at(deviation, lab, dev)
     return normals, offsets, areas, centroids, deviation
+
+
+def _sorted_unique(values: np.ndarray) -> np.ndarray:
+    """``np.unique(values)`` of integers by one sort (numpy 2's hashing ``unique`` is far slower on
+    millions of distinct keys)."""
+    ordered = np.sort(values, axis=None)
+    first = np.empty(len(ordered), dtype=bool)
+    first[:1] = True
+    np.not_equal(ordered[1:], ordered[:-1], out=first[1:])
+    return ordered[first]
 
 
 def _regrow(labels, bad, pairs, unit, V, T, double_area, tol):
@@ -484,15 +702,19 @@ def _batch_polygons(ids, k, first, successor, starts, V, normals, offsets, tol):
             ok &= nxt == walk[:, 0]
     n, d = normals[ids], offsets[ids]
     poly = V[starts[walk]]
+    del walk
     poly -= (np.einsum("ikj,ij->ik", poly, n) - d[:, None])[..., None] * n[:, None, :]
     before, after = np.roll(poly, 1, axis=1), np.roll(poly, -1, axis=1)
-    e1, e2 = poly - before, after - poly
-    turn = np.einsum("ikj,ij->ik", np.cross(e1, e2), n)
-    chord = np.linalg.norm(after - before, axis=2)
+    chord = norm(after - before)
+    e1 = np.subtract(poly, before, out=before)
+    e2 = np.subtract(after, poly, out=after)
+    turn = np.einsum("ikj,ij->ik", cross(e1, e2), n)
     ok &= np.all(turn > tol * chord, axis=1)  # every vertex a real, convex corner
     turning = np.arctan2(turn, np.einsum("ikj,ikj->ik", e1, e2)).sum(axis=1)
+    del e1, e2, before, after
     ok &= np.abs(turning - 2 * np.pi) < 1e-6  # winds once: simple and convex
-    poly = poly[ok]
+    if not ok.all():
+        poly = poly[ok]
     poly.flags.writeable = False
     rows, bounds = halfspaces(poly, n[ok])
     rows.flags.writeable = False

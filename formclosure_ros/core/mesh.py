@@ -36,6 +36,7 @@ Frame
 
 from __future__ import annotations
 
+import gc
 import io
 import operator
 import os
@@ -44,9 +45,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import trimesh
+from trimesh.exchange.stl import load_stl_binary
 
 from formclosure_ros.core.exceptions import InvalidInputError
-from formclosure_ros.core.faces import Face, _frozen, check_mesh, extract_faces
+from formclosure_ros.core.faces import Face, FaceList, _extract, _frozen, check_mesh
 from formclosure_ros.core.surface import SurfaceReport, object_surface
 
 __all__ = [
@@ -65,8 +67,10 @@ class GraspObject:
     ----------
     mesh : trimesh.Trimesh
         The mesh (outward winding for a watertight mesh).
-    faces : tuple of Face
-        Planar faces, ``faces[i].index == i``.
+    faces : FaceList
+        Planar faces, ``faces[i].index == i``: a read-only sequence that builds each
+        :class:`~formclosure_ros.core.faces.Face` when first asked for, with the per-face
+        arrays (normals, offsets, areas, centroids) at hand without building any.
     center_of_mass : numpy.ndarray
         (3,) point about which torques are taken.
     center_of_mass_source : str
@@ -83,7 +87,7 @@ class GraspObject:
     """
 
     mesh: trimesh.Trimesh = field(repr=False)
-    faces: tuple[Face, ...] = field(repr=False)
+    faces: FaceList = field(repr=False)
     center_of_mass: np.ndarray
     center_of_mass_source: str
     characteristic_length: float
@@ -129,6 +133,11 @@ class GraspObject:
         return self.faces[i]
 
 
+#: From this many triangles on, the cycle collector runs before the faces are made: a trimesh mesh refers
+#: to itself (through its visuals), so the file's mesh and the clean-up's intermediate meshes (hundreds of
+#: megabytes for a million triangles) are freed only when it next runs, which numpy's allocations do not
+#: bring about.
+COLLECT_TRIANGLES = 100_000
 #: Compressed and archive formats are refused: a few kilobytes can hold gigabytes.
 COMPRESSED_SUFFIXES = (".zip", ".gz", ".bz2", ".xz", ".lzma", ".zst", ".7z", ".tar", ".tgz", ".tbz2")
 
@@ -143,7 +152,8 @@ def load_object(path: str | os.PathLike[str], max_bytes: int | None = None,
     Parameters
     ----------
     path : str or os.PathLike
-        Mesh file, parsed with ``trimesh.load(..., file_type=<its suffix>, process=False)``.
+        Mesh file, parsed with ``trimesh.load(..., file_type=<its suffix>, process=False)`` (a binary STL
+        by trimesh's binary STL reader alone, which gives the same vertices and triangles).
     max_bytes, max_triangles : int, optional
         Limits (the node's ``max_mesh_bytes`` and ``max_triangles``): a larger file, or a mesh with more
         triangles, is refused before it is parsed where the format says how many (binary STL), else
@@ -167,18 +177,23 @@ def load_object(path: str | os.PathLike[str], max_bytes: int | None = None,
     if name.lower().endswith(COMPRESSED_SUFFIXES):
         raise InvalidInputError(f"compressed and archive mesh files are not read: {name}")
     data = _read_regular_file(name, max_bytes)
-    _check_binary_stl(name, data, max_triangles)
+    binary_stl = _check_binary_stl(name, data, max_triangles)
     suffix = os.path.splitext(name)[1].lower().lstrip(".")
     try:
-        mesh = trimesh.load(io.BytesIO(data), file_type=suffix, force="mesh", process=False)
+        mesh = _parse_binary_stl(data) if binary_stl else None
+        if mesh is None:
+            mesh = trimesh.load(io.BytesIO(data), file_type=suffix, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for bad files
         raise InvalidInputError(f"cannot parse mesh file {name}: {_one_line(exc)}") from None
+    del data
     if not isinstance(mesh, trimesh.Trimesh):
         raise InvalidInputError(f"mesh file {name} does not contain a triangle mesh")
     if max_triangles is not None and len(mesh.faces) > max_triangles:
         raise InvalidInputError(f"mesh file {name} has {len(mesh.faces)} triangles, more than "
                                 f"max_triangles = {max_triangles}")
-    return object_from_mesh(mesh, path=name)
+    where = f" ({name})"
+    mesh, report = _surface(mesh, where)  # the file's own mesh is not kept while the faces are made
+    return _object_from_surface(mesh, report, where, name)
 
 
 def object_from_arrays(vertices, triangles, max_triangles: int | None = None,
@@ -280,16 +295,28 @@ def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None, name: str |
         or has zero extent.
     """
     where = f" ({name or path})" if (name or path) else ""
+    return _object_from_surface(*_surface(mesh, where), where, path)
+
+
+def _surface(mesh: trimesh.Trimesh, where: str) -> tuple[trimesh.Trimesh, SurfaceReport]:
+    """The checked mesh's graspable surface (a new mesh) and its report."""
     check_mesh(mesh, where)
-    mesh, report = object_surface(mesh, where)
+    return object_surface(mesh, where)
+
+
+def _object_from_surface(mesh: trimesh.Trimesh, report: SurfaceReport, where: str,
+                         path: str | None) -> GraspObject:
+    """The grasp object of a surface made by :func:`_surface` (outward winding, frame, size and faces)."""
     if mesh.is_watertight and (
         not mesh.is_winding_consistent or mesh.body_count > 1 or mesh.volume < 0
     ):
         mesh = mesh.copy()
         trimesh.repair.fix_normals(mesh, multibody=True)
+    if len(mesh.faces) >= COLLECT_TRIANGLES:
+        gc.collect()
     center, source = _center_of_mass(mesh, where)
     length = _characteristic_length(mesh, center)
-    faces = extract_faces(mesh, length, where)
+    faces = _extract(mesh, length, where, copy=False)  # check_mesh of the input holds for its surface
     return GraspObject(mesh, faces, _frozen(center), source, length, path, report)
 
 
@@ -297,21 +324,31 @@ def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None, name: str |
 # validation and object properties
 
 
-def _check_binary_stl(name: str, data: bytes, max_triangles: int | None) -> None:
+def _check_binary_stl(name: str, data: bytes, max_triangles: int | None) -> bool:
     """Refuse a binary STL whose size does not match its triangle count (a truncated download, say), or
-    that holds more than ``max_triangles``, before parsing it."""
+    that holds more than ``max_triangles``, before parsing it.  True for a complete binary STL."""
     if not name.lower().endswith(".stl") or len(data) < 84:
-        return  # too short for a binary STL: trimesh's parser reports it
+        return False  # too short for a binary STL: trimesh's parser reports it
     count = int.from_bytes(data[80:84], "little")
     text = data[:4096].lower()
     if text.startswith(b"solid") and b"facet" in text and all(b < 128 for b in text):
-        return  # ASCII (some binary STLs begin their header with "solid" too, hence the other tests)
+        return False  # ASCII (some binary STLs begin their header with "solid" too, hence the other tests)
     if len(data) != 84 + 50 * count:
         raise InvalidInputError(f"mesh file {name} is not a complete binary STL: its header says {count} "
                                 f"triangles ({84 + 50 * count} bytes), the file has {len(data)} bytes")
     if max_triangles is not None and count > max_triangles:
         raise InvalidInputError(f"mesh file {name} has {count} triangles, more than "
                                 f"max_triangles = {max_triangles}")
+    return True
+
+
+def _parse_binary_stl(data: bytes) -> trimesh.Trimesh | None:
+    """The vertices and triangles of a complete binary STL, as ``trimesh.load(..., process=False)`` gives
+    them without its scene and copies; None for a file without triangles (left to ``trimesh.load``)."""
+    loaded = load_stl_binary(io.BytesIO(data))
+    if "faces" not in loaded:
+        return None
+    return trimesh.Trimesh(vertices=loaded["vertices"], faces=loaded["faces"], process=False)
 
 
 def _one_line(exc: BaseException) -> str:
@@ -330,4 +367,6 @@ def _center_of_mass(mesh: trimesh.Trimesh, where: str) -> tuple[np.ndarray, str]
 
 
 def _characteristic_length(mesh: trimesh.Trimesh, center: np.ndarray) -> float:
-    return float(np.linalg.norm(mesh.vertices[np.unique(mesh.faces)] - center, axis=1).max())
+    referenced = np.zeros(len(mesh.vertices), dtype=bool)
+    referenced[mesh.faces.ravel()] = True
+    return float(np.linalg.norm(mesh.vertices[referenced] - center, axis=1).max())

@@ -20,10 +20,12 @@ import numpy as np
 
 __all__ = [
     "chain_loops",
+    "cross",
     "ear_clip",
     "halfspaces",
     "is_convex",
     "largest_convex_piece",
+    "norm",
     "plane_basis",
     "remove_collinear",
     "signed_area",
@@ -39,9 +41,30 @@ def halfspaces(poly: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray, np.nda
     Works on one polygon (k, 3) with normal (3,) or a batch (n, k, 3) with (n, 3).
     """
     edges = np.roll(poly, -1, axis=-2) - poly
-    rows = np.cross(edges, normal[..., None, :])
-    rows /= np.linalg.norm(rows, axis=-1, keepdims=True)
+    rows = cross(edges, normal[..., None, :])
+    rows /= norm(rows)[..., None]
     return rows, np.einsum("...j,...j->...", rows, poly)
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross(a, b)`` of float arrays of 3-vectors (broadcast): the same products and differences,
+    hence the same floats, without the copies of both inputs ``np.cross`` makes."""
+    out = np.empty(np.broadcast_shapes(np.shape(a), np.shape(b)))
+    product = np.empty(out.shape[:-1])
+    for i, j, k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+        np.multiply(a[..., j], b[..., k], out=out[..., i])
+        np.multiply(a[..., k], b[..., j], out=product)
+        out[..., i] -= product
+    return out
+
+
+def norm(x: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(x, axis=-1)`` of float 3-vectors: the same floats (squares summed left to right,
+    as numpy's reduction does), several times faster than numpy's reduction over a short axis."""
+    squares = np.square(x)
+    total = squares[..., 0] + squares[..., 1]
+    total += squares[..., 2]
+    return np.sqrt(total, out=total)
 
 
 def plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -101,7 +101,7 @@ def object_surface(mesh: trimesh.Trimesh, where: str = "") -> tuple[trimesh.Trim
         of which some are open.
     """
     surface, degenerate, duplicates = _cleaned(mesh, where)
-    labels = _bodies(np.asarray(surface.faces))
+    labels = _bodies(surface)
     pieces = [surface] if labels.max() == 0 else _pieces(surface, labels)
     if len(pieces) > 1 and not all(piece.is_watertight for piece in pieces):
         # Pieces that touch along a plane, triangulated differently on each side (as the parts of a convex
@@ -121,8 +121,8 @@ def object_surface(mesh: trimesh.Trimesh, where: str = "") -> tuple[trimesh.Trim
 
 def _cleaned(mesh: trimesh.Trimesh, where: str) -> tuple[trimesh.Trimesh, int, int]:
     """The mesh with vertices merged and degenerate and duplicate triangles dropped; how many of each."""
-    surface = trimesh.Trimesh(mesh.vertices.copy(), mesh.faces.copy(), process=False)
-    surface.merge_vertices()
+    surface = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
+    _merge_vertices(surface)  # new arrays: the input's are only read
     T = np.asarray(surface.faces)
     repeated = (T[:, 0] == T[:, 1]) | (T[:, 1] == T[:, 2]) | (T[:, 0] == T[:, 2])
     degenerate = repeated | ~(surface.area_faces > 0)
@@ -134,6 +134,65 @@ def _cleaned(mesh: trimesh.Trimesh, where: str) -> tuple[trimesh.Trimesh, int, i
     surface = trimesh.Trimesh(surface.vertices, T[unique], process=False)
     surface.remove_unreferenced_vertices()
     return surface, int(degenerate.sum()), len(kept) - len(unique)
+
+
+def _merge_vertices(mesh: trimesh.Trimesh) -> None:
+    """``mesh.merge_vertices()`` of a mesh made of positions and triangles only, by one sort of 64-bit keys.
+
+    As in trimesh, referenced vertices whose coordinates round to the same multiples of ``tol.merge`` are
+    one vertex, the first of them kept, numbered in the order of first occurrence; trimesh finds the
+    groups by sorting 24-byte rows, seconds for a million triangles.  Here the rows are sorted by a hash;
+    should two different rows share a hash, trimesh's own merge runs instead.
+    """
+    if mesh.visual.defined:
+        mesh.merge_vertices()
+        return
+    referenced = np.zeros(len(mesh.vertices), dtype=bool)
+    referenced[mesh.faces] = True
+    scale = 10**trimesh.util.decimal_to_digits(trimesh.tol.merge)
+    vertices = mesh.vertices.view(np.ndarray)
+    rows = np.empty(vertices.shape, dtype=np.int64)  # trimesh's (vertices * scale).round().astype(int64)
+    scaled = np.empty(len(vertices))
+    for j in range(3):
+        rows[:, j] = np.round(np.multiply(vertices[:, j], scale, out=scaled), out=scaled)
+    del scaled
+    if not referenced.all():
+        rows = rows[referenced]
+    key = np.zeros(len(rows), dtype=np.uint64)
+    for column in rows.T.view(np.uint64):
+        key ^= column
+        _mix(key)
+    order = np.argsort(key, kind="stable")
+    key = key[order]
+    first = np.empty(len(key), dtype=bool)
+    first[:1] = True
+    np.not_equal(key[1:], key[:-1], out=first[1:])
+    del key
+    same_key = ~first[1:]
+    ordered = np.empty(len(order), dtype=np.int64)
+    for column in rows.T:
+        np.take(column, order, out=ordered)
+        if np.any((ordered[1:] != ordered[:-1]) & same_key):  # two rows with one hash
+            mesh.merge_vertices()
+            return
+    del rows, ordered, same_key
+    group_first = order[first]                  # first occurrence of each group (the sort is stable)
+    rank = np.empty(len(group_first), dtype=np.int64)
+    rank[np.argsort(group_first)] = np.arange(len(group_first))
+    new_index = np.empty(len(order), dtype=np.int64)
+    new_index[order] = rank[np.cumsum(first) - 1]
+    inverse = np.zeros(len(mesh.vertices), dtype=np.int64)
+    inverse[referenced] = new_index
+    mesh.update_vertices(mask=np.nonzero(referenced)[0][np.sort(group_first)], inverse=inverse)
+
+
+def _mix(key: np.ndarray) -> None:
+    """The splitmix64 finalizer, in place on uint64 keys."""
+    key ^= key >> np.uint64(30)
+    key *= np.uint64(0xBF58476D1CE4E5B9)
+    key ^= key >> np.uint64(27)
+    key *= np.uint64(0x94D049BB133111EB)
+    key ^= key >> np.uint64(31)
 
 
 def _row_keys(rows: np.ndarray) -> np.ndarray:
@@ -161,16 +220,12 @@ def _file_pieces(T: np.ndarray) -> np.ndarray:
     return np.unique(connected_components(graph, directed=False)[1][:len(T)], return_inverse=True)[1]
 
 
-def _bodies(T: np.ndarray) -> np.ndarray:
-    """Body label of each triangle: components of the graph of triangles sharing a two-triangle edge."""
-    edges = np.sort(T[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    _, edge, count = np.unique(_row_keys(edges), return_inverse=True, return_counts=True)
-    edge = edge.ravel()
-    owner = np.repeat(np.arange(len(T)), 3)
-    order = np.argsort(edge, kind="stable")
-    manifold = count[edge[order]] == 2
-    pairs = owner[order][manifold].reshape(-1, 2)  # the two triangles of each two-triangle edge
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(T), len(T)))
+def _bodies(mesh: trimesh.Trimesh) -> np.ndarray:
+    """Body label of each triangle: components of the graph of triangles sharing an edge that exactly two
+    triangles have (trimesh's ``face_adjacency``, kept in the mesh's cache for the faces)."""
+    pairs = np.asarray(mesh.face_adjacency, dtype=np.int64).reshape(-1, 2)
+    n = len(mesh.faces)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     return connected_components(graph, directed=False)[1]
 
 

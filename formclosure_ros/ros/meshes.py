@@ -150,11 +150,12 @@ class MeshCache:
         return obj
 
 
-#: Memory a loaded object holds per triangle (the mesh, trimesh's caches, the face labels) and per face
-#: (its Python object and small arrays), as tracemalloc measured it on spheres, cylinders and finely
-#: meshed boxes of 8,000 to 200,000 triangles (within 6 % of these figures).
-BYTES_PER_TRIANGLE = 380
-BYTES_PER_FACE = 1200
+#: Memory a loaded object holds per triangle (the mesh, trimesh's caches, the face triangle lists) and per
+#: face (its plane, polygon and halfspace arrays; the Face objects are built on first use, about 1 kB
+#: each, and not counted), as tracemalloc measured it on spheres, cylinders, annuli and finely meshed boxes
+#: of 800 to 355,000 triangles (within 5 % of these figures).
+BYTES_PER_TRIANGLE = 350
+BYTES_PER_FACE = 270
 
 
 def object_bytes(obj) -> int:
