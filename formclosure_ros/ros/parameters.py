@@ -43,14 +43,14 @@ class NodeSettings:
         unit='bytes', low=84, high=2 ** 40, cli=None)
     max_triangles: int = option(
         200_000, 'Most triangles of a mesh, checked before parsing a binary STL, after parsing other formats '
-        '(loading costs up to about 3 kB a triangle at its peak, on a curved mesh).', low=1,
+        '(a process loading a 1M-triangle sphere peaks at about 860 MB).', low=1,
         high=100_000_000, cli=None)
     mesh_directories: str = option(
         '', "Directories meshes may be read from, separated by ':' (checked on the file's real path); "
         "empty: any.", cli=None, allowed="':'-separated directories, or empty")
     mesh_cache_bytes: int = option(
-        128 * 2 ** 20, 'Memory the cache of loaded meshes may hold (estimated: 380 bytes a triangle and '
-        '1.2 kB a face, as measured); 0 = no cache.',
+        128 * 2 ** 20, 'Memory the cache of loaded meshes may hold (estimated: 350 bytes a triangle and '
+        '270 bytes a face, as measured); 0 = no cache.',
         unit='bytes', low=0, high=2 ** 40, cli=None)
     grasp_database: str = option(
         '', 'Grasp database written by formclosure-batch (a folder of Parquet files): a request for '
