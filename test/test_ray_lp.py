@@ -43,13 +43,14 @@ def test_the_compiled_vertex_is_highs_vertex():
     for D, t in _ray_lps(0, 400):
         status, x_highs, z_highs = test._highs_ray_lp(D, t)
         assert status == "optimal"
-        x = solver(D, t)
+        x, tied = solver(D, t)
         if x is None:
-            continue                              # handed to HiGHS (a tie or a hard LP)
+            continue                              # handed to HiGHS (a hard LP)
         answered += 1
         assert (D @ x).max() <= 1.0 + 1e-9
-        assert t @ x == pytest.approx(z_highs, rel=1e-10)
-        assert np.abs(x - x_highs).max() <= 1e-8 * np.abs(x_highs).max()
+        assert t @ x == pytest.approx(z_highs, rel=1e-10)   # optimal, tie or not
+        if not tied:
+            assert np.abs(x - x_highs).max() <= 1e-8 * np.abs(x_highs).max()
     assert answered >= 390
 
 
@@ -57,10 +58,14 @@ def test_the_compiled_vertex_is_highs_vertex():
 def test_ties_and_unbounded_lps_go_to_highs():
     solver = closure._CompiledRayLP()
     box = np.vstack([np.eye(6), -np.eye(6)])          # |x_i| <= 1
-    assert solver(box, np.array([0.6, 0.8, 0, 0, 0, 0])) is None   # a face of optimal vertices: a tie
-    np.testing.assert_allclose(solver(box, np.array([1, 2, 3, 4, 5, 6]) / 9.5), np.ones(6), atol=1e-14)
+    t = np.array([0.6, 0.8, 0, 0, 0, 0])
+    x, tied = solver(box, t)                           # a face of optimal vertices: a tie
+    assert tied and t @ x == pytest.approx(1.4, rel=1e-14) and np.abs(x).max() <= 1.0 + 1e-14
+    x, tied = solver(box, np.array([1, 2, 3, 4, 5, 6]) / 9.5)
+    assert not tied
+    np.testing.assert_allclose(x, np.ones(6), atol=1e-14)
     half = np.vstack([np.eye(6), -np.eye(6)[:5]])     # x_6 unbounded below
-    assert solver(half, -np.eye(6)[5]) is None
+    assert solver(half, -np.eye(6)[5]) == (None, False)
     status, _, z = QualitativeTest()._ray_lp(half, -np.eye(6)[5])
     assert status == "unbounded" and z == np.inf
 
@@ -76,3 +81,23 @@ def test_qualitative_test_gives_the_same_verdicts_without_the_compiled_solver(mo
         assert a.status is b.status
         assert a.distance_difference == pytest.approx(b.distance_difference, rel=1e-9, abs=1e-12)
         np.testing.assert_allclose(a.direction, b.direction, atol=1e-8)
+
+
+@pytest.mark.skipif(not closure.COMPILED_LP, reason="no compiled solver")
+def test_a_tie_keeps_the_optimal_value_and_takes_highs_direction_when_asked(cube, paper_faces):
+    """Example 1's good grasp is a tie (its centroid has no torque): the verdict needs no HiGHS, the
+    direction is HiGHS's."""
+    from formclosure_ros.core.options import PlanOptions
+    from formclosure_ros.core.planner import GraspPlanner
+    planner = GraspPlanner(cube, paper_faces, PlanOptions.preset("paper"))
+    W = planner.model.primitive_wrenches(planner.snap(planner.initial_qp.solve().points))
+    test = QualitativeTest()
+    result = test(W)
+    assert result._tie is not None                    # the compiled solver found a tie
+    monkey = QualitativeTest()
+    monkey._compiled = None                           # HiGHS alone, as before the compiled solver
+    reference = monkey(W)
+    assert result.status is reference.status
+    assert result.lp_value == pytest.approx(reference.lp_value, rel=1e-12)
+    np.testing.assert_array_equal(result.direction, reference.direction)
+    assert result._tie is None                        # resolved once

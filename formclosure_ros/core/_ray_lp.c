@@ -8,7 +8,8 @@
  *
  * Loaded with ctypes by closure.py, which checks every answer and falls back to HiGHS (status >= 1):
  *   0  optimal, every multiplier of the final vertex > tie_tol * max multiplier: the optimum is unique
- *   1  optimal, but a multiplier is within tie_tol of 0: optimal vertices may tie (HiGHS breaks the tie)
+ *   1  optimal, but optimal points may tie (a multiplier within tie_tol of 0, or t in the span of fewer
+ *      than d rows): x is optimal, and HiGHS breaks the tie when the search direction is needed
  *   2  unbounded
  *   3  numerical trouble or too many pivots
  */
@@ -98,6 +99,48 @@ static double dot(int d, const double *a, const double *b)
     return s;
 }
 
+/* Multipliers of t on the k working rows (t = sum_j lambda_j D[active[j]]), by the normal equations. */
+static int working_multipliers(int d, int k, const double *D, const int *active, const double *t,
+                               double *lambda)
+{
+    double G[RAY_LP_MAX_DIM * RAY_LP_MAX_DIM], b[RAY_LP_MAX_DIM];
+    int perm[RAY_LP_MAX_DIM];
+    for (int i = 0; i < k; ++i) {
+        const double *ri = D + (size_t)active[i] * d;
+        b[i] = dot(d, ri, t);
+        for (int j = 0; j < k; ++j)
+            G[i * k + j] = dot(d, ri, D + (size_t)active[j] * d);
+    }
+    if (!lu_factor(k, G, perm))
+        return 0;
+    lu_solve(k, G, perm, b, lambda);
+    return 1;
+}
+
+/* Q: orthonormal rows spanning the k working rows (Gram-Schmidt); 0 if they are dependent. */
+static int orthonormalize(int d, int k, const double *D, const int *active, double *Q)
+{
+    double row_scale = 0.0;
+    for (int j = 0; j < k; ++j)
+        for (int m = 0; m < d; ++m)
+            row_scale = fmax(row_scale, fabs(D[(size_t)active[j] * d + m]));
+    for (int j = 0; j < k; ++j) {
+        double *q = Q + j * d;
+        memcpy(q, D + (size_t)active[j] * d, sizeof(double) * d);
+        for (int i = 0; i < j; ++i) {
+            double c = dot(d, Q + i * d, q);
+            for (int m = 0; m < d; ++m)
+                q[m] -= c * Q[i * d + m];
+        }
+        double norm = sqrt(dot(d, q, q));
+        if (norm <= 1e-12 * row_scale)
+            return 0;
+        for (int m = 0; m < d; ++m)
+            q[m] /= norm;
+    }
+    return 1;
+}
+
 int ray_lp(int n, int d, const double *D, const double *t, double tie_tol, int max_pivots,
            double *x, double *multipliers, int *active, int *pivots)
 {
@@ -128,8 +171,28 @@ int ray_lp(int n, int d, const double *D, const double *t, double tie_tol, int m
                 for (int m = 0; m < d; ++m)
                     p[m] -= c * Q[j * d + m];
             }
-            if (sqrt(dot(d, p, p)) <= 1e-12 * sqrt(dot(d, t, t)))
-                return 3; /* t in the span of fewer than d rows: a face of optima, left to HiGHS */
+            if (sqrt(dot(d, p, p)) <= 1e-12 * sqrt(dot(d, t, t))) {
+                /* t is in the span of the k < d working rows: x is optimal if t is in their cone (then
+                 * a whole face is optimal: a tie), else the row of most negative multiplier leaves */
+                int leave_k = -1;
+                if (!working_multipliers(d, k, D, active, t, multipliers))
+                    return 3;
+                double largest = 0.0, most = 0.0;
+                for (int j = 0; j < k; ++j)
+                    largest = fmax(largest, fabs(multipliers[j]));
+                for (int j = 0; j < k; ++j)
+                    if (multipliers[j] < most) {
+                        most = multipliers[j];
+                        leave_k = j;
+                    }
+                if (leave_k < 0 || most >= -1e-12 * largest)
+                    return 1;
+                active[leave_k] = active[--k];
+                if (!orthonormalize(d, k, D, active, Q))
+                    return 3;
+                *pivots += 1;
+                continue;
+            }
         } else {
             for (int j = 0; j < d; ++j)
                 memcpy(LU + j * d, D + (size_t)active[j] * d, sizeof(double) * d);

@@ -30,8 +30,9 @@ from __future__ import annotations
 import ctypes
 import os
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import highspy
 import numpy as np
@@ -96,21 +97,22 @@ class _CompiledRayLP:
         self._addresses = (self.x.ctypes.data, self.multipliers.ctypes.data, self.active.ctypes.data,
                            self.pivots.ctypes.data)
 
-    def __call__(self, D: np.ndarray, t: np.ndarray) -> np.ndarray | None:
-        """The unique optimal ``x``, checked feasible; None when HiGHS must decide."""
+    def __call__(self, D: np.ndarray, t: np.ndarray) -> tuple[np.ndarray | None, bool]:
+        """``(x, tie)``: an optimal ``x``, checked feasible, and whether other optimal points may tie;
+        ``(None, False)`` when HiGHS must solve the LP."""
         n_rows, n_cols = D.shape
         if n_cols > _COMPILED_MAX_DIM:
-            return None
+            return None, False
         D = np.ascontiguousarray(D, dtype=float)
         t = np.ascontiguousarray(t, dtype=float)
         status = _COMPILED_RAY_LP(n_rows, n_cols, D.ctypes.data, t.ctypes.data, _TIE_TOLERANCE,
                                   50 + 10 * n_rows, *self._addresses)
-        if status != 0:
-            return None
+        if status not in (0, 1):
+            return None, False
         x = self.x[:n_cols].copy()
         if (D @ x).max() > 1.0 + 1e-9:
-            return None
-        return x
+            return None, False
+        return x, status == 1
 
 
 @dataclass(frozen=True)
@@ -147,8 +149,17 @@ class ClosureTest:
     po: float
     pq: float
     lp_value: float
-    direction: np.ndarray
+    _direction: np.ndarray | None
     rank: int
+    _tie: Callable[[], np.ndarray] | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def direction(self) -> np.ndarray:
+        """The unit search direction (see the class docstring)."""
+        if self._tie is not None:  # optimal facets tie: HiGHS picks, when (and only if) it is asked for
+            object.__setattr__(self, "_direction", self._tie())
+            object.__setattr__(self, "_tie", None)
+        return self._direction
 
 
 class QualitativeTest:
@@ -193,12 +204,19 @@ class QualitativeTest:
         t = np.eye(d)[0] if at_origin else -P / po
         if rank < d:
             return self._degenerate(D, t, po, vt[:rank], rank)
-        status, x, z = self._ray_lp(D, t)
+        tie = None
+        x, tied = self._compiled(D, t) if self._compiled is not None else (None, False)
+        if x is not None:
+            status, z = "optimal", float(t @ x)
+            if tied:
+                tie = _HighsDirection(self, D, t, x)
+        else:
+            status, x, z = self._highs_ray_lp(D, t)
         if status != "optimal" or z <= 0.0:
             # Numerically on the edge of degeneracy: the centroid is not safely interior.
             return ClosureTest(False, ClosureStatus.DEGENERATE, po, po, 0.0, float("nan"), t.copy(), rank)
         pq = 1.0 / z
-        e = x / np.linalg.norm(x)
+        e = None if tie is not None else x / np.linalg.norm(x)
         ratio = po * z  # |PO| / |PQ|
         if ratio < 1.0 - self.boundary_tol:
             verdict = ClosureStatus.FORM_CLOSURE
@@ -206,7 +224,7 @@ class QualitativeTest:
             verdict = ClosureStatus.NEAR_BOUNDARY
         else:
             verdict = ClosureStatus.OUTSIDE
-        return ClosureTest(verdict is ClosureStatus.FORM_CLOSURE, verdict, po - pq, po, pq, z, e, rank)
+        return ClosureTest(verdict is ClosureStatus.FORM_CLOSURE, verdict, po - pq, po, pq, z, e, rank, tie)
 
     def _degenerate(self, D: np.ndarray, t: np.ndarray, po: float, span: np.ndarray,
                     rank: int) -> ClosureTest:
@@ -231,8 +249,8 @@ class QualitativeTest:
         structure is kept per shape: only the costs and the matrix change.
         """
         if self._compiled is not None:
-            x = self._compiled(D, t)
-            if x is not None:
+            x, tied = self._compiled(D, t)
+            if x is not None and not tied:
                 return "optimal", x, float(t @ x)
         return self._highs_ray_lp(D, t)
 
@@ -271,6 +289,19 @@ class QualitativeTest:
             lp.a_matrix_.index_ = np.tile(np.arange(n_rows, dtype=np.int32), n_cols)
             self._lps[key] = lp
         return self._lps[key]
+
+
+class _HighsDirection:
+    """The search direction of a tied LP, as HiGHS breaks the tie (the thread's HiGHS instance)."""
+
+    def __init__(self, test: "QualitativeTest", D: np.ndarray, t: np.ndarray, x: np.ndarray) -> None:
+        self.boundary_tol, self.D, self.t, self.x = test.boundary_tol, D, t, x
+
+    def __call__(self) -> np.ndarray:
+        status, x, _ = shared_test(self.boundary_tol)._highs_ray_lp(self.D, self.t)
+        if status != "optimal":
+            x = self.x  # the compiled solver's optimal point: HiGHS did not confirm another
+        return x / np.linalg.norm(x)
 
 
 _PER_THREAD = threading.local()
