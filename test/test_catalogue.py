@@ -1,6 +1,8 @@
 """The grasp catalogue: rows of verified ranked grasps, the Parquet database, and formclosure-batch on a
 real local Dask cluster (distributed, 2 worker processes)."""
 
+import pathlib
+
 import numpy as np
 import pytest
 import trimesh
@@ -74,6 +76,30 @@ def test_bad_files_give_failed_rows_with_the_reason(meshes, tmp_path):
     assert missing[0]["status"] == "failed" and "cannot read" in missing[0]["reason"]
 
 
+def test_a_file_changed_while_it_is_read_and_a_failing_plan_are_recorded(meshes, tmp_path, monkeypatch):
+    path = tmp_path / "moving.stl"
+    trimesh.creation.box(extents=(0.1, 0.06, 0.04)).export(path)
+    real_load = catalogue.load_object
+
+    def load_then_replace(name, **limits):
+        obj = real_load(name, **limits)
+        trimesh.creation.icosphere(1, radius=0.05).export(path)   # replaced after it was read
+        return obj
+
+    monkeypatch.setattr(catalogue, "load_object", load_then_replace)
+    rows = catalogue.object_rows(str(path), [(4, 0.5)], OPTIONS)
+    assert [r["status"] for r in rows] == ["failed"] and "changed while" in rows[0]["reason"]
+    monkeypatch.setattr(catalogue, "load_object", real_load)
+
+    def broken_plan(*args, **kwargs):
+        raise RuntimeError("a solver bug")
+
+    monkeypatch.setattr(catalogue, "plan_grasp", broken_plan)
+    rows = catalogue.object_rows(str(meshes / "box.stl"), PAIRS, OPTIONS)
+    assert [r["status"] for r in rows] == ["failed", "failed"] and "a solver bug" in rows[0]["reason"]
+    assert rows[0]["mesh_sha256"] == catalogue.file_sha256(meshes / "box.stl")
+
+
 def test_the_options_hash_ignores_the_time_limit_only():
     base = catalogue.options_hash(OPTIONS)
     assert catalogue.options_hash(PlanOptions(max_grasps=3, max_planning_time=60.0)) == base
@@ -100,9 +126,10 @@ def test_the_database_round_trips_and_answers_queries(meshes, tmp_path):
     box = summary["box.stl", 4]
     assert box.grasps == 3 and box.epsilon_max >= box.epsilon_min
     assert summary["broken.stl", 3].status == "failed" and "no triangles" in summary["broken.stl", 3].reason
-    grasp_db.write_rows(tmp_path / "db", rows[:1])
+    grasp_db.write_rows(tmp_path / "db", rows[:1])          # a rank written twice (two batches, say)
     assert grasp_db.signature(tmp_path / "db") != first
-    assert len(grasp_db.GraspDatabase.load(tmp_path / "db")) == len(rows) + 1
+    again = grasp_db.GraspDatabase.load(tmp_path / "db")
+    assert len(again) == len(rows) and [r["rank"] for r in again.query(sha, key)] == [0, 1, 2]
 
 
 def test_a_part_that_is_not_a_grasp_table_is_refused(tmp_path):
@@ -137,15 +164,25 @@ def test_batch_on_a_local_dask_cluster_is_deterministic_and_resumable(meshes, tm
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         remote = catalogue_batch.run_batch(paths, str(tmp_path / "remote"), PAIRS, OPTIONS,
                                            scheduler=cluster.scheduler_address)
+        other = catalogue_batch.run_batch(paths, str(tmp_path / "other"), [(4, 0.8)], OPTIONS,
+                                          scheduler=cluster.scheduler_address)   # the same scheduler
+    other_rows = grasp_db.GraspDatabase.load(tmp_path / "other")
+    assert other["planned"] == 4
+    assert {r["mu"] for k in other_rows.keys() for r in other_rows.query(*k)} == {0.8}
     assert remote["grasps"] == 18 and _canonical(grasp_db.GraspDatabase.load(tmp_path / "remote")) == \
         _canonical(grasp_db.GraspDatabase.load(tmp_path / "sync"))
     again = catalogue_batch.run_batch(paths, str(tmp_path / "local"), PAIRS, OPTIONS, workers=2)
-    assert (again["planned"], again["skipped"], again["parts"]) == (0, 4, 0)
+    assert (again["planned"], again["skipped"], again["failed"]) == (1, 3, 1)   # the failed one again
+    copy = tmp_path / "copy of box.stl"
+    copy.write_bytes(pathlib.Path(paths[0]).read_bytes())     # the same bytes: planned once, not twice
+    twice = catalogue_batch.run_batch([paths[0], str(copy)], str(tmp_path / "twice"), PAIRS, OPTIONS,
+                                      synchronous=True)
+    assert (twice["planned"], twice["skipped"]) == (1, 1)
     extra = tmp_path / "extra.stl"
     trimesh.creation.box(extents=(0.2, 0.1, 0.05)).export(extra)
     more = catalogue_batch.run_batch([*paths, str(extra)], str(tmp_path / "local"), PAIRS, OPTIONS,
                                      synchronous=True)
-    assert (more["planned"], more["skipped"]) == (1, 4)
+    assert (more["planned"], more["skipped"]) == (2, 3)      # the new mesh, and the failed one again
 
 
 def test_the_command_line(meshes, tmp_path, capsys, monkeypatch):
@@ -165,7 +202,9 @@ def test_the_command_line(meshes, tmp_path, capsys, monkeypatch):
                         ([str(meshes), "--out", out, "--fingers", "2"], "finger"),
                         ([str(meshes), "--out", out, "--mu", "-1"], "friction_coefficient"),
                         ([str(meshes), "--out", str(tmp_path / "db2"), "--scheduler", "tcp://127.0.0.1:9"],
-                         "cannot reach the Dask scheduler")):
+                         "cannot reach the Dask scheduler"),
+                        ([str(meshes), "--out", str(manifest)], "is a file"),
+                        (["--summary", str(tmp_path / "none")], "no grasp database")):
         assert batch.main(argv) == batch.EXIT_BAD_INPUT, argv
         err = capsys.readouterr().err.strip()
         assert err.startswith("formclosure-batch: error:") and words in err and "\n" not in err, err

@@ -35,8 +35,20 @@ from formclosure_ros.core.options import PlanOptions
 from formclosure_ros.core.outcomes import Termination
 from formclosure_ros.core.verification import contact_problems
 
-#: Changes when a change of the solver may change its answers: rows of another version are not served.
-SOLVER_VERSION = "formclosure_ros 0.1.0 (catalogue 1)"
+
+def _solver_version() -> str:
+    """The package version and a hash of the Python sources of core/ and beyond/ (the same in the
+    source tree and an install): a change of the code that plans makes earlier rows another
+    version's, which the node does not serve and a batch plans again."""
+    package = Path(__file__).resolve().parents[1]
+    digest = hashlib.sha256()
+    for source in sorted([*package.glob("core/*.py"), *package.glob("beyond/*.py")]):
+        digest.update(source.name.encode() + b"\0" + source.read_bytes())
+    return f"formclosure_ros 0.1.0 ({digest.hexdigest()[:12]})"
+
+
+#: Rows of another version are not served (nor skipped by a batch): see :func:`_solver_version`.
+SOLVER_VERSION = _solver_version()
 #: Options that do not enter ``options_hash``: they bound the work, not the answer.
 UNHASHED_OPTIONS = ("max_planning_time",)
 #: The columns of a row, in order.
@@ -99,16 +111,24 @@ def object_rows(path: str, pairs: Sequence[tuple[int, float]], options: PlanOpti
     list of dict
         Rows with the keys :data:`COLUMNS`; never raises for a bad mesh or a failed plan.
     """
-    base = {"mesh_path": str(path), "solver_version": SOLVER_VERSION}
-    each = [combination_options(options, count, mu) for count, mu in pairs]
-    try:
-        base["mesh_sha256"] = mesh_sha256 or file_sha256(path)
-        obj = load_object(path, max_triangles=max_triangles)
-    except OSError as exc:
-        reason = f"cannot read {path}: {exc.strerror}"
+    base = {"mesh_path": str(path), "solver_version": SOLVER_VERSION, "mesh_sha256": mesh_sha256 or ""}
+    each = [combination_options(options, count, mu) for count, mu in dict.fromkeys(pairs)]
+
+    def failed(reason: str) -> list[dict]:
         return [_row(base, **_key(o), status="failed", reason=reason) for o in each]
+
+    try:
+        # The rows are keyed by the bytes that were read: hashed before and after the load, which
+        # must agree (a file replaced meanwhile, or another copy than the caller hashed, is caught).
+        base["mesh_sha256"] = before = file_sha256(path)
+        obj = load_object(path, max_triangles=max_triangles)
+        after = file_sha256(path)
+    except OSError as exc:
+        return failed(f"cannot read {path}: {exc.strerror}")
     except InvalidInputError as exc:
-        return [_row(base, **_key(o), status="failed", reason=" ".join(str(exc).split())) for o in each]
+        return failed(" ".join(str(exc).split()))
+    if before != after or (mesh_sha256 and mesh_sha256 != before):
+        return failed(f"{path} changed while the batch read it: plan it again")
     base.update(_summary(obj))
     rows = []
     for combination in each:
@@ -129,6 +149,8 @@ def _combination_rows(obj: GraspObject, base: dict, options: PlanOptions) -> lis
         result = plan_grasp(obj, None, options)
     except InvalidInputError as exc:
         return [_row(base, **key, status="failed", reason=" ".join(str(exc).split()))]
+    except Exception as exc:  # a bug or no memory: this mesh's reason, and the batch goes on
+        return [_row(base, **key, status="failed", reason=f"internal error ({type(exc).__name__}): {exc}")]
     seconds = time.perf_counter() - t0
     # The face search stops its random draws at a share of the time limit: past that share, the answer
     # may depend on the machine's speed.

@@ -65,19 +65,22 @@ def run_batch(paths: list[str], out: str, pairs, options: PlanOptions, *, schedu
     from formclosure_ros.beyond import catalogue, grasp_db
 
     t0 = time.perf_counter()
+    pairs = list(dict.fromkeys(pairs))  # each combination once
     database = grasp_db.GraspDatabase.load(out)
-    hashes = {}
-    jobs, skipped = [], 0
+    jobs, skipped, planned_hashes = [], 0, set()
     for path in paths:
         try:
             sha = catalogue.file_sha256(path)
         except OSError:
             sha = None  # the task records why
-        hashes[path] = sha
-        todo = [pair for pair in pairs if sha is None or not database.has(
+        if sha is not None and sha in planned_hashes:
+            skipped += 1  # the same bytes under another name: planned once
+            continue
+        todo = [pair for pair in pairs if sha is None or not database.done(
             sha, catalogue.options_hash(catalogue.combination_options(options, *pair)))]
         if todo:
             jobs.append((path, todo, sha))
+            planned_hashes.add(sha)
         else:
             skipped += 1
     writer = _Writer(out)
@@ -115,9 +118,13 @@ def _run(jobs, options, max_triangles, take, scheduler, workers, synchronous) ->
     if synchronous:
         t0 = time.perf_counter()
         for path, pairs, sha in jobs:
-            take(dask.delayed(object_rows, pure=True)(path, pairs, options, sha, max_triangles)
-                 .compute(scheduler="synchronous"))
+            try:
+                take(dask.delayed(object_rows, pure=True)(path, pairs, options, sha, max_triangles)
+                     .compute(scheduler="synchronous"))
+            except Exception as exc:  # as a worker's failure is recorded: the mesh's reason, and on
+                take(_failed_rows(path, pairs, sha, options, f"the task failed: {type(exc).__name__}: {exc}"))
         return time.perf_counter() - t0
+    from dask.base import tokenize
     from distributed import Client, LocalCluster, as_completed
 
     cluster = None
@@ -129,16 +136,23 @@ def _run(jobs, options, max_triangles, take, scheduler, workers, synchronous) ->
     else:
         cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                                dashboard_address=None, silence_logs=logging.ERROR)
-        client = Client(cluster)
+        try:
+            client = Client(cluster)
+        except BaseException:
+            cluster.close()
+            raise
     try:
         try:  # every worker imports the solver first: a worker that cannot is reported, not retried per mesh
             client.run(_import_solver)
         except Exception as exc:
             raise InvalidInputError(f"the Dask workers cannot run the solver: {type(exc).__name__}: {exc}")
         t0 = time.perf_counter()
-        futures = {client.submit(object_rows, path, pairs, options, sha, max_triangles,
-                                 key=f"formclosure-object-{i}-{sha or 'unreadable'}"): (path, pairs, sha)
-                   for i, (path, pairs, sha) in enumerate(jobs)}
+        # Keys name the whole task: two batches with other options on one scheduler never share a result.
+        futures = {}
+        for path, pairs, sha in jobs:
+            key = f"formclosure-object-{tokenize(path, pairs, options, sha, max_triangles)}"
+            futures[client.submit(object_rows, path, pairs, options, sha, max_triangles, key=key)] = \
+                (path, pairs, sha)
         for future in as_completed(futures):
             try:
                 take(future.result())

@@ -69,6 +69,8 @@ def write_rows(path: str | os.PathLike, rows: list[dict]) -> Path | None:
     table = pa.Table.from_pylist([{c: row[c] for c in COLUMNS} for row in rows], schema=_schema())
     temporary = folder / f".{name}.tmp"
     pq.write_table(table, temporary)
+    with open(temporary, "rb+") as f:  # on disk before it is visible: never a truncated part
+        os.fsync(f.fileno())
     final = folder / name
     os.replace(temporary, final)
     return final
@@ -100,8 +102,14 @@ class GraspDatabase:
 
     def __init__(self, rows: Iterable[dict] = ()) -> None:
         self._by_key: dict[tuple[str, str], list[dict]] = defaultdict(list)
+        seen = set()
         for row in rows:
-            self._by_key[(row["mesh_sha256"], row["options_hash"])].append(row)
+            key = (row["mesh_sha256"], row["options_hash"])
+            if row["status"] != "failed":  # a grasp rank (or the no-grasp row) once: the first part's
+                if (key, row["status"], row["rank"]) in seen:
+                    continue
+                seen.add((key, row["status"], row["rank"]))
+            self._by_key[key].append(row)
         for found in self._by_key.values():
             found.sort(key=lambda r: r["rank"])
 
@@ -132,7 +140,12 @@ class GraspDatabase:
         return set(self._by_key)
 
     def has(self, mesh_sha256: str, options_hash: str) -> bool:
+        """Rows of any status for the mesh and options."""
         return (mesh_sha256, options_hash) in self._by_key
+
+    def done(self, mesh_sha256: str, options_hash: str) -> bool:
+        """Planned already: grasps, or none found (a failed mesh is tried again by the next batch)."""
+        return any(r["status"] != "failed" for r in self._by_key.get((mesh_sha256, options_hash), ()))
 
     def query(self, mesh_sha256: str, options_hash: str | None = None, *, fingers: int | None = None,
               mu: float | None = None, status: str | None = "grasp") -> list[dict]:

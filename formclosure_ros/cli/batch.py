@@ -16,6 +16,7 @@ mesh has its rows, 1 when some mesh could not be read or planned (its reason is 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from formclosure_ros.beyond.catalogue_batch import MANIFEST_SUFFIXES, MESH_SUFFIXES, expand_inputs, run_batch
@@ -78,6 +79,8 @@ def batch_options(args: argparse.Namespace) -> PlanOptions:
 
 
 def print_summary(out: str) -> int:
+    if not os.path.isdir(out):
+        raise _UsageError(f"no grasp database at {out}")
     from formclosure_ros.beyond.grasp_db import GraspDatabase
     database = GraspDatabase.load(out)
     summaries = database.summaries()
@@ -101,6 +104,8 @@ def main(argv: list[str] | None = None) -> int:
             raise _UsageError("give at least one INPUT")
         if args.workers is not None and args.workers < 1:
             raise _UsageError("--workers must be at least 1")
+        if os.path.exists(args.out) and not os.path.isdir(args.out):
+            raise _UsageError(f"--out {args.out} is a file, not a database folder")
         options = batch_options(args)
         paths = expand_inputs(args.inputs)
         from formclosure_ros.beyond.catalogue import combinations

@@ -265,7 +265,7 @@ class InitialGraspQP:
             self._replay = False
             self._solve(None)  # the warm start and rho that solve left, as if it had just run
         solution = self._solve(targets)
-        if targets is None and cold:
+        if targets is None and cold and solution.ok:  # a failed or interrupted solve is not kept
             self._cold_solution = _copy(solution)
         return solution
 

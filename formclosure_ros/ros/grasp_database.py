@@ -3,8 +3,9 @@
 A request for automatic faces on a mesh file is answered from the database (parameter
 ``grasp_database``) when the file's content hash and the request's plan options (all but the time limit,
 :func:`formclosure_ros.beyond.catalogue.options_hash`) have grasps there that no time limit cut short:
-the same grasps a fresh plan gives, ranked, at the cost of a lookup.  The database is read again when
-its files change (checked at most every :data:`RECHECK_SECONDS`).
+the same grasps a fresh plan gives, ranked, at the cost of a lookup.  Rows a fresh plan might not give
+(a plan that reached a share of its time limit, a grasp dropped by the checks) are not served.  The
+database is read again when its files change (checked at most every :data:`RECHECK_SECONDS`).
 """
 
 from __future__ import annotations
@@ -57,13 +58,15 @@ class DatabaseSource:
 
     def mesh_sha256(self, path: str) -> str:
         """SHA-256 of a mesh file's bytes, computed once per version of the file."""
-        st = os.stat(path)  # follows links: the inode names the file's version
-        key = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
-        if key not in self._hashes:
+        st = os.stat(path)  # follows links; the ctime changes even when a rewrite keeps size and mtime
+        key = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+        sha = self._hashes.get(key)
+        if sha is None:
+            sha = file_sha256(path)
             if len(self._hashes) > 1024:
                 self._hashes.clear()
-            self._hashes[key] = file_sha256(path)
-        return self._hashes[key]
+            self._hashes[key] = sha
+        return sha
 
     def answer(self, mesh_path: str, obj: GraspObject, options: PlanOptions) -> PlanResult | None:
         """The database's answer to automatic faces on ``mesh_path`` with ``options``, or None."""
@@ -72,8 +75,8 @@ class DatabaseSource:
         except OSError:
             return None
         rows = self.database().query(sha, options_hash(options), fingers=options.finger_count,
-                                     mu=options.friction_coefficient, status=None)
-        if not rows or any(r['status'] != 'grasp' or r['time_limited'] for r in rows):
+                                     mu=options.friction_coefficient)
+        if not _servable(rows, obj):
             return None
         grasps = tuple(_grasp(r) for r in rows[:options.max_grasps])
         best = grasps[0]
@@ -86,6 +89,16 @@ class DatabaseSource:
                           epsilon=best.epsilon, torque_scale=float(rows[0]['torque_scale']),
                           center_of_mass=obj.center_of_mass, center_of_mass_source=obj.center_of_mass_source,
                           grasps=grasps)
+
+
+def _servable(rows: list[dict], obj: GraspObject) -> bool:
+    """Rows that are a fresh plan's answer: ranks 0..n-1, no plan cut short by its time limit, no grasp
+    of the plan dropped by the checks (the best would then not be the plan's best), and faces of this
+    object (the same triangles, every face index on it)."""
+    return (bool(rows) and [r['rank'] for r in rows] == list(range(len(rows)))
+            and not any(r['time_limited'] or r['unverified_dropped'] for r in rows)
+            and all(r['triangles'] == len(obj.mesh.faces) for r in rows)
+            and all(0 <= i < len(obj.faces) for r in rows for i in r['face_indices']))
 
 
 def _grasp(row: dict) -> Grasp:

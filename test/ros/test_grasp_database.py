@@ -1,5 +1,6 @@
 """The node serves the grasp database of formclosure-batch: the answers of a fresh plan, from a lookup."""
 
+import os
 import time
 
 import numpy as np
@@ -78,3 +79,26 @@ def test_a_database_answer_follows_the_object_pose(planner_graph, tmp_path):
     assert 'from the grasp database' in local.message
     turned = _xyz(local.contact_points) @ np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1.0]]).T + [0.6, 0, 0]
     np.testing.assert_allclose(_xyz(placed.contact_points), turned, atol=1e-12)
+
+
+def test_a_mesh_rewritten_in_place_is_not_answered_from_the_old_rows(planner_graph, tmp_path):
+    """Same inode, size and mtime (cp -p, rsync --inplace -t): the ctime tells the file changed."""
+    mesh = tmp_path / 'part.stl'
+    trimesh.creation.cylinder(0.03, 0.12, sections=10).export(mesh)
+    folder = _database(tmp_path, mesh)
+    ros = planner_graph()
+    assert ros.set_parameter('mesh_path', str(mesh)).successful
+    assert ros.set_parameter('grasp_database', str(folder)).successful
+    assert 'from the grasp database' in ros.plan().message
+    before = os.stat(mesh)
+    other = trimesh.creation.cylinder(0.05, 0.02, sections=10).export(file_type='stl')  # as many bytes
+    assert len(other) == before.st_size
+    time.sleep(0.01)
+    with open(mesh, 'r+b') as f:  # the same inode, rewritten
+        f.write(other)
+    os.utime(mesh, ns=(before.st_atime_ns, before.st_mtime_ns))
+    after = os.stat(mesh)
+    assert (after.st_ino, after.st_size, after.st_mtime_ns) == \
+        (before.st_ino, before.st_size, before.st_mtime_ns)
+    answer = ros.plan()
+    assert answer.status == FORM_CLOSURE and 'grasp database' not in answer.message, answer.message
