@@ -9,6 +9,7 @@ this process; the rows are written as parts of the database while the batch runs
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import time
@@ -99,8 +100,11 @@ def run_batch(paths: list[str], out: str, pairs, options: PlanOptions, *, schedu
     try:
         if jobs:
             tasks_s = _run(jobs, options, max_triangles, take, scheduler, workers, synchronous)
-    finally:
-        writer.flush()
+    except BaseException:
+        with contextlib.suppress(Exception):  # keep what was planned if it can be written; the error stands
+            writer.flush()
+        raise
+    writer.flush()
     wall = time.perf_counter() - t0
     return {"meshes": len(paths), "skipped": skipped, "planned": counts["done"], "grasps": counts["grasps"],
             "failed": counts["failed"], "no_grasp": counts["no_grasp"], "wall_s": wall, "tasks_s": tasks_s,

@@ -31,6 +31,7 @@ class DatabaseSource:
     def __init__(self, path: str) -> None:
         self.path = path
         self._lock = threading.Lock()
+        self._loading = threading.Lock()
         self._database = GraspDatabase()
         self._signature: tuple | None = None
         self._checked = -float('inf')
@@ -40,21 +41,28 @@ class DatabaseSource:
 
     def database(self) -> GraspDatabase:
         """The database, read again if its files changed since the last look (an unreadable database
-        is empty, with the reason in :attr:`error`)."""
+        is empty, with the reason in :attr:`error`).  One thread reads it; the others are answered
+        from the previous contents meanwhile."""
         now = time.monotonic()
         with self._lock:
             if now - self._checked < RECHECK_SECONDS:
                 return self._database
             self._checked = now
-            current = signature(self.path)
-            if current != self._signature:
-                try:
-                    self._database, self.error = GraspDatabase.load(self.path), ''
-                except Exception as exc:  # a part being written by hand, a foreign file: keep serving
-                    self._database, self.error = GraspDatabase(), str(exc)
-                self._signature = current
+            database, known = self._database, self._signature
+        current = signature(self.path)
+        if current == known or not self._loading.acquire(blocking=False):
+            return database
+        try:
+            try:
+                database, error = GraspDatabase.load(self.path), ''
+            except Exception as exc:  # a part being written by hand, a foreign file: keep serving
+                database, error = GraspDatabase(), str(exc)
+            with self._lock:
+                self._database, self.error, self._signature = database, error, current
                 self.loads += 1
-            return self._database
+            return database
+        finally:
+            self._loading.release()
 
     def mesh_sha256(self, path: str) -> str:
         """SHA-256 of a mesh file's bytes, computed once per version of the file."""

@@ -102,3 +102,32 @@ def test_a_mesh_rewritten_in_place_is_not_answered_from_the_old_rows(planner_gra
         (before.st_ino, before.st_size, before.st_mtime_ns)
     answer = ros.plan()
     assert answer.status == FORM_CLOSURE and 'grasp database' not in answer.message, answer.message
+
+
+def test_a_reload_does_not_hold_up_other_requests(tmp_path, monkeypatch):
+    """While one thread reads a changed database, another is answered from the previous contents."""
+    import threading
+
+    monkeypatch.setattr(grasp_database, 'RECHECK_SECONDS', 0.0)
+    source = grasp_database.DatabaseSource(str(tmp_path / 'grasps'))
+    empty = source.database()
+    mesh = tmp_path / 'box.stl'
+    trimesh.creation.box(extents=(0.1, 0.06, 0.04)).export(mesh)
+    _database(tmp_path, mesh)
+    started, release = threading.Event(), threading.Event()
+    real_load = grasp_database.GraspDatabase.load
+
+    def slow_load(path):
+        started.set()
+        release.wait(5.0)
+        return real_load(path)
+
+    monkeypatch.setattr(grasp_database.GraspDatabase, 'load', staticmethod(slow_load))
+    loader = threading.Thread(target=source.database)
+    loader.start()
+    assert started.wait(5.0)
+    t0 = time.monotonic()
+    assert source.database() is empty and time.monotonic() - t0 < 1.0   # not waiting for the reader
+    release.set()
+    loader.join(5.0)
+    assert len(source.database()) > 0 and source.loads == 2
