@@ -66,7 +66,7 @@ def test_ties_and_unbounded_lps_go_to_highs():
     np.testing.assert_allclose(x, np.ones(6), atol=1e-14)
     half = np.vstack([np.eye(6), -np.eye(6)[:5]])     # x_6 unbounded below
     assert solver(half, -np.eye(6)[5]) == (None, False)
-    status, _, z = QualitativeTest()._ray_lp(half, -np.eye(6)[5])
+    status, _, z, _ = QualitativeTest()._ray_lp(half, -np.eye(6)[5])
     assert status == "unbounded" and z == np.inf
 
 

@@ -204,14 +204,7 @@ class QualitativeTest:
         t = np.eye(d)[0] if at_origin else -P / po
         if rank < d:
             return self._degenerate(D, t, po, vt[:rank], rank)
-        tie = None
-        x, tied = self._compiled(D, t) if self._compiled is not None else (None, False)
-        if x is not None:
-            status, z = "optimal", float(t @ x)
-            if tied:
-                tie = _HighsDirection(self, D, t, x)
-        else:
-            status, x, z = self._highs_ray_lp(D, t)
+        status, x, z, tie = self._ray_lp(D, t)
         if status != "optimal" or z <= 0.0:
             # Numerically on the edge of degeneracy: the centroid is not safely interior.
             return ClosureTest(False, ClosureStatus.DEGENERATE, po, po, 0.0, float("nan"), t.copy(), rank)
@@ -234,15 +227,17 @@ class QualitativeTest:
             # The ray leaves the hull's affine span at once: Q = P.
             e = t_normal / np.linalg.norm(t_normal) if np.linalg.norm(t_normal) > 0 else t
             return ClosureTest(False, ClosureStatus.DEGENERATE, po, po, 0.0, float("nan"), e, rank)
-        status, y, z = self._ray_lp(D @ span.T, span @ t)
+        status, y, z, tie = self._ray_lp(D @ span.T, span @ t)
         if status != "optimal" or z <= 0.0:
             return ClosureTest(False, ClosureStatus.DEGENERATE, po, po, 0.0, float("nan"), t.copy(), rank)
-        e = span.T @ y
+        e = span.T @ (y if tie is None else tie.point())
         return ClosureTest(False, ClosureStatus.DEGENERATE, po - 1.0 / z, po, 1.0 / z, z,
                            e / np.linalg.norm(e), rank)
 
-    def _ray_lp(self, D: np.ndarray, t: np.ndarray) -> tuple[str, np.ndarray, float]:
-        """Solve ``max t'x s.t. D x <= 1`` (eqs. 6-7); return status, x and t'x.
+    def _ray_lp(self, D: np.ndarray,
+                t: np.ndarray) -> tuple[str, np.ndarray, float, "_HighsDirection | None"]:
+        """Solve ``max t'x s.t. D x <= 1`` (eqs. 6-7); return status, an optimal x, t'x and, when
+        optimal points tie, what gives HiGHS's choice among them on demand.
 
         The compiled solver first (see the module docstring); otherwise HiGHS's simplex without
         presolve (nothing to remove in a dense LP of 6 columns: 1.4 times faster), on a model whose
@@ -250,9 +245,9 @@ class QualitativeTest:
         """
         if self._compiled is not None:
             x, tied = self._compiled(D, t)
-            if x is not None and not tied:
-                return "optimal", x, float(t @ x)
-        return self._highs_ray_lp(D, t)
+            if x is not None:
+                return "optimal", x, float(t @ x), (_HighsDirection(self, D, t, x) if tied else None)
+        return (*self._highs_ray_lp(D, t), None)
 
     def _highs_ray_lp(self, D: np.ndarray, t: np.ndarray) -> tuple[str, np.ndarray, float]:
         """:meth:`_ray_lp` by HiGHS."""
@@ -297,10 +292,13 @@ class _HighsDirection:
     def __init__(self, test: "QualitativeTest", D: np.ndarray, t: np.ndarray, x: np.ndarray) -> None:
         self.boundary_tol, self.D, self.t, self.x = test.boundary_tol, D, t, x
 
-    def __call__(self) -> np.ndarray:
+    def point(self) -> np.ndarray:
+        """The optimal point HiGHS picks."""
         status, x, _ = shared_test(self.boundary_tol)._highs_ray_lp(self.D, self.t)
-        if status != "optimal":
-            x = self.x  # the compiled solver's optimal point: HiGHS did not confirm another
+        return x if status == "optimal" else self.x  # HiGHS confirmed none: the compiled solver's
+
+    def __call__(self) -> np.ndarray:
+        x = self.point()
         return x / np.linalg.norm(x)
 
 
