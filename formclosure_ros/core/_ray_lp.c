@@ -117,6 +117,31 @@ static int working_multipliers(int d, int k, const double *D, const int *active,
     return 1;
 }
 
+/* v minus its part in the span of the k orthonormal rows of Q, in place. */
+static void project_out(int d, int k, const double *Q, double *v)
+{
+    for (int j = 0; j < k; ++j) {
+        double c = dot(d, Q + j * d, v);
+        for (int m = 0; m < d; ++m)
+            v[m] -= c * Q[j * d + m];
+    }
+}
+
+/* Q[k] = row made orthonormal to Q[0..k) (a Gram-Schmidt step); 0 if row is in their span, to
+ * 1e-12 of scale. */
+static int append_orthonormal(int d, int k, const double *row, double scale, double *Q)
+{
+    double *q = Q + k * d;
+    memcpy(q, row, sizeof(double) * d);
+    project_out(d, k, Q, q);
+    double norm = sqrt(dot(d, q, q));
+    if (norm <= 1e-12 * scale)
+        return 0;
+    for (int m = 0; m < d; ++m)
+        q[m] /= norm;
+    return 1;
+}
+
 /* Q: orthonormal rows spanning the k working rows (Gram-Schmidt); 0 if they are dependent. */
 static int orthonormalize(int d, int k, const double *D, const int *active, double *Q)
 {
@@ -124,20 +149,9 @@ static int orthonormalize(int d, int k, const double *D, const int *active, doub
     for (int j = 0; j < k; ++j)
         for (int m = 0; m < d; ++m)
             row_scale = fmax(row_scale, fabs(D[(size_t)active[j] * d + m]));
-    for (int j = 0; j < k; ++j) {
-        double *q = Q + j * d;
-        memcpy(q, D + (size_t)active[j] * d, sizeof(double) * d);
-        for (int i = 0; i < j; ++i) {
-            double c = dot(d, Q + i * d, q);
-            for (int m = 0; m < d; ++m)
-                q[m] -= c * Q[i * d + m];
-        }
-        double norm = sqrt(dot(d, q, q));
-        if (norm <= 1e-12 * row_scale)
+    for (int j = 0; j < k; ++j)
+        if (!append_orthonormal(d, j, D + (size_t)active[j] * d, row_scale, Q))
             return 0;
-        for (int m = 0; m < d; ++m)
-            q[m] /= norm;
-    }
     return 1;
 }
 
@@ -166,11 +180,7 @@ int ray_lp(int n, int d, const double *D, const double *t, double tie_tol, int m
         if (k < d) {
             /* ascent direction: t minus its part in the span of the active rows */
             memcpy(p, t, sizeof(double) * d);
-            for (int j = 0; j < k; ++j) {
-                double c = dot(d, Q + j * d, p);
-                for (int m = 0; m < d; ++m)
-                    p[m] -= c * Q[j * d + m];
-            }
+            project_out(d, k, Q, p);
             if (sqrt(dot(d, p, p)) <= 1e-12 * sqrt(dot(d, t, t))) {
                 /* t is in the span of the k < d working rows: x is optimal if t is in their cone (then
                  * a whole face is optimal: a tie), else the row of most negative multiplier leaves */
@@ -254,18 +264,8 @@ int ray_lp(int n, int d, const double *D, const double *t, double tie_tol, int m
         degenerate_run = step <= feas_tol ? degenerate_run + 1 : 0;
         *pivots += 1;
         if (k < d) {
-            double *q = Q + k * d;
-            memcpy(q, D + (size_t)enter * d, sizeof(double) * d);
-            for (int j = 0; j < k; ++j) {
-                double c = dot(d, Q + j * d, q);
-                for (int m = 0; m < d; ++m)
-                    q[m] -= c * Q[j * d + m];
-            }
-            double norm = sqrt(dot(d, q, q));
-            if (norm <= 1e-12 * row_scale)
+            if (!append_orthonormal(d, k, D + (size_t)enter * d, row_scale, Q))
                 return 3;
-            for (int m = 0; m < d; ++m)
-                q[m] /= norm;
             active[k++] = enter;
         } else {
             active[leave] = enter;
