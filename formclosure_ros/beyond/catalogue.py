@@ -112,10 +112,9 @@ def object_rows(path: str, pairs: Sequence[tuple[int, float]], options: PlanOpti
         Rows with the keys :data:`COLUMNS`; never raises for a bad mesh or a failed plan.
     """
     base = {"mesh_path": str(path), "solver_version": SOLVER_VERSION, "mesh_sha256": mesh_sha256 or ""}
-    each = [combination_options(options, count, mu) for count, mu in dict.fromkeys(pairs)]
 
     def failed(reason: str) -> list[dict]:
-        return [_row(base, **_key(o), status="failed", reason=reason) for o in each]
+        return failed_rows(path, base["mesh_sha256"], pairs, options, reason)
 
     try:
         # The rows are keyed by the bytes that were read: hashed before and after the load, which
@@ -131,9 +130,18 @@ def object_rows(path: str, pairs: Sequence[tuple[int, float]], options: PlanOpti
         return failed(f"{path} changed while the batch read it: plan it again")
     base.update(_summary(obj))
     rows = []
-    for combination in each:
-        rows += _combination_rows(obj, base, combination)
+    for count, mu in dict.fromkeys(pairs):
+        rows += _combination_rows(obj, base, combination_options(options, count, mu))
     return rows
+
+
+def failed_rows(path: str, mesh_sha256: str | None, pairs: Sequence[tuple[int, float]], options: PlanOptions,
+                reason: str) -> list[dict]:
+    """One ``"failed"`` row with ``reason`` per (finger count, ``mu``) pair of a mesh that could not be
+    planned (keyed, so that a later batch knows it failed and tries it again)."""
+    base = {"mesh_path": str(path), "mesh_sha256": mesh_sha256 or "", "solver_version": SOLVER_VERSION}
+    return [_row(base, **_key(combination_options(options, count, mu)), status="failed", reason=reason)
+            for count, mu in dict.fromkeys(pairs)]
 
 
 def _key(options: PlanOptions) -> dict:

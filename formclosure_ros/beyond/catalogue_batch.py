@@ -117,7 +117,7 @@ def _run(jobs, options, max_triangles, take, scheduler, workers, synchronous) ->
     Returns the seconds from the first task submitted to the last result (the cluster's start excluded).
     """
     import dask
-    from formclosure_ros.beyond.catalogue import object_rows
+    from formclosure_ros.beyond.catalogue import failed_rows, object_rows
 
     if synchronous:
         t0 = time.perf_counter()
@@ -126,7 +126,7 @@ def _run(jobs, options, max_triangles, take, scheduler, workers, synchronous) ->
                 take(dask.delayed(object_rows, pure=True)(path, pairs, options, sha, max_triangles)
                      .compute(scheduler="synchronous"))
             except Exception as exc:  # as a worker's failure is recorded: the mesh's reason, and on
-                take(_failed_rows(path, pairs, sha, options, f"the task failed: {type(exc).__name__}: {exc}"))
+                take(failed_rows(path, sha, pairs, options, f"the task failed: {type(exc).__name__}: {exc}"))
         return time.perf_counter() - t0
     from dask.base import tokenize
     from distributed import Client, LocalCluster, as_completed
@@ -162,7 +162,7 @@ def _run(jobs, options, max_triangles, take, scheduler, workers, synchronous) ->
                 take(future.result())
             except Exception as exc:  # the worker died or the task raised: the mesh's reason is recorded
                 path, pairs, sha = futures[future]
-                take(_failed_rows(path, pairs, sha, options, f"the task failed: {type(exc).__name__}: {exc}"))
+                take(failed_rows(path, sha, pairs, options, f"the task failed: {type(exc).__name__}: {exc}"))
         return time.perf_counter() - t0
     finally:
         client.close()
@@ -172,13 +172,6 @@ def _run(jobs, options, max_triangles, take, scheduler, workers, synchronous) ->
 
 def _import_solver() -> None:
     import formclosure_ros.beyond.catalogue  # noqa: F401  (a worker's first import, timed apart)
-
-
-def _failed_rows(path, pairs, sha, options, reason) -> list[dict]:
-    from formclosure_ros.beyond import catalogue
-    base = {"mesh_path": path, "mesh_sha256": sha or "", "solver_version": catalogue.SOLVER_VERSION}
-    return [catalogue._row(base, **catalogue._key(catalogue.combination_options(options, *pair)),
-                           status="failed", reason=reason) for pair in pairs]
 
 
 class _Writer:
