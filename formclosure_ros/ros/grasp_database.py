@@ -20,6 +20,7 @@ from formclosure_ros.core.mesh import GraspObject
 from formclosure_ros.core.options import PlanOptions
 from formclosure_ros.core.outcomes import PlanStatus, Termination
 from formclosure_ros.core.result import FingertipPose, Grasp, PlanResult
+from formclosure_ros.ros.meshes import file_version
 
 #: Seconds between two looks at the database's files for changes.
 RECHECK_SECONDS = 1.0
@@ -66,8 +67,7 @@ class DatabaseSource:
 
     def mesh_sha256(self, path: str) -> str:
         """SHA-256 of a mesh file's bytes, computed once per version of the file."""
-        st = os.stat(path)  # follows links; the ctime changes even when a rewrite keeps size and mtime
-        key = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+        key = file_version(os.stat(path))  # the mesh cache's notion of a file's version (links followed)
         sha = self._hashes.get(key)
         if sha is None:
             sha = file_sha256(path)

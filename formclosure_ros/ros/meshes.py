@@ -62,6 +62,12 @@ def _share_directory(package: str, ament_prefix_path: str) -> str:
     return os.path.realpath(get_package_share_directory(package))
 
 
+def file_version(st: os.stat_result) -> tuple:
+    """What changes with the contents of a file: device, inode, size, mtime and ctime (a rewrite in place
+    that keeps the size and restores the mtime, as ``cp -p`` and ``rsync -t`` do, changes the ctime)."""
+    return st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns
+
+
 def check_allowed(path: str, uri: str, directories: str) -> None:
     """Refuse a mesh whose real path is outside every one of the ``os.pathsep``-separated directories."""
     if not directories:
@@ -110,7 +116,7 @@ class MeshCache:
             st = os.stat(path)
         except OSError:
             return self._loader(path, **limits)  # raises the solver's message (missing, unreadable, ...)
-        key = (os.path.realpath(path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+        key = (os.path.realpath(path), *file_version(st))
         return self._cached(key, lambda: self._loader(path, **limits))
 
     def get_inline(self, vertices: np.ndarray, triangles: np.ndarray,
