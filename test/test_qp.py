@@ -83,3 +83,33 @@ def test_a_sigint_osqp_caught_is_given_back_to_the_process():
     finally:
         signal.signal(signal.SIGINT, previous)
     assert received == [signal.SIGINT] and not solution.ok
+
+
+def test_sigint_reaches_python_after_solves_in_two_threads(cube, paper_faces, paper_random_start):
+    """OSQP swaps the SIGINT handler around each solve: solves in two threads at once must not leave its
+    handler installed (before the solves were serialised, 4 runs in 4 ended with SIGINT lost)."""
+    import os
+    import signal
+    import threading
+    import time
+
+    def work():
+        planner = GraspPlanner(cube, paper_faces, PlanOptions.preset("paper"))
+        for _ in range(150):
+            planner.plan(initial_points=np.array(paper_random_start))
+
+    received = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: received.append(signum))
+    try:
+        threads = [threading.Thread(target=work) for _ in range(2)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        os.kill(os.getpid(), signal.SIGINT)
+        end = time.monotonic() + 1.0
+        while not received and time.monotonic() < end:
+            time.sleep(0.01)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert received == [signal.SIGINT]

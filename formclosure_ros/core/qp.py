@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -191,8 +192,16 @@ class _Workspace:
         return True
 
 
+#: One OSQP solve at a time in the process.  OSQP saves the process's SIGINT handler, installs its own
+#: and restores the saved one around every solve; two solves overlapping in two threads (OSQP releases
+#: the GIL) restore in the wrong order and leave OSQP's handler installed for good, after which SIGINT
+#: never reaches Python.  Serialised, the saves and restores nest.
+_SOLVE_LOCK = threading.Lock()
+
+
 def _solution(prob: osqp.OSQP, scaling: _Scaling) -> QPSolution:
-    res = prob.solve(raise_error=False)
+    with _SOLVE_LOCK:
+        res = prob.solve(raise_error=False)
     if res.info.status_val == osqp.SolverStatus.OSQP_SIGINT:
         # OSQP catches SIGINT while it solves and keeps it: give it back to the process, whose handler
         # (the node's shutdown, Python's KeyboardInterrupt) would otherwise never see it.
