@@ -21,7 +21,6 @@ messages and the solver (:mod:`formclosure_ros.ros.convert`); the solver does th
 
 from __future__ import annotations
 
-import signal
 import sys
 import threading
 import time
@@ -47,16 +46,18 @@ from rclpy.signals import SignalHandlerOptions
 from visualization_msgs.msg import MarkerArray
 
 from formclosure_ros.beyond.request import plan_grasp
-from formclosure_ros.core.exceptions import InvalidInputError
+from formclosure_ros.core.budget import Budget
+from formclosure_ros.core.exceptions import InvalidInputError, PlanningStopped
 from formclosure_ros.core.mesh import GraspObject
 from formclosure_ros.core.outcomes import PlanStatus
 from formclosure_ros.core.planner import fingertip_pose
 from formclosure_ros.core.result import PlanResult
 from formclosure_ros.ros import convert, diagnostics, markers
 from formclosure_ros.ros.grasp_database import DatabaseSource
-from formclosure_ros.ros.memory import limit_malloc_arenas
+from formclosure_ros.ros.memory import limit_malloc_arenas, release_free_memory
 from formclosure_ros.ros.meshes import MeshCache, check_allowed, resolve_mesh_uri
 from formclosure_ros.ros.placement import Placement
+from formclosure_ros.ros.signals import ShutdownSignals
 from formclosure_ros.ros.parameters import (DOUBLE_PARAMETERS, PARAMETER_NAMES, NodeSettings,
                                             parameter_defaults, parameter_descriptor, settings_with)
 
@@ -69,6 +70,11 @@ POSES_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Rel
 #: Deep enough that a subscriber keeping up sees every iteration of a plan.
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                              reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+#: Requests of the services and of the action's goal, cancel and result services: every request a client
+#: sends is kept until it is taken (rclpy's default, the last 10, drops the rest of a burst unanswered).
+REQUEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
 
 #: Executor threads besides one per goal: the service plan, list_faces, parameters, the client watch and
 #: the action's goal and cancel requests.
@@ -125,8 +131,9 @@ class GraspPlannerNode(Node):
         self._plan_group = MutuallyExclusiveCallbackGroup()
         self._faces_group = MutuallyExclusiveCallbackGroup()
         plan_service = self.create_service(PlanGrasp, '~/plan_grasp', self._on_plan_grasp,
-                                           callback_group=self._plan_group)
-        self.create_service(ListFaces, '~/list_faces', self._on_list_faces, callback_group=self._faces_group)
+                                           qos_profile=REQUEST_QOS, callback_group=self._plan_group)
+        self.create_service(ListFaces, '~/list_faces', self._on_list_faces, qos_profile=REQUEST_QOS,
+                            callback_group=self._faces_group)
         # The DDS topic a client writes its requests on (the rmw's name mangling, the same in Fast DDS
         # and Cyclone DDS): each client of ~/plan_grasp is one writer of it.
         self._request_topic = f'rq{plan_service.service_name}Request'
@@ -144,7 +151,11 @@ class GraspPlannerNode(Node):
                                     goal_callback=self._on_goal, cancel_callback=self._on_cancel,
                                     handle_accepted_callback=self._on_accepted,
                                     callback_group=ReentrantCallbackGroup(),
-                                    feedback_pub_qos_profile=DIAGNOSTICS_QOS)
+                                    goal_service_qos_profile=REQUEST_QOS,
+                                    result_service_qos_profile=REQUEST_QOS,
+                                    cancel_service_qos_profile=REQUEST_QOS,
+                                    feedback_pub_qos_profile=DIAGNOSTICS_QOS,
+                                    result_timeout=self.settings().goal_result_timeout)
         self.get_logger().info(f'ready: mesh {self.settings().mesh_path}, faces '
                                f'{list(self.settings().face_indices) or "automatic"}')
 
@@ -234,12 +245,15 @@ class GraspPlannerNode(Node):
                 in_flight.cancel.set()
         try:
             settings = convert.apply_plan_request(settings, request)
-            placement = Placement.of_request(request.object_pose, settings.frame_id)
-            hardware_id, obj = self._object_of(request, settings)
+            placement = Placement.of_request(request.object_pose, settings.frame_id,
+                                             settings.max_frame_id_length)
+            inline = convert.has_inline_mesh(request)
+            budget = Budget(settings.plan.max_planning_time, in_flight.cancel, started)  # plan_grasp's
+            hardware_id, obj = self._object_of(request, settings, budget)
             initial_points = convert.initial_points(request, placement)
             result = None
             if settings.grasp_database and not settings.face_indices and initial_points is None \
-                    and not convert.has_inline_mesh(request):
+                    and not inline:
                 result = self._database(settings.grasp_database).answer(hardware_id, obj, settings.plan)
             if result is None:
                 publisher = _IterationPublisher(self, obj, placement, settings.plan.fingertip_radius,
@@ -248,6 +262,8 @@ class GraspPlannerNode(Node):
                                     in_flight.cancel, started, on_grasp=publisher.found)
         except InvalidInputError as exc:
             result = PlanResult.invalid(' '.join(str(exc).split()))
+        except PlanningStopped as exc:  # the mesh's clean-up, cancelled or out of time: nothing planned
+            result = PlanResult(PlanStatus.NOT_FOUND, str(exc), exc.termination)
         except Exception as exc:  # never let a request take the executor down
             result = PlanResult.internal_error(self._internal_error('plan_grasp', exc))
         finally:
@@ -269,16 +285,23 @@ class GraspPlannerNode(Node):
         """The grasp database at ``path`` (a new source when the parameter names another folder)."""
         with self._settings_lock:
             if self._grasp_database is None or self._grasp_database.path != path:
-                self._grasp_database = DatabaseSource(path)
+                self._grasp_database = DatabaseSource(path, warn=self.get_logger().warning)
             return self._grasp_database
 
-    def _object_of(self, request, settings: NodeSettings) -> tuple[str, GraspObject]:
+    def _object_of(self, request, settings: NodeSettings, budget: Budget) -> tuple[str, GraspObject]:
         """The request's object and how diagnostics name it: its inline mesh, or the mesh file."""
         if not convert.has_inline_mesh(request):
-            return self._load(settings.mesh_path, settings)
-        vertices, triangles = convert.mesh_arrays(request.mesh, settings.max_triangles)
+            return self._load(settings.mesh_path, settings, budget)
+        try:
+            vertices, triangles = convert.mesh_arrays(request.mesh, settings.max_triangles)
+        finally:
+            # A goal's request lives as long as its result (goal_result_timeout): its mesh, one Python
+            # object a point, goes now, and the memory it held back to the system.
+            request.mesh.vertices, request.mesh.triangles = [], []
+            release_free_memory()
         self.meshes.capacity_bytes = settings.mesh_cache_bytes
-        return 'inline mesh', self.meshes.get_inline(vertices, triangles, settings.max_triangles)
+        return 'inline mesh', self.meshes.get_inline(vertices, triangles, settings.max_triangles,
+                                                     max_pieces=settings.max_pieces, budget=budget)
 
     # -- action ----------------------------------------------------------------------------------------
     def goals_in_flight(self) -> int:
@@ -365,15 +388,18 @@ class GraspPlannerNode(Node):
         response.success, response.message = True, f'{uri}: {obj.summary()}'
         return response
 
-    def _load(self, uri: str, settings: NodeSettings) -> tuple[str, GraspObject]:
-        """The file path of a mesh URI and its object, within the loading limits; the messages name the
-        URI as the request gave it, not the path it resolved to (no install paths in answers)."""
+    def _load(self, uri: str, settings: NodeSettings,
+              budget: Budget | None = None) -> tuple[str, GraspObject]:
+        """The file path of a mesh URI and its object, within the loading limits (and ``budget``, a
+        request's); the messages name the URI as the request gave it, not the path it resolved to (no
+        install paths in answers)."""
         path = resolve_mesh_uri(uri)
         check_allowed(path, uri, settings.mesh_directories)
         self.meshes.capacity_bytes = settings.mesh_cache_bytes
         try:
             return path, self.meshes.get(path, max_bytes=settings.max_mesh_bytes,
-                                         max_triangles=settings.max_triangles)
+                                         max_triangles=settings.max_triangles,
+                                         max_pieces=settings.max_pieces, budget=budget)
         except InvalidInputError as exc:
             raise InvalidInputError(str(exc).replace(path, uri)) from None
 
@@ -599,13 +625,16 @@ def main(args=None) -> int:
         if node is not None:
             node.cancel_plans()
 
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    signals = ShutdownSignals(on_signal)
     try:
         node = GraspPlannerNode()
         executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS + node.goal_capacity)
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)  # the signal handler runs between two waits
+            if signals.keep():
+                node.get_logger().warning('a library had replaced the SIGINT/SIGTERM handler: installed '
+                                          'again')
         end = time.monotonic() + SHUTDOWN_TIMEOUT
         while (node.plans_in_flight() or node.goals_in_flight()) and time.monotonic() < end:
             executor.spin_once(timeout_sec=0.02)  # let them answer
@@ -623,8 +652,7 @@ def main(args=None) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        signals.restore()
     return 0
 
 

@@ -8,6 +8,7 @@ The transform is exact to floating point: REP 103 frames, right-handed, the mesh
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -20,6 +21,21 @@ from formclosure_ros.core.exceptions import InvalidInputError
 UNIT_TOLERANCE = 1e-3
 #: Largest translation accepted, in mesh units (the faces' own coordinate bound).
 MAX_TRANSLATION = 1e9
+#: A frame id as tf2 takes it: letters, digits, '_', '-', '.' and '/', not starting with '/'.
+_FRAME_ID = re.compile(r'[A-Za-z0-9_.\-][A-Za-z0-9_./\-]*')
+
+
+def check_frame_id(frame_id: str, max_length: int, what: str = 'frame id') -> str:
+    """``frame_id`` if it is a usable tf2 frame id of at most ``max_length`` characters; raises
+    InvalidInputError naming ``what`` otherwise."""
+    if len(frame_id) > max_length:
+        raise InvalidInputError(f'{what} has {len(frame_id)} characters, more than max_frame_id_length = '
+                                f'{max_length}')
+    if not _FRAME_ID.fullmatch(frame_id):
+        shown = frame_id if len(frame_id) <= 64 else frame_id[:64] + '...'
+        raise InvalidInputError(f"{what} {shown!r} is not a frame id: letters, digits, '_', '-', '.' and "
+                                "'/', not starting with '/'")
+    return frame_id
 
 
 @dataclass(frozen=True)
@@ -44,14 +60,16 @@ class Placement:
                     np.array_equal(self.quaternion, [0.0, 0.0, 0.0, 1.0]))
 
     @classmethod
-    def of_request(cls, pose_stamped, default_frame: str) -> 'Placement':
+    def of_request(cls, pose_stamped, default_frame: str, max_frame_id_length: int = 256) -> 'Placement':
         """The placement a request asks for: its ``object_pose`` if that names a frame, else none.
 
-        Raises InvalidInputError for a non-finite pose or a quaternion that is not (close to) unit.
+        Raises InvalidInputError for a frame id that is not one (:func:`check_frame_id`), a non-finite
+        pose or a quaternion that is not (close to) unit.
         """
         frame = pose_stamped.header.frame_id
         if not frame:
             return cls(default_frame)
+        check_frame_id(frame, max_frame_id_length, 'object_pose.header.frame_id')
         p, q = pose_stamped.pose.position, pose_stamped.pose.orientation
         t = np.array([p.x, p.y, p.z], dtype=float)
         quat = np.array([q.x, q.y, q.z, q.w], dtype=float)

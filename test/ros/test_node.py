@@ -269,7 +269,7 @@ def test_parameters_are_the_option_spec_and_match_the_yaml(ros):
     response = ros.call(DescribeParameters, 'describe_parameters', DescribeParameters.Request(names=names))
     for opt, descriptor in zip(PARAMETERS, response.descriptors):
         assert descriptor.name == opt.name
-        assert descriptor.read_only == (opt.name == 'max_concurrent_goals'), opt.name
+        assert descriptor.read_only == (opt.name in ('max_concurrent_goals', 'goal_result_timeout')), opt.name
         assert descriptor.description.startswith(opt.doc)
         assert descriptor.additional_constraints == opt.range_text()
         value = ros.get_parameter(opt.name)
@@ -694,3 +694,27 @@ def test_eight_clients_at_once_are_all_answered(planner_graph, tmp_path):
             assert response.status == INVALID_REQUEST and 'junk.stl' in response.message
         else:
             assert response.success and len(response.indices) == 6
+
+
+def test_a_mesh_of_many_pieces_is_refused_or_stopped_and_never_cached(ros, tmp_path):
+    """More than max_pieces: INVALID_REQUEST naming the limit; a clean-up of pieces past the time limit:
+    NOT_FOUND, time_limit, and not cached (the next request loads the mesh again)."""
+    import trimesh
+    apart = tmp_path / 'apart.stl'
+    trimesh.util.concatenate([trimesh.creation.box(bounds=[[3 * k, 0, 0], [3 * k + 1, 1, 1]])
+                              for k in range(3)]).export(apart)
+    assert ros.set_parameter('max_pieces', 2).successful
+    refused = ros.plan(mesh_path=str(apart))
+    assert refused.status == INVALID_REQUEST and 'apart.stl' in refused.message, refused.message
+    assert '3 separate pieces, more than max_pieces = 2' in refused.message
+    overlapping = tmp_path / 'overlapping.stl'
+    trimesh.util.concatenate([trimesh.creation.box(bounds=[[0, 0, 0], [4, 1, 1]]),
+                              trimesh.creation.box(bounds=[[0, 0, 0], [1, 4, 1]])]).export(overlapping)
+    entries, loads = len(ros.node.meshes), ros.node.meshes.loads
+    assert ros.set_parameter('max_planning_time', 1e-6).successful
+    late = ros.plan(mesh_path=str(overlapping))
+    assert (late.status, late.termination_reason) == (NOT_FOUND, 'time_limit'), late.message
+    assert 'clean-up' in late.message and len(ros.node.meshes) == entries
+    assert ros.set_parameter('max_planning_time', 5.0).successful
+    assert ros.plan(mesh_path=str(overlapping), friction_coefficient=0.5).success
+    assert ros.node.meshes.loads == loads + 1 and len(ros.node.meshes) == entries + 1

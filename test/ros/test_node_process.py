@@ -20,6 +20,8 @@ from geometry_msgs.msg import Point
 from rcl_interfaces.srv import GetParameters
 from rclpy.executors import SingleThreadedExecutor
 
+from formclosure_ros.ros.node import REQUEST_QOS
+
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 INSTALL = ROOT / 'install' / 'formclosure_ros'
 NODE = INSTALL / 'lib' / 'formclosure_ros' / 'grasp_planner_node'
@@ -221,3 +223,99 @@ def test_sigint_during_a_goal_sends_its_result_then_exits(tmp_path):
             assert node.wait(timeout=STOP_TIMEOUT) == 0, log_path.read_text()
         finally:
             action.destroy()
+
+
+def _flood(client_node, executor, plan_clients: int, goals: int, goal_fields: dict, plan_fields: dict):
+    """``plan_clients`` PlanGrasp clients and ``goals`` ComputeGrasp goals (on 5 action clients), all
+    sent at once; returns the futures of the calls and of the goals' acceptance."""
+    from formclosure_interfaces.action import ComputeGrasp
+    from rclpy.action import ActionClient
+    clients = [client_node.create_client(PlanGrasp, '/grasp_planner/plan_grasp', qos_profile=REQUEST_QOS)
+               for _ in range(plan_clients)]
+    # A client's responses are kept as deep as its own QoS: rclpy's default (the last 10) loses some of a
+    # burst of answers it does not take at once (32 of 50 goals answered, all of them sent).
+    deep = dict(goal_service_qos_profile=REQUEST_QOS, result_service_qos_profile=REQUEST_QOS,
+                cancel_service_qos_profile=REQUEST_QOS)
+    actions = [ActionClient(client_node, ComputeGrasp, '/grasp_planner/compute_grasp', **deep)
+               for _ in range(5)]
+    for c in clients:
+        assert c.wait_for_service(timeout_sec=CALL_TIMEOUT)
+    for a in actions:
+        assert a.wait_for_server(timeout_sec=CALL_TIMEOUT)
+    calls = [c.call_async(_with_points(PlanGrasp.Request(**plan_fields))) for c in clients]
+    sent = [actions[i % len(actions)].send_goal_async(_with_points(ComputeGrasp.Goal(**goal_fields)))
+            for i in range(goals)]
+    return calls, sent, actions
+
+
+def _with_points(request):
+    request.initial_points = [Point(x=x, y=y, z=z) for x, y, z in PAPER_RANDOM_START]
+    return request
+
+
+def _spin_until(executor, done, timeout):
+    end = time.monotonic() + timeout
+    while not done() and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)
+    return done()
+
+
+def test_a_flood_of_calls_goals_and_cancels_is_answered_in_full(tmp_path):
+    """30 PlanGrasp clients and 50 goals at once, then a cancel of every accepted goal and 200 cancels
+    of goals that do not exist: every call is answered, every goal accepted or rejected, every accepted
+    goal gets its result and every cancel request a reply (rclpy's default request QoS, the last 10,
+    answered 11 of 30 calls and 10-13 of 50 goals)."""
+    from rclpy.action.client import ClientGoalHandle
+    from unique_identifier_msgs.msg import UUID
+    with _running_node(tmp_path, 'max_concurrent_goals:=2') as (node, log_path, client_node, executor, plan):
+        fields = dict(face_indices=[0, 1, 2, 3])
+        calls, sent, actions = _flood(client_node, executor, 30, 50, fields, fields)
+        assert _spin_until(executor, lambda: all(f.done() for f in calls + sent), 60.0), (
+            f'{sum(f.done() for f in calls)} of 30 calls and {sum(f.done() for f in sent)} of 50 goals '
+            'answered')
+        assert all(f.result().success for f in calls), [f.result().message for f in calls]
+        accepted = [f.result() for f in sent if f.result().accepted]
+        assert 1 <= len(accepted) <= 50
+        results = [g.get_result_async() for g in accepted]
+        cancels = [g.cancel_goal_async() for g in accepted]
+        unknown = [ClientGoalHandle(actions[i % len(actions)], UUID(uuid=list(os.urandom(16))),
+                                    accepted[0]).cancel_goal_async() for i in range(200)]
+        assert _spin_until(executor, lambda: all(f.done() for f in results + cancels + unknown), 60.0), (
+            f'{sum(f.done() for f in results)} of {len(results)} results, '
+            f'{sum(f.done() for f in cancels)} of {len(cancels)} cancels, '
+            f'{sum(f.done() for f in unknown)} of 200 cancels of unknown goals answered')
+        print(f'flood: 30 of 30 calls, 50 of 50 goals ({len(accepted)} accepted), {len(results)} results, '
+              f'{len(cancels) + len(unknown)} cancel replies')
+        for a in actions:
+            a.destroy()
+        node.send_signal(signal.SIGINT)
+        assert node.wait(timeout=STOP_TIMEOUT) == 0, log_path.read_text()
+
+
+#: Runs of the SIGINT-under-flood test (set FLOOD_SIGINT_RUNS for a long series, see the README).
+FLOOD_SIGINT_RUNS = int(os.environ.get('FLOOD_SIGINT_RUNS', '3'))
+
+
+@pytest.mark.parametrize('run', range(FLOOD_SIGINT_RUNS))
+def test_sigint_under_a_flood_of_goals_and_plans_exits_0_within_a_second(tmp_path, run):
+    """Long goals two at a time, more goals and plans queued, then SIGINT: exit 0 within a second, every
+    run (a library's SIGINT handler left in place once made the node deaf to it, 6 runs in 12)."""
+    with _running_node(tmp_path, 'max_concurrent_goals:=2', 'max_planning_time:=60.0',
+                       'search_method:=paper', 'max_restarts:=0') as (node, log_path, client_node, executor,
+                                                                     plan):
+        long = dict(face_indices=[0, 1, 2, 3], step_size=1e-4, max_iterations=1_000_000)
+        calls, sent, actions = _flood(client_node, executor, 10, 20, long, long)
+        _spin_until(executor, lambda: False, 1.5)  # the goals and a plan get going, many OSQP solves
+        assert not all(f.done() for f in calls), 'the plans ended before the signal'
+        sent_at = time.monotonic()
+        node.send_signal(signal.SIGINT)
+        try:
+            returncode = node.wait(timeout=STOP_TIMEOUT)
+        except subprocess.TimeoutExpired:
+            pytest.fail('SIGINT ignored:\n' + log_path.read_text())
+        took = time.monotonic() - sent_at
+        print(f'run {run}: exit {returncode} after {took:.2f} s')
+        assert returncode == 0, log_path.read_text()
+        assert took < 1.0, f'{took:.2f} s to exit'
+        for a in actions:
+            a.destroy()
