@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -156,3 +157,25 @@ def test_non_watertight_mesh_uses_surface_centroid() -> None:
     assert len(obj.faces) == 6
     assert sorted(len(f.triangles) for f in obj.faces) == [1, 2, 2, 2, 2, 2]
     assert object_from_mesh(box).center_of_mass_source == "volume"
+
+
+# --------------------------------------------------------------------------- #
+# many separate pieces
+
+
+@pytest.mark.parametrize("ext", ["stl", "obj"])
+def test_a_file_of_ten_thousand_separate_triangles_is_refused_before_its_clean_up(
+        tmp_path: Path, ext: str) -> None:
+    i = np.arange(10_000)
+    corners = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    at = 3.0 * np.stack([i % 100, i // 100, np.zeros_like(i)], axis=1)
+    vertices = (corners[None] + at[:, None]).reshape(-1, 3)
+    path = tmp_path / f"triangles.{ext}"
+    trimesh.Trimesh(vertices, np.arange(len(vertices)).reshape(-1, 3), process=False).export(path)
+    began = time.perf_counter()
+    words = rf"10000 separate pieces, more than max_pieces = 256 \(.*triangles.{ext}"
+    with pytest.raises(InvalidInputError, match=words):
+        load_object(path, max_pieces=256)
+    elapsed = time.perf_counter() - began
+    print(f"10,000 one-triangle pieces ({ext}) refused in {elapsed:.3f} s")
+    assert elapsed < 5.0  # a loose guard against per-piece work before the count

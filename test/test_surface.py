@@ -1,5 +1,7 @@
 """The object model: the surface of what is in the file (duplicates, degenerate triangles, several bodies)."""
 
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -10,9 +12,11 @@ from scipy.sparse.csgraph import connected_components
 
 from formclosure_ros.benchmarks import checks
 from formclosure_ros.beyond.request import plan_grasp
-from formclosure_ros.core.exceptions import InvalidInputError
-from formclosure_ros.core.mesh import load_object, object_from_mesh
+from formclosure_ros.core.budget import Budget
+from formclosure_ros.core.exceptions import InvalidInputError, PlanningStopped
+from formclosure_ros.core.mesh import load_object, object_from_arrays, object_from_mesh
 from formclosure_ros.core.options import PlanOptions
+from formclosure_ros.core.outcomes import Termination
 
 
 def _box(extents, at=(0.0, 0.0, 0.0)):
@@ -210,3 +214,72 @@ def test_a_truncated_binary_stl_whose_header_says_solid_is_refused(tmp_path):
     path.write_bytes(bytes(data[:-30]))
     with pytest.raises(InvalidInputError, match='header says 12 triangles'):
         load_object(path)
+
+
+# -- many pieces: counted before the clean-up, which its budget stops ---------------------------------------
+
+def _separate_triangles(n):
+    """``n`` one-triangle pieces, none touching another: vertices and triangles."""
+    i = np.arange(n)
+    corners = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    at = 3.0 * np.stack([i % 100, (i // 100) % 100, i // 10_000], axis=1)
+    return (corners[None] + at[:, None]).reshape(-1, 3), np.arange(3 * n).reshape(-1, 3)
+
+
+def _boxes_in_a_row(n, gap=1e-5):
+    """``n`` unit boxes in a row, each across ``gap`` from the next: one object, after the gaps are closed."""
+    return trimesh.util.concatenate([_box((1.0, 1.0, 1.0), ((1.0 + gap) * k, 0.0, 0.0)) for k in range(n)])
+
+
+def test_ten_thousand_separate_pieces_are_refused_before_their_clean_up():
+    vertices, triangles = _separate_triangles(10_000)
+    began = time.perf_counter()
+    with pytest.raises(InvalidInputError, match='10000 separate pieces, more than max_pieces = 256'):
+        object_from_arrays(vertices, triangles, max_pieces=256)
+    elapsed = time.perf_counter() - began
+    print(f'10,000 one-triangle pieces refused in {elapsed:.3f} s')
+    assert elapsed < 5.0  # a loose guard against per-piece work before the count
+
+
+def test_pieces_up_to_the_limit_load_as_without_it():
+    torus = MESHES / 'torus_coacd.obj'
+    unlimited = load_object(torus)
+    limited = load_object(torus, max_pieces=11)
+    assert limited.report == unlimited.report and limited.report.bodies_in_file == 11
+    np.testing.assert_array_equal(limited.mesh.faces, unlimited.mesh.faces)
+    np.testing.assert_array_equal(limited.mesh.vertices, unlimited.mesh.vertices)
+    with pytest.raises(InvalidInputError, match=r'11 separate pieces, more than max_pieces = 10 \(.*torus'):
+        load_object(torus, max_pieces=10)
+
+
+def test_pieces_over_the_limit_by_edges_are_counted_by_the_file():
+    """Two boxes meeting along a side triangulated differently on each side: four bodies joined by edges,
+    two by the file's vertex lists, which is what the limit counts when the edges give more."""
+    pieces = trimesh.util.concatenate([_box((1.0, 1.0, 1.0)), _box((1.0, 1.0, 1.0), (1.0, 0.0, 0.0))])
+    obj = object_from_mesh(pieces, max_pieces=2)
+    assert obj.report.union and obj.report.bodies_in_file == 2 and obj.mesh.volume == pytest.approx(2.0)
+    with pytest.raises(InvalidInputError, match='2 separate pieces, more than max_pieces = 1'):
+        object_from_mesh(pieces, max_pieces=1)
+
+
+def test_the_clean_up_of_many_pieces_stops_when_cancelled():
+    pieces = _boxes_in_a_row(300)
+    budget = Budget(60.0)
+    timer = threading.Timer(0.05, budget.cancel.set)
+    timer.start()
+    try:
+        with pytest.raises(PlanningStopped, match='cancelled') as stopped:
+            object_from_mesh(pieces, budget=budget)
+        late = time.perf_counter() - budget.start - 0.05
+    finally:
+        timer.cancel()
+    assert stopped.value.termination is Termination.CANCELLED
+    print(f'300 pieces: stopped {late:.3f} s after the cancel')
+    assert late < 1.0  # a loose guard: the budget is asked after each piece
+
+
+def test_the_clean_up_of_many_pieces_stops_at_its_deadline():
+    with pytest.raises(PlanningStopped, match='time limit') as stopped:
+        object_from_mesh(_boxes_in_a_row(3), budget=Budget(0.0))
+    assert stopped.value.termination is Termination.TIME_LIMIT
+    assert object_from_mesh(_boxes_in_a_row(3), budget=Budget(60.0)).report.bodies_in_file == 3

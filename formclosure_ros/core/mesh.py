@@ -19,6 +19,9 @@ The surface
     (merged vertices, no degenerate or duplicate triangles) and replaces
     several closed bodies by the boundary of their union; bodies that do not
     touch are refused.  ``GraspObject.report`` says what was found and done.
+    Its work is per body: a mesh of more than ``max_pieces`` bodies is refused
+    before it, and a ``budget`` (:class:`~formclosure_ros.core.budget.Budget`)
+    stops it with :class:`~formclosure_ros.core.exceptions.PlanningStopped`.
 
 Outward normals
     For a watertight mesh the winding is made consistent and outward
@@ -47,6 +50,7 @@ import numpy as np
 import trimesh
 from trimesh.exchange.stl import load_stl_binary
 
+from formclosure_ros.core.budget import Budget
 from formclosure_ros.core.exceptions import InvalidInputError
 from formclosure_ros.core.faces import Face, FaceList, _extract, _frozen, check_mesh
 from formclosure_ros.core.surface import SurfaceReport, object_surface
@@ -143,7 +147,8 @@ COMPRESSED_SUFFIXES = (".zip", ".gz", ".bz2", ".xz", ".lzma", ".zst", ".7z", ".t
 
 
 def load_object(path: str | os.PathLike[str], max_bytes: int | None = None,
-                max_triangles: int | None = None) -> GraspObject:
+                max_triangles: int | None = None, *, max_pieces: int | None = None,
+                budget: Budget | None = None) -> GraspObject:
     """Load a mesh file (STL, OBJ, PLY, OFF, ...) as a grasp object.
 
     Only a regular file is read (a FIFO, a device or a socket is refused without blocking on it), in one
@@ -158,6 +163,11 @@ def load_object(path: str | os.PathLike[str], max_bytes: int | None = None,
         Limits (the node's ``max_mesh_bytes`` and ``max_triangles``): a larger file, or a mesh with more
         triangles, is refused before it is parsed where the format says how many (binary STL), else
         after.
+    max_pieces : int, optional
+        Most separate pieces (the node's ``max_pieces``): a mesh of more is refused before the per-piece
+        work of its clean-up (:func:`formclosure_ros.core.surface.object_surface`).
+    budget : Budget, optional
+        The request's deadline and cancel flag, asked after each piece of the clean-up.
 
     Returns
     -------
@@ -169,6 +179,8 @@ def load_object(path: str | os.PathLike[str], max_bytes: int | None = None,
     InvalidInputError
         If the file is missing, not a regular file, unreadable, compressed, over a limit, not a mesh, has
         no triangles or has zero extent.
+    PlanningStopped
+        If ``budget`` expires during the clean-up of several pieces.
     """
     try:
         name = os.fspath(path)
@@ -192,12 +204,13 @@ def load_object(path: str | os.PathLike[str], max_bytes: int | None = None,
         raise InvalidInputError(f"mesh file {name} has {len(mesh.faces)} triangles, more than "
                                 f"max_triangles = {max_triangles}")
     where = f" ({name})"
-    mesh, report = _surface(mesh, where)  # the file's own mesh is not kept while the faces are made
+    mesh, report = _surface(mesh, where, max_pieces, budget)  # the file's own mesh is not kept
     return _object_from_surface(mesh, report, where, name)
 
 
 def object_from_arrays(vertices, triangles, max_triangles: int | None = None,
-                       name: str = "inline mesh") -> GraspObject:
+                       name: str = "inline mesh", *, max_pieces: int | None = None,
+                       budget: Budget | None = None) -> GraspObject:
     """Build a grasp object from vertex and triangle arrays (e.g. a ``shape_msgs/Mesh``), as a file is.
 
     Parameters
@@ -206,16 +219,20 @@ def object_from_arrays(vertices, triangles, max_triangles: int | None = None,
         ``(v, 3)`` vertex coordinates.
     triangles : array_like
         ``(t, 3)`` vertex indices of each triangle, in the order that numbers the faces.
-    max_triangles : int, optional
-        The limit a file is held to.
+    max_triangles, max_pieces : int, optional
+        The limits a file is held to.
     name : str
         How messages name the mesh.
+    budget : Budget, optional
+        As for :func:`load_object`.
 
     Raises
     ------
     InvalidInputError
         For arrays of the wrong shape, indices out of range, more than ``max_triangles`` triangles, and
         everything :func:`object_from_mesh` refuses.
+    PlanningStopped
+        If ``budget`` expires during the clean-up of several pieces.
     """
     try:
         V = np.asarray(vertices, dtype=float).reshape(-1, 3)
@@ -229,7 +246,8 @@ def object_from_arrays(vertices, triangles, max_triangles: int | None = None,
         raise InvalidInputError(f"mesh has no triangles ({name})")
     if not np.issubdtype(T.dtype, np.integer) or T.min() < 0 or T.max() >= len(V):
         raise InvalidInputError(f"{name}: triangle vertex indices must be integers in [0, {len(V) - 1}]")
-    return object_from_mesh(trimesh.Trimesh(V, T.astype(np.int64), process=False), name=name)
+    return object_from_mesh(trimesh.Trimesh(V, T.astype(np.int64), process=False), name=name,
+                            max_pieces=max_pieces, budget=budget)
 
 
 def _read_regular_file(name: str, max_bytes: int | None) -> bytes:
@@ -268,7 +286,8 @@ def _kind(mode: int) -> str:
     return "not a file"
 
 
-def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None, name: str | None = None) -> GraspObject:
+def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None, name: str | None = None, *,
+                     max_pieces: int | None = None, budget: Budget | None = None) -> GraspObject:
     """Build a grasp object from a triangle mesh.
 
     A watertight mesh whose winding is inconsistent or inward is corrected
@@ -282,6 +301,8 @@ def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None, name: str |
         File the mesh came from, used in messages and stored.
     name : str, optional
         How messages name a mesh that is not a file (default: ``path``).
+    max_pieces, budget : optional
+        As for :func:`load_object`.
 
     Returns
     -------
@@ -291,17 +312,20 @@ def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None, name: str |
     Raises
     ------
     InvalidInputError
-        If the mesh is not a triangle mesh, is empty, has non-finite vertices
-        or has zero extent.
+        If the mesh is not a triangle mesh, is empty, has non-finite vertices,
+        has zero extent or more than ``max_pieces`` pieces.
+    PlanningStopped
+        If ``budget`` expires during the clean-up of several pieces.
     """
     where = f" ({name or path})" if (name or path) else ""
-    return _object_from_surface(*_surface(mesh, where), where, path)
+    return _object_from_surface(*_surface(mesh, where, max_pieces, budget), where, path)
 
 
-def _surface(mesh: trimesh.Trimesh, where: str) -> tuple[trimesh.Trimesh, SurfaceReport]:
+def _surface(mesh: trimesh.Trimesh, where: str, max_pieces: int | None = None,
+             budget: Budget | None = None) -> tuple[trimesh.Trimesh, SurfaceReport]:
     """The checked mesh's graspable surface (a new mesh) and its report."""
     check_mesh(mesh, where)
-    return object_surface(mesh, where)
+    return object_surface(mesh, where, max_pieces, budget)
 
 
 def _object_from_surface(mesh: trimesh.Trimesh, report: SurfaceReport, where: str,

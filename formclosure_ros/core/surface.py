@@ -16,6 +16,12 @@ triangles are degenerate.  :func:`object_surface` turns such a mesh into the sur
    the union.  Bodies that do not touch remain separate after the union: that is an error naming them,
    never a grasp across two objects.  Several bodies of which some are open have no union: an error too.
 
+The work of step 4 is per body (a mesh, a watertightness test, a hull each), so the bodies are counted
+first, in one pass over the triangle adjacency: a mesh of more than ``max_pieces`` is refused before any
+of it.  The per-body loops ask a :class:`~formclosure_ros.core.budget.Budget`, when one is given, after
+each body and raise :class:`~formclosure_ros.core.exceptions.PlanningStopped` when it has expired
+(cancelled, or past its deadline); manifold3d's union is one call, not interrupted.
+
 Nothing of the input mesh is modified; the report (:class:`SurfaceReport`) says what was found and done.
 """
 
@@ -29,7 +35,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, QhullError
 
-from formclosure_ros.core.exceptions import InvalidInputError
+from formclosure_ros.core.budget import Budget
+from formclosure_ros.core.exceptions import InvalidInputError, PlanningStopped
 
 __all__ = ["SurfaceReport", "object_surface"]
 
@@ -84,7 +91,8 @@ class SurfaceReport:
         return {**self.__dict__, "summary": self.summary()}
 
 
-def object_surface(mesh: trimesh.Trimesh, where: str = "") -> tuple[trimesh.Trimesh, SurfaceReport]:
+def object_surface(mesh: trimesh.Trimesh, where: str = "", max_pieces: int | None = None,
+                   budget: Budget | None = None) -> tuple[trimesh.Trimesh, SurfaceReport]:
     """The graspable surface of a mesh, and what was done to get it (see the module docstring).
 
     Parameters
@@ -93,30 +101,79 @@ def object_surface(mesh: trimesh.Trimesh, where: str = "") -> tuple[trimesh.Trim
         Triangle mesh with finite vertices (as :func:`formclosure_ros.core.faces.check_mesh` checks).
     where
         Text appended to error messages, e.g. ``" (part.stl)"``.
+    max_pieces
+        Most separate pieces (bodies) the mesh may hold; None: any number.  The bodies are counted
+        before any per-body work; when the file's own vertex lists hold at most ``max_pieces`` pieces,
+        those are used as the pieces (pieces touching along a plane), as below the limit.
+    budget
+        Asked after each body of the per-body work; None: never stopped.
 
     Raises
     ------
     InvalidInputError
-        For a mesh with nothing but degenerate triangles, bodies that do not touch, or several bodies
-        of which some are open.
+        For a mesh with nothing but degenerate triangles, more than ``max_pieces`` pieces, bodies that
+        do not touch, or several bodies of which some are open.
+    PlanningStopped
+        When ``budget`` expires during the per-body work.
     """
     surface, degenerate, duplicates = _cleaned(mesh, where)
     labels = _bodies(surface)
-    pieces = [surface] if labels.max() == 0 else _pieces(surface, labels)
-    if len(pieces) > 1 and not all(piece.is_watertight for piece in pieces):
-        # Pieces that touch along a plane, triangulated differently on each side (as the parts of a convex
-        # decomposition are), share edges of three or more triangles; the file's own vertex lists (OBJ,
-        # PLY, OFF: one per piece) may still tell them apart.
-        closed = [_cleaned(piece, where)[0] for piece in _pieces(mesh, _file_pieces(np.asarray(mesh.faces)))]
-        if len(closed) > 1 and all(piece.is_watertight for piece in closed):
+    count = int(labels.max()) + 1
+    if count == 1:
+        pieces = [surface]
+    else:
+        file_labels = _file_pieces(np.asarray(mesh.faces))
+        in_file = int(file_labels.max()) + 1
+        by_file = 1 < in_file and (max_pieces is None or in_file <= max_pieces)
+        if max_pieces is not None and count > max_pieces:
+            closed = _closed_file_pieces(mesh, file_labels, where, budget) if by_file else None
+            if closed is None:
+                shown = min(count, in_file) if in_file > max_pieces else count  # the fewer, if over the limit
+                raise InvalidInputError(f"mesh holds {shown} separate pieces, more than max_pieces = "
+                                        f"{max_pieces}{where}: give one object, or fewer pieces of it")
             pieces = closed
+        else:
+            pieces = _pieces(surface, labels, budget)
+            if not _all_closed(pieces, budget) and by_file:
+                # Pieces that touch along a plane, triangulated differently on each side (as the parts of
+                # a convex decomposition are), share edges of three or more triangles; the file's own
+                # vertex lists (OBJ, PLY, OFF: one per piece) may still tell them apart.
+                pieces = _closed_file_pieces(mesh, file_labels, where, budget) or pieces
     if len(pieces) > 1:
-        surface = _union(pieces, where)
+        surface = _union(pieces, where, budget)
     report = SurfaceReport(
         triangles_in_file=len(mesh.faces), triangles=len(surface.faces), degenerate_removed=degenerate,
         duplicates_removed=duplicates, bodies_in_file=len(pieces), union=len(pieces) > 1,
         watertight=bool(surface.is_watertight))
     return surface, report
+
+
+def _closed_file_pieces(mesh: trimesh.Trimesh, file_labels: np.ndarray, where: str,
+                        budget: Budget | None) -> list[trimesh.Trimesh] | None:
+    """The pieces of the file's own vertex lists, each cleaned, if all are closed; else None."""
+    closed = []
+    for piece in _pieces(mesh, file_labels, budget):
+        closed.append(_cleaned(piece, where)[0])
+        if not closed[-1].is_watertight:
+            return None
+    return closed
+
+
+def _all_closed(pieces: list[trimesh.Trimesh], budget: Budget | None) -> bool:
+    """Every piece is watertight."""
+    for piece in pieces:
+        _go_on(budget)
+        if not piece.is_watertight:
+            return False
+    return True
+
+
+def _go_on(budget: Budget | None) -> None:
+    """Raise PlanningStopped if ``budget`` has expired."""
+    if budget is not None and budget.expired():
+        why = budget.why()
+        raise PlanningStopped(f"the mesh clean-up was stopped ({why.replace('_', ' ')}) before the "
+                              "union of its pieces", why)
 
 
 def _cleaned(mesh: trimesh.Trimesh, where: str) -> tuple[trimesh.Trimesh, int, int]:
@@ -207,9 +264,20 @@ def _row_keys(rows: np.ndarray) -> np.ndarray:
     return key
 
 
-def _pieces(mesh: trimesh.Trimesh, labels: np.ndarray) -> list[trimesh.Trimesh]:
-    """One mesh per label of the triangles."""
-    return [mesh.submesh([np.flatnonzero(labels == k)], append=True) for k in range(labels.max() + 1)]
+def _pieces(mesh: trimesh.Trimesh, labels: np.ndarray, budget: Budget | None = None,
+            count: int | None = None) -> list[trimesh.Trimesh]:
+    """One mesh per label of the triangles (labels ``0 .. k - 1``; the first ``count`` of them), each with
+    its triangles in the mesh's order and its vertices in the mesh's order (as ``mesh.submesh`` makes
+    them, without its per-piece copies of normals, visuals and metadata)."""
+    V, T = mesh.vertices.view(np.ndarray), mesh.faces.view(np.ndarray)
+    order = np.argsort(labels, kind="stable")
+    ends = np.searchsorted(labels[order], np.arange(int(labels.max()) + 2 if count is None else count + 1))
+    pieces = []
+    for begin, end in zip(ends[:-1], ends[1:]):
+        _go_on(budget)
+        used, faces = np.unique(T[order[begin:end]], return_inverse=True)
+        pieces.append(trimesh.Trimesh(V[used], faces.reshape(-1, 3), process=False))
+    return pieces
 
 
 def _file_pieces(T: np.ndarray) -> np.ndarray:
@@ -229,27 +297,34 @@ def _bodies(mesh: trimesh.Trimesh) -> np.ndarray:
     return connected_components(graph, directed=False)[1]
 
 
-def _union(pieces: list[trimesh.Trimesh], where: str) -> trimesh.Trimesh:
+def _union(pieces: list[trimesh.Trimesh], where: str, budget: Budget | None = None) -> trimesh.Trimesh:
     """The boundary of the union of closed pieces; an error when they are not one object."""
-    open_pieces = [k for k, piece in enumerate(pieces) if not piece.is_watertight]
+    open_pieces = []
+    for k, piece in enumerate(pieces):
+        _go_on(budget)
+        if not piece.is_watertight:
+            open_pieces.append(k)
     if open_pieces:
         raise InvalidInputError(
             f"mesh holds {len(pieces)} separate surfaces and {len(open_pieces)} of them are open (not "
             f"watertight){where}: their union is not defined; give one closed or one open surface")
     for k, piece in enumerate(pieces):
+        _go_on(budget)
         trimesh.repair.fix_normals(piece)
         if not piece.is_volume:
             raise InvalidInputError(f"piece {k} of the mesh ({len(piece.faces)} triangles within "
                                     f"{_bounds(piece)}) is closed but bounds no volume{where}")
     union = trimesh.boolean.union(pieces, engine="manifold")
     if union.body_count > 1:  # pieces that rest on each other across a small gap (a decomposition's)
-        union = trimesh.boolean.union(_closed_gaps(pieces), engine="manifold")
+        union = trimesh.boolean.union(_closed_gaps(pieces, budget), engine="manifold")
     if union.body_count > 1:
-        parts = union.split(only_watertight=False)
-        listed = "; ".join(f"{len(p.faces)} triangles within {_bounds(p)}" for p in parts[:_LISTED_BODIES])
-        more = f"; and {len(parts) - _LISTED_BODIES} more" if len(parts) > _LISTED_BODIES else ""
+        labels = _bodies(union)
+        bodies = int(labels.max()) + 1
+        parts = _pieces(union, labels, count=min(bodies, _LISTED_BODIES))  # only those listed are made
+        listed = "; ".join(f"{len(p.faces)} triangles within {_bounds(p)}" for p in parts)
+        more = f"; and {bodies - _LISTED_BODIES} more" if bodies > _LISTED_BODIES else ""
         raise InvalidInputError(
-            f"mesh holds {len(parts)} bodies that do not touch{where}: {listed}{more}; "
+            f"mesh holds {bodies} bodies that do not touch{where}: {listed}{more}; "
             "a grasp must be on one object: give one body per request")
     return union
 
@@ -259,7 +334,7 @@ def _bounds(mesh: trimesh.Trimesh) -> str:
     return "[" + ", ".join(f"{a:.4g}..{b:.4g}" for a, b in zip(low, high)) + "]"
 
 
-def _closed_gaps(pieces: list[trimesh.Trimesh]) -> list[trimesh.Trimesh]:
+def _closed_gaps(pieces: list[trimesh.Trimesh], budget: Budget | None = None) -> list[trimesh.Trimesh]:
     """The pieces, each convex one extended across the gap where another piece rests against it.
 
     A facet plane of a convex piece is a contact plane for another piece when that piece lies beyond the
@@ -270,13 +345,17 @@ def _closed_gaps(pieces: list[trimesh.Trimesh]) -> list[trimesh.Trimesh]:
     rests on stay where they are, and the extended facet moves by the gap only (about 1e-5 of the size
     for CoACD's pieces).
     """
-    scale = float(np.ptp(np.vstack([p.bounds for p in pieces]), axis=0).max())
+    bounds = np.array([p.bounds for p in pieces])  # (piece, low / high, axis)
+    scale = float(np.ptp(bounds.reshape(-1, 3), axis=0).max())
     tol = TOUCH_TOLERANCE * scale
+    # piece j is near piece k when their boxes, k's grown by tol, overlap
+    near_pairs = np.all((bounds[None, :, 0] <= bounds[:, None, 1] + tol)
+                        & (bounds[:, None, 0] - tol <= bounds[None, :, 1]), axis=2)
+    np.fill_diagonal(near_pairs, False)
     out = []
     for k, piece in enumerate(pieces):
-        low, high = piece.bounds - tol, piece.bounds + tol
-        near = [p.vertices for j, p in enumerate(pieces)
-                if j != k and np.all(p.bounds[0] <= high[1]) and np.all(low[0] <= p.bounds[1])]
+        _go_on(budget)
+        near = [pieces[j].vertices for j in np.flatnonzero(near_pairs[k])]
         grown = _grown_at_contacts(piece, near, tol, 1e-7 * scale) if near and piece.is_convex else None
         out.append(piece if grown is None else grown)
     return out
