@@ -8,6 +8,7 @@ grasp_planner:
     frame_id: "grasped_object"
     max_mesh_bytes: 67108864     # 64 MiB
     max_triangles: 200000
+    max_pieces: 256              # separate pieces (a convex decomposition's) of a mesh
     mesh_directories: ""         # ':'-separated; empty: any
     mesh_cache_bytes: 134217728  # 128 MiB
     grasp_database: ""           # formclosure-batch's Parquet folder; empty: plan every request

@@ -12,6 +12,7 @@ import urllib.parse
 import numpy as np
 from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 
+from formclosure_ros.core.budget import Budget
 from formclosure_ros.core.exceptions import InvalidInputError
 from formclosure_ros.core.mesh import GraspObject, load_object, object_from_arrays
 from formclosure_ros.ros.memory import release_free_memory
@@ -110,7 +111,8 @@ class MeshCache:
     def get(self, path: str, **limits) -> GraspObject:
         """The object of a mesh file; raises InvalidInputError for a missing or bad file.
 
-        ``limits`` (``max_bytes``, ``max_triangles``) go to the loader.
+        ``limits`` (``max_bytes``, ``max_triangles``, ``max_pieces``, ``budget``) go to the loader.  A load
+        stopped by its budget (``PlanningStopped``) or refused is not cached: the next request loads again.
         """
         try:
             st = os.stat(path)
@@ -119,15 +121,17 @@ class MeshCache:
         key = (os.path.realpath(path), *file_version(st))
         return self._cached(key, lambda: self._loader(path, **limits))
 
-    def get_inline(self, vertices: np.ndarray, triangles: np.ndarray,
-                   max_triangles: int | None = None) -> GraspObject:
+    def get_inline(self, vertices: np.ndarray, triangles: np.ndarray, max_triangles: int | None = None, *,
+                   max_pieces: int | None = None, budget: Budget | None = None) -> GraspObject:
         """The object of an inline mesh (``(v, 3)`` vertices, ``(t, 3)`` triangles), cached by content:
-        the same arrays, from any request, are one entry."""
+        the same arrays, from any request, are one entry.  The limits and the budget are those of
+        :func:`~formclosure_ros.core.mesh.object_from_arrays`."""
         V = np.ascontiguousarray(vertices, dtype=float)
         T = np.ascontiguousarray(triangles, dtype=np.int64)
         digest = hashlib.sha256(V.tobytes() + b'|' + T.tobytes()).hexdigest()
         key = (f'inline:{digest}', V.shape, T.shape)
-        return self._cached(key, lambda: object_from_arrays(V, T, max_triangles))
+        return self._cached(key, lambda: object_from_arrays(V, T, max_triangles, max_pieces=max_pieces,
+                                                            budget=budget))
 
     def _cached(self, key: tuple, load) -> GraspObject:
         """The object of ``key`` from the cache, or ``load()`` and keep it (``key[0]`` names the source:

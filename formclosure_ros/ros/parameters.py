@@ -45,6 +45,10 @@ class NodeSettings:
         200_000, 'Most triangles of a mesh, checked before parsing a binary STL, after parsing other formats '
         '(a process loading a 1M-triangle sphere peaks at about 860 MB).', low=1,
         high=100_000_000, cli=None)
+    max_pieces: int = option(
+        256, 'Most separate pieces (bodies) of a mesh, counted before its clean-up, whose work is per piece: '
+        'the union of a convex decomposition (V-HACD, CoACD) and the closing of its gaps; that work counts '
+        'in max_planning_time and stops on cancel.', low=1, high=100_000_000, cli=None)
     mesh_directories: str = option(
         '', "Directories meshes may be read from, separated by ':' (checked on the file's real path); "
         "empty: any.", cli=None, allowed="':'-separated directories, or empty")
