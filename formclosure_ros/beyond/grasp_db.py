@@ -7,23 +7,38 @@ interrupted batch loses nothing it wrote and a resumed one skips what is there. 
 
 :class:`GraspDatabase` loads it for lookups by mesh hash and options; :func:`signature` tells a reader
 (the node) that the folder changed and must be loaded again.
+
+Reading is defensive: a file named like a part is read only if it is a regular file (a symbolic link,
+a folder or a fifo of that name is not followed), through :class:`PartReader`, which checks that it is
+Parquet with the grasp table's columns and types before a row is decoded, knows its row count from the
+footer, and decodes :data:`BATCH_ROWS` rows at a time.  What is wrong with a part is a
+:class:`PartError` whose :class:`PartOutcome` says which; a row with a null value is refused by
+:func:`null_columns`.
 """
 
 from __future__ import annotations
 
+import enum
+import errno
+import fnmatch
 import math
 import os
+import stat
 import uuid
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable
+from typing import Callable, Iterable, Iterator
 
 from formclosure_ros.beyond.catalogue import COLUMNS
 from formclosure_ros.core.exceptions import InvalidInputError
 
 #: Rows per part file at most (a batch writes a part every this many rows, and at its end).
 PART_ROWS = 20_000
+#: The names of part files.
+PART_PATTERN = "part-*.parquet"
+#: Rows decoded at a time when a part is read (a reader converts a slice, then lets other threads run).
+BATCH_ROWS = 4096
 
 
 def _schema():
@@ -39,22 +54,216 @@ def _schema():
     return pa.schema([(name, types[name]) for name in COLUMNS])
 
 
+class PartOutcome(enum.Enum):
+    """What became of a file named like a part when the database was read."""
+
+    LOADED = "loaded"
+    NOT_A_FILE = "not a regular file"
+    UNREADABLE = "not readable"
+    FOREIGN_SCHEMA = "not a grasp table"
+    OVER_LIMIT = "over the database's limits"
+
+
+class PartError(InvalidInputError):
+    """A part that cannot be read as a grasp table.
+
+    Parameters
+    ----------
+    part
+        The part's path.
+    outcome
+        Which of :class:`PartOutcome` (never ``LOADED``).
+    detail
+        Why, in a few words.
+    """
+
+    def __init__(self, part: str | os.PathLike, outcome: PartOutcome, detail: str) -> None:
+        self.part, self.outcome, self.detail = Path(part), outcome, detail
+        super().__init__(f"grasp database part {part} is {outcome.value}: {detail}")
+
+
+@dataclass(frozen=True)
+class PartFile:
+    """A file named like a part, as the folder lists it (symbolic links not followed).
+
+    Attributes
+    ----------
+    path
+        Where it is.
+    version
+        ``(device, inode, size, mtime_ns, ctime_ns)``: what changes when it is replaced or rewritten.
+    regular
+        Whether it is a regular file (only those are read).
+    """
+
+    path: Path
+    version: tuple
+    regular: bool
+
+    @property
+    def name(self) -> str:
+        return self.path.name
+
+    @property
+    def size(self) -> int:
+        return self.version[2]
+
+    @property
+    def mtime_ns(self) -> int:
+        return self.version[3]
+
+
+def scan(path: str | os.PathLike) -> list[PartFile]:
+    """Every file named like a part in the folder ``path``, by name (none when it does not exist).
+
+    Raises OSError when the folder exists but cannot be listed.
+    """
+    try:
+        entries = list(os.scandir(path))
+    except (FileNotFoundError, NotADirectoryError):
+        return []
+    out = []
+    for entry in entries:
+        if not fnmatch.fnmatchcase(entry.name, PART_PATTERN):
+            continue
+        try:
+            st = entry.stat(follow_symlinks=False)
+        except OSError:  # removed meanwhile
+            continue
+        version = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+        out.append(PartFile(Path(entry.path), version, stat.S_ISREG(st.st_mode)))
+    return sorted(out, key=lambda p: p.name)
+
+
 def parts(path: str | os.PathLike) -> list[Path]:
-    """The part files of the database at ``path`` (none when the folder does not exist)."""
-    folder = Path(path)
-    return sorted(folder.glob("part-*.parquet")) if folder.is_dir() else []
+    """The part files of the database at ``path`` that are regular files (none when there is no folder)."""
+    try:
+        return [p.path for p in scan(path) if p.regular]
+    except OSError:
+        return []
 
 
 def signature(path: str | os.PathLike) -> tuple:
-    """What changes when a part is added, removed or rewritten: names, sizes and modification times."""
-    out = []
-    for part in parts(path):
+    """What changes when a part is added, removed or rewritten: names and versions of the part files."""
+    try:
+        return tuple((p.name, *p.version, p.regular) for p in scan(path))
+    except OSError:
+        return ()
+
+
+def _type_problem(name: str, found, expected) -> str:
+    return "" if found.equals(expected) else f"column {name} is {found}, not {expected}"
+
+
+class PartReader:
+    """One part opened for reading, checked before any row is decoded.
+
+    Parameters
+    ----------
+    path
+        The part.
+    columns
+        The columns to read (of :data:`COLUMNS`); each must be in the part with the type a batch writes.
+
+    Attributes
+    ----------
+    rows
+        The part's row count (from its footer).
+
+    Raises
+    ------
+    PartError
+        ``NOT_A_FILE`` for a symbolic link or anything but a regular file, ``UNREADABLE`` for a file
+        that cannot be opened or is not Parquet (truncated, say), ``FOREIGN_SCHEMA`` for missing,
+        repeated or differently typed columns.
+    """
+
+    def __init__(self, path: str | os.PathLike, columns: Iterable[str] = COLUMNS) -> None:
+        import pyarrow.parquet as pq
+        self.path, self.columns = Path(path), list(columns)
+        flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
         try:
-            st = part.stat()
-        except OSError:
-            continue
-        out.append((part.name, st.st_size, st.st_mtime_ns))
-    return tuple(out)
+            fd = os.open(self.path, flags)  # O_NONBLOCK: a fifo of that name does not hang the open
+        except OSError as exc:
+            if exc.errno == errno.ELOOP:
+                raise PartError(path, PartOutcome.NOT_A_FILE, "a symbolic link") from None
+            raise PartError(path, PartOutcome.UNREADABLE, exc.strerror or str(exc)) from None
+        self._file = os.fdopen(fd, "rb")
+        try:
+            if not stat.S_ISREG(os.fstat(fd).st_mode):
+                raise PartError(path, PartOutcome.NOT_A_FILE, "not a regular file")
+            try:
+                self._parquet = pq.ParquetFile(self._file)
+                schema = self._parquet.schema_arrow
+                self.rows = int(self._parquet.metadata.num_rows)
+            except Exception as exc:  # pyarrow raises ArrowInvalid (a ValueError), OSError, ...
+                raise PartError(path, PartOutcome.UNREADABLE, _one_line(exc)) from None
+            expected = _schema()
+            for name in self.columns:
+                if schema.names.count(name) != 1:
+                    how = "missing" if name not in schema.names else "repeated"
+                    raise PartError(path, PartOutcome.FOREIGN_SCHEMA, f"column {name} is {how}")
+                problem = _type_problem(name, schema.field(name).type, expected.field(name).type)
+                if problem:
+                    raise PartError(path, PartOutcome.FOREIGN_SCHEMA, problem)
+        except BaseException:
+            self._file.close()
+            raise
+
+    def batches(self, batch_rows: int = BATCH_ROWS) -> Iterator:
+        """The part's rows as pyarrow record batches of ``batch_rows`` rows (the last one shorter).
+
+        Raises PartError (``UNREADABLE``) when a page cannot be decoded.
+        """
+        try:
+            yield from self._parquet.iter_batches(batch_size=batch_rows, columns=self.columns,
+                                                  use_threads=False)
+        except Exception as exc:
+            raise PartError(self.path, PartOutcome.UNREADABLE, _one_line(exc)) from None
+
+    def close(self) -> None:
+        self._file.close()
+
+    def __enter__(self) -> "PartReader":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def null_columns(row: dict) -> list[str]:
+    """The columns of ``row`` holding a null, at any depth (a batch writes none)."""
+    def has_null(value) -> bool:
+        return value is None or (isinstance(value, list) and any(has_null(v) for v in value))
+    return [name for name, value in row.items() if has_null(value)]
+
+
+def read_rows(path: str | os.PathLike, on_row_problem: Callable[[int, str], None] | None = None,
+              batch_rows: int = BATCH_ROWS) -> list[dict]:
+    """Every row of one part as a dict of :data:`COLUMNS`, decoded ``batch_rows`` at a time.
+
+    A row with a null value is left out and reported to ``on_row_problem(row number, reason)`` (without
+    it, InvalidInputError is raised).  Raises PartError for a part that is not a readable grasp table.
+    """
+    rows = []
+    with PartReader(path) as reader:
+        number = 0
+        for batch in reader.batches(batch_rows):
+            for row in batch.to_pylist():
+                nulls = null_columns(row)
+                if not nulls:
+                    rows.append(row)
+                elif on_row_problem is None:
+                    raise InvalidInputError(f"grasp database part {path}, row {number}: "
+                                            f"null {', '.join(nulls)}")
+                else:
+                    on_row_problem(number, f"null {', '.join(nulls)}")
+                number += 1
+    return rows
 
 
 def write_rows(path: str | os.PathLike, rows: list[dict]) -> Path | None:
@@ -114,22 +323,27 @@ class GraspDatabase:
             found.sort(key=lambda r: r["rank"])
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "GraspDatabase":
+    def load(cls, path: str | os.PathLike,
+             on_warning: Callable[[str], None] | None = None) -> "GraspDatabase":
         """Read every part of the database at ``path`` (an empty database if there is none).
 
-        Raises InvalidInputError when a part is not a readable grasp table.
+        Without ``on_warning``, raises InvalidInputError (a :class:`PartError` for a part) when a part is
+        not a readable grasp table, is not a regular file, or holds a row with a null value.  With it,
+        such a part or row is left out and ``on_warning`` is called with a line that names it.
         """
-        import pyarrow.parquet as pq
         rows = []
-        for part in parts(path):
+        for part in scan(path):
             try:
-                table = pq.read_table(part)
-            except (OSError, ValueError) as exc:  # pyarrow's ArrowInvalid is a ValueError
-                raise InvalidInputError(f"grasp database part {part} is not readable: {exc}") from None
-            missing = set(COLUMNS) - set(table.column_names)
-            if missing:
-                raise InvalidInputError(f"grasp database part {part} lacks the columns {sorted(missing)}")
-            rows += table.select(list(COLUMNS)).to_pylist()
+                if not part.regular:
+                    raise PartError(part.path, PartOutcome.NOT_A_FILE, "a symbolic link, not a regular file")
+                report = None if on_warning is None else (
+                    lambda number, why, part=part: on_warning(f"grasp database part {part.path}, "
+                                                              f"row {number} left out: {why}"))
+                rows += read_rows(part.path, report)
+            except PartError as exc:
+                if on_warning is None:
+                    raise
+                on_warning(f"{exc}: left out")
         return cls(rows)
 
     def __len__(self) -> int:
