@@ -1,6 +1,7 @@
 """The node serves the grasp database of formclosure-batch: the answers of a fresh plan, from a lookup."""
 
 import os
+import threading
 import time
 
 import numpy as np
@@ -9,7 +10,11 @@ from formclosure_interfaces.srv import PlanGrasp
 from geometry_msgs.msg import Pose, PoseStamped
 
 from formclosure_ros.beyond import catalogue, grasp_db
+from formclosure_ros.benchmarks.checks import grasp_problems
+from formclosure_ros.core.mesh import load_object
 from formclosure_ros.core.options import PlanOptions
+from formclosure_ros.core.outcomes import PlanStatus, Termination
+from formclosure_ros.core.result import PlanResult
 from formclosure_ros.ros import grasp_database
 
 FORM_CLOSURE = PlanGrasp.Response.FORM_CLOSURE
@@ -34,6 +39,15 @@ def _database(tmp_path, mesh_path, **options):
     return folder
 
 
+def _loaded(ros, folder):
+    """Wait until the node's source of the database at ``folder`` has read what is there now."""
+    source = ros.node._database(str(folder))
+    assert source.wait(10.0)
+    source.refresh()
+    assert source.wait(10.0)
+    return source
+
+
 def test_a_database_answer_is_the_fresh_plan(planner_graph, tmp_path, monkeypatch):
     monkeypatch.setattr(grasp_database, 'RECHECK_SECONDS', 0.0)
     mesh = tmp_path / 'cylinder.stl'
@@ -45,6 +59,7 @@ def test_a_database_answer_is_the_fresh_plan(planner_graph, tmp_path, monkeypatc
     assert ros.set_parameter('grasp_database', str(tmp_path / 'grasps')).successful
     assert 'grasp database' not in ros.plan(max_grasps=3).message      # not written yet: planned
     _database(tmp_path, mesh, max_grasps=3)                                # the node's options, 3 grasps
+    _loaded(ros, tmp_path / 'grasps')
     served = ros.plan(max_grasps=3)
     assert served.status == FORM_CLOSURE and 'from the grasp database' in served.message, served.message
     assert _grasps(served) == _grasps(fresh)
@@ -68,6 +83,7 @@ def test_a_database_answer_follows_the_object_pose(planner_graph, tmp_path):
     ros = planner_graph(overrides=[])
     assert ros.set_parameter('mesh_path', str(mesh)).successful
     assert ros.set_parameter('grasp_database', str(folder)).successful
+    _loaded(ros, folder)
     pose = PoseStamped(pose=Pose())
     pose.header.frame_id = 'world'
     pose.pose.position.x, pose.pose.orientation.z, pose.pose.orientation.w = 0.6, np.sqrt(0.5), np.sqrt(0.5)
@@ -89,6 +105,7 @@ def test_a_mesh_rewritten_in_place_is_not_answered_from_the_old_rows(planner_gra
     ros = planner_graph()
     assert ros.set_parameter('mesh_path', str(mesh)).successful
     assert ros.set_parameter('grasp_database', str(folder)).successful
+    _loaded(ros, folder)
     assert 'from the grasp database' in ros.plan().message
     before = os.stat(mesh)
     other = trimesh.creation.cylinder(0.05, 0.02, sections=10).export(file_type='stl')  # as many bytes
@@ -104,30 +121,72 @@ def test_a_mesh_rewritten_in_place_is_not_answered_from_the_old_rows(planner_gra
     assert answer.status == FORM_CLOSURE and 'grasp database' not in answer.message, answer.message
 
 
-def test_a_reload_does_not_hold_up_other_requests(tmp_path, monkeypatch):
-    """While one thread reads a changed database, another is answered from the previous contents."""
-    import threading
-
-    monkeypatch.setattr(grasp_database, 'RECHECK_SECONDS', 0.0)
-    source = grasp_database.DatabaseSource(str(tmp_path / 'grasps'))
-    empty = source.database()
+def test_a_slow_load_does_not_hold_up_a_request(planner_graph, tmp_path, monkeypatch):
+    """While the database is read (held up here until released), a request is planned afresh and answered;
+    once the read is done, the next one is answered from it."""
     mesh = tmp_path / 'box.stl'
     trimesh.creation.box(extents=(0.1, 0.06, 0.04)).export(mesh)
-    _database(tmp_path, mesh)
+    folder = _database(tmp_path, mesh)
     started, release = threading.Event(), threading.Event()
-    real_load = grasp_database.GraspDatabase.load
+    real = grasp_database.read_part
 
-    def slow_load(path):
+    def slow(*args):
         started.set()
-        release.wait(5.0)
-        return real_load(path)
+        assert release.wait(20.0)
+        return real(*args)
 
-    monkeypatch.setattr(grasp_database.GraspDatabase, 'load', staticmethod(slow_load))
-    loader = threading.Thread(target=source.database)
-    loader.start()
-    assert started.wait(5.0)
-    t0 = time.monotonic()
-    assert source.database() is empty and time.monotonic() - t0 < 1.0   # not waiting for the reader
-    release.set()
-    loader.join(5.0)
-    assert len(source.database()) > 0 and source.loads == 2
+    monkeypatch.setattr(grasp_database, 'read_part', slow)
+    ros = planner_graph(overrides=[])
+    assert ros.set_parameter('mesh_path', str(mesh)).successful
+    assert ros.set_parameter('grasp_database', str(folder)).successful
+    try:
+        planned = ros.plan()                      # starts the load, which stays in read_part
+        assert started.wait(5.0) and ros.node._database(str(folder)).loading
+        assert planned.status == FORM_CLOSURE and 'grasp database' not in planned.message
+        again = ros.plan()
+        assert ros.node._database(str(folder)).loading and 'grasp database' not in again.message
+    finally:
+        release.set()
+    _loaded(ros, folder)
+    assert 'from the grasp database' in ros.plan().message
+
+
+def _craft(tmp_path, mesh, name, craft):
+    """A database of ``mesh`` whose best row ``craft`` changed."""
+    options = PlanOptions()
+    rows = catalogue.object_rows(str(mesh), [(options.finger_count, options.friction_coefficient)], options)
+    craft(rows[0])
+    grasp_db.write_rows(tmp_path / name, rows)
+    return tmp_path / name
+
+
+def test_crafted_rows_are_never_served(planner_graph, tmp_path):
+    """Contacts far away with a big epsilon, a null face index: the node plans afresh (a verified grasp)
+    and logs why; the warning names the part and the row."""
+    mesh = tmp_path / 'box.stl'
+    trimesh.creation.box(extents=(0.1, 0.06, 0.04)).export(mesh)
+
+    def far(row):
+        row['contact_points'] = [[100.0, 100.0, 100.0]] * len(row['contact_points'])
+        row['epsilon'] = 9.99
+
+    def null_face(row):
+        row['face_indices'] = [None, *row['face_indices'][1:]]
+
+    ros = planner_graph(overrides=[])
+    assert ros.set_parameter('mesh_path', str(mesh)).successful
+    obj = load_object(str(mesh))
+    for craft in (far, null_face):
+        folder = _craft(tmp_path, mesh, craft.__name__, craft)
+        assert ros.set_parameter('grasp_database', str(folder)).successful
+        source = _loaded(ros, folder)
+        answer = ros.plan()
+        assert answer.status == FORM_CLOSURE and 'grasp database' not in answer.message, answer.message
+        claimed = PlanResult(PlanStatus.FORM_CLOSURE, '', Termination.FORM_CLOSURE,
+                             face_indices=tuple(answer.face_indices),
+                             contact_points=_xyz(answer.contact_points),
+                             torque_scale=PlanOptions().torque_scale_for(obj.characteristic_length))
+        assert grasp_problems(obj, claimed, PlanOptions()) == []
+        assert answer.epsilon < 1.0
+        part = next(folder.glob('part-*.parquet')).name
+        assert any(part in w and 'row 0' in w for w in source.warnings), list(source.warnings)

@@ -1,0 +1,282 @@
+"""A grasp database that cannot lie: crafted rows are never served, bad parts are left out with a warning
+and the others served, loads run in the background, read only what changed, and stay within limits."""
+
+import copy
+import math
+import os
+import threading
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+import trimesh
+
+from formclosure_ros.beyond import catalogue, grasp_db
+from formclosure_ros.core.mesh import load_object
+from formclosure_ros.core.options import PlanOptions
+from formclosure_ros.ros import grasp_database
+
+OPTIONS = PlanOptions(max_grasps=2)
+
+
+@pytest.fixture(scope="module")
+def box(tmp_path_factory):
+    """A box mesh, its object and its rows as formclosure-batch writes them for OPTIONS."""
+    folder = tmp_path_factory.mktemp("box")
+    mesh = folder / "box.stl"
+    trimesh.creation.box(extents=(0.1, 0.06, 0.04)).export(mesh)
+    rows = catalogue.object_rows(str(mesh), [(OPTIONS.finger_count, OPTIONS.friction_coefficient)], OPTIONS)
+    assert [r["status"] for r in rows] == ["grasp", "grasp"]
+    return str(mesh), load_object(str(mesh)), rows
+
+
+@pytest.fixture
+def source_of(monkeypatch):
+    """``source_of(folder, **limits) -> DatabaseSource`` loaded (waited for), looked at on every call."""
+    monkeypatch.setattr(grasp_database, "RECHECK_SECONDS", 0.0)
+    sources = []
+
+    def make(folder, **limits):
+        source = grasp_database.DatabaseSource(str(folder), **limits)
+        sources.append(source)
+        reload(source)
+        return source
+
+    yield make
+    for source in sources:
+        source.close(5.0)
+
+
+def reload(source):
+    assert source.wait(5.0)
+    assert source.refresh()
+    assert source.wait(5.0)
+
+
+def _crafted(rows, craft):
+    rows = copy.deepcopy(rows)
+    craft(rows[0])
+    return rows
+
+
+def _far(row):
+    row["contact_points"] = [[100.0, 100.0, 100.0]] * len(row["contact_points"])
+    row["epsilon"] = 9.99
+
+
+def _coincident(row):
+    row["contact_points"] = [row["contact_points"][0]] * len(row["contact_points"])
+
+
+def _one_point(row):  # four fingers on one point of one face
+    for c in ("face_indices", "contact_points", "fingertip_poses"):
+        row[c] = [row[c][0]] * len(row[c])
+
+
+def _nan(row):
+    row["contact_points"][1] = [row["contact_points"][1][0], float("nan"), row["contact_points"][1][2]]
+
+
+def _two_contacts(row):
+    row["contact_points"] = row["contact_points"][:2]
+
+
+def _thousand_lists(row):
+    for c in ("face_indices", "contact_points", "fingertip_poses"):
+        row[c] = row[c] * 250
+
+
+def _thousand_fingers(row):
+    _thousand_lists(row)
+    row["fingers"] = 1000
+
+
+def _null_face(row):
+    row["face_indices"] = [None, *row["face_indices"][1:]]
+
+
+def _epsilon(row):
+    row["epsilon"] = 9.99
+
+
+def _off_face(row):  # on the surface, on another face than the row says
+    row["face_indices"] = [row["face_indices"][1], row["face_indices"][0], *row["face_indices"][2:]]
+
+
+def _pose(row):
+    row["fingertip_poses"][0] = [9.0, 9.0, 9.0, 0.0, 0.0, 0.0, 1.0]
+
+
+def _torque_scale(row):
+    row["torque_scale"] = 1e6
+
+
+CRAFTS = [_far, _coincident, _one_point, _nan, _two_contacts, _thousand_lists, _thousand_fingers, _null_face,
+          _epsilon, _off_face, _pose, _torque_scale]
+
+
+@pytest.mark.parametrize("craft", CRAFTS, ids=[c.__name__.strip("_") for c in CRAFTS])
+def test_a_crafted_row_is_never_served(box, tmp_path, source_of, craft):
+    mesh, obj, rows = box
+    part = grasp_db.write_rows(tmp_path / "db", _crafted(rows, craft))
+    source = source_of(tmp_path / "db")
+    assert source.answer(mesh, obj, OPTIONS) is None            # planned afresh
+    assert source.answer(mesh, obj, OPTIONS) is None            # and again (the verdict is kept)
+    assert any(part.name in w and "row 0" in w for w in source.warnings), list(source.warnings)
+
+
+def test_the_honest_rows_are_served_and_checked_once(box, tmp_path, source_of, monkeypatch):
+    mesh, obj, rows = box
+    grasp_db.write_rows(tmp_path / "db", rows)
+    checks = []
+    real = grasp_database.grasp_problems
+    monkeypatch.setattr(grasp_database, "grasp_problems", lambda *a: checks.append(a) or real(*a))
+    source = source_of(tmp_path / "db")
+    for _ in range(3):
+        answer = source.answer(mesh, obj, OPTIONS)
+        assert answer is not None and "from the grasp database" in answer.message
+    assert len(checks) == 1 and not source.warnings
+    assert [g.epsilon for g in answer.grasps] == [r["epsilon"] for r in rows]
+    np.testing.assert_array_equal(answer.contact_points, rows[0]["contact_points"])
+    other = load_object(mesh)                                   # another object: checked again
+    assert source.answer(mesh, other, OPTIONS) is not None and len(checks) == 2
+
+
+def test_null_values_in_any_column_crash_nothing(box, tmp_path, source_of):
+    mesh, obj, rows = box
+    for column in catalogue.COLUMNS:
+        crafted = _crafted(rows, lambda row: row.update({column: None}))
+        grasp_db.write_rows(tmp_path / column, crafted)
+        source = source_of(tmp_path / column)
+        served = source.answer(mesh, obj, OPTIONS)
+        if column in grasp_database.NODE_COLUMNS:
+            assert served is None and any(f"null {column}" in w for w in source.warnings), column
+        else:  # a column the node does not read
+            assert served is not None, column
+        warnings = []
+        database = grasp_db.GraspDatabase.load(tmp_path / column, on_warning=warnings.append)
+        assert len(database) == len(rows) - 1 and f"null {column}" in warnings[0]
+        database.summaries()
+
+
+def _truncated(folder, good):
+    data = good.read_bytes()
+    (folder / "part-truncated.parquet").write_bytes(data[:len(data) // 2])
+
+
+def _foreign(folder, good):
+    pq.write_table(pa.table({"a": [1, 2], "b": ["x", "y"]}), folder / "part-foreign.parquet")
+
+
+def _wrong_types(folder, good):
+    table = pq.read_table(good)
+    index = table.schema.get_field_index("fingers")
+    table = table.set_column(index, "fingers", pa.array([str(v) for v in table["fingers"].to_pylist()]))
+    pq.write_table(table, folder / "part-types.parquet")
+
+
+def _symlink(folder, good):
+    elsewhere = folder.parent / "elsewhere.parquet"
+    elsewhere.write_bytes(good.read_bytes())
+    os.symlink(elsewhere, folder / "part-link.parquet")
+
+
+def _directory(folder, good):
+    (folder / "part-folder.parquet").mkdir()
+
+
+def _fifo(folder, good):
+    os.mkfifo(folder / "part-fifo.parquet")
+
+
+BAD_PARTS = [_truncated, _foreign, _wrong_types, _symlink, _directory, _fifo]
+
+
+@pytest.mark.parametrize("bad", BAD_PARTS, ids=[b.__name__.strip("_") for b in BAD_PARTS])
+def test_a_bad_part_is_left_out_and_the_others_served(box, tmp_path, source_of, bad):
+    mesh, obj, rows = box
+    folder = tmp_path / "db"
+    good = grasp_db.write_rows(folder, rows)
+    bad(folder, good)
+    name = next(p.name for p in folder.iterdir() if p.name != good.name)
+    source = source_of(folder)
+    assert source.answer(mesh, obj, OPTIONS) is not None
+    assert any(name in w for w in source.warnings), list(source.warnings)
+    warnings = []
+    assert len(grasp_db.GraspDatabase.load(folder, on_warning=warnings.append)) == len(rows)
+    assert any(name in w for w in warnings)
+    with pytest.raises(grasp_db.PartError):
+        grasp_db.GraspDatabase.load(folder)   # without on_warning: refused, as the batch wants it
+
+
+def test_a_reload_reads_only_the_new_parts_and_drops_the_removed(box, tmp_path, source_of, monkeypatch):
+    mesh, obj, rows = box
+    folder = tmp_path / "db"
+    first = grasp_db.write_rows(folder, [{**r, "mesh_sha256": "0" * 64} for r in rows])
+    read = []
+    real = grasp_database.read_part
+    monkeypatch.setattr(grasp_database, "read_part",
+                        lambda path, *a: read.append(path.name) or real(path, *a))
+    source = source_of(folder)
+    assert read == [first.name] and source.answer(mesh, obj, OPTIONS) is None
+    second = grasp_db.write_rows(folder, rows)
+    reload(source)
+    assert read == [first.name, second.name] and source.answer(mesh, obj, OPTIONS) is not None
+    reload(source)                                   # nothing changed: nothing read
+    assert read == [first.name, second.name] and source.loads == 2
+    second.unlink()
+    reload(source)
+    assert read == [first.name, second.name] and source.answer(mesh, obj, OPTIONS) is None
+    assert len(source) == len(rows) and source.loads == 3
+
+
+def test_parts_over_the_limits_are_left_out_with_a_warning(box, tmp_path, source_of):
+    mesh, obj, rows = box
+    folder = tmp_path / "db"
+    for k in range(3):
+        grasp_db.write_rows(folder, [{**r, "mesh_sha256": f"{k}" * 64} for r in rows])
+    source = source_of(folder, max_parts=2)
+    assert len(source) == 2 * len(rows)
+    assert any("1 of 3 parts over the limits" in w for w in source.warnings), list(source.warnings)
+    source = source_of(folder, max_rows=len(rows))
+    assert len(source) == len(rows)
+    assert sum("over the database's limits" in w for w in source.warnings) == 2
+
+
+def test_a_slow_load_serves_the_previous_contents_meanwhile(box, tmp_path, source_of, monkeypatch):
+    mesh, obj, rows = box
+    folder = tmp_path / "db"
+    source = source_of(folder)
+    assert len(source.database()) == 0
+    grasp_db.write_rows(folder, rows)
+    started, release = threading.Event(), threading.Event()
+    real = grasp_database.read_part
+
+    def slow(*args):
+        started.set()
+        assert release.wait(10.0)
+        return real(*args)
+
+    monkeypatch.setattr(grasp_database, "read_part", slow)
+    assert source.wait(5.0) and source.refresh() and started.wait(5.0)
+    assert source.answer(mesh, obj, OPTIONS) is None and source.loading   # answered while it reads
+    release.set()
+    assert source.wait(5.0) and source.answer(mesh, obj, OPTIONS) is not None
+
+
+def test_the_rows_read_are_the_rows_written(box, tmp_path):
+    """The columnar copy the node keeps gives back every value of the rows."""
+    mesh, obj, rows = box
+    part = grasp_db.write_rows(tmp_path / "db", rows + [{**rows[0], "status": "no_grasp", "rank": 5}])
+    contents = grasp_database.read_part(part)
+    assert contents.count == len(rows) + 1 and not contents.refused
+    [(key, refs)] = contents.rows.items()
+    assert key == (rows[0]["mesh_sha256"], rows[0]["options_hash"])
+    for (chunk, i), row in zip(refs, rows, strict=True):
+        stored = chunk.grasp(i)
+        assert (stored.rank, stored.fingers, stored.face_indices, stored.epsilon) == \
+            (row["rank"], row["fingers"], tuple(row["face_indices"]), row["epsilon"])
+        assert math.isclose(stored.mu, row["mu"]) and stored.torque_scale == row["torque_scale"]
+        np.testing.assert_array_equal(stored.contact_points, row["contact_points"])
+        np.testing.assert_array_equal(stored.fingertip_poses, row["fingertip_poses"])
