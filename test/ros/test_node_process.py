@@ -300,9 +300,9 @@ FLOOD_SIGINT_RUNS = int(os.environ.get('FLOOD_SIGINT_RUNS', '3'))
 def test_sigint_under_a_flood_of_goals_and_plans_exits_0_within_a_second(tmp_path, run):
     """Long goals two at a time, more goals and plans queued, then SIGINT: exit 0 within a second, every
     run (a library's SIGINT handler left in place once made the node deaf to it, 6 runs in 12)."""
-    with _running_node(tmp_path, 'max_concurrent_goals:=2', 'max_planning_time:=60.0',
-                       'search_method:=paper', 'max_restarts:=0') as (node, log_path, client_node, executor,
-                                                                     plan):
+    overrides = ('max_concurrent_goals:=2', 'max_planning_time:=60.0', 'search_method:=paper',
+                 'max_restarts:=0')
+    with _running_node(tmp_path, *overrides) as (node, log_path, client_node, executor, plan):
         long = dict(face_indices=[0, 1, 2, 3], step_size=1e-4, max_iterations=1_000_000)
         calls, sent, actions = _flood(client_node, executor, 10, 20, long, long)
         _spin_until(executor, lambda: False, 1.5)  # the goals and a plan get going, many OSQP solves
@@ -319,3 +319,37 @@ def test_sigint_under_a_flood_of_goals_and_plans_exits_0_within_a_second(tmp_pat
         assert took < 1.0, f'{took:.2f} s to exit'
         for a in actions:
             a.destroy()
+
+
+def test_memory_returns_to_its_level_after_a_soak_of_goals_with_inline_meshes(tmp_path):
+    """Goals one after another, each with a 12k-triangle inline mesh: once the first are done, the node's
+    resident memory stays where it was (each goal kept its mesh, about 3.5 MB, until its result expired,
+    15 minutes later by rclpy's default)."""
+    import trimesh
+    from formclosure_interfaces.action import ComputeGrasp
+    from rclpy.action import ActionClient
+    from shape_msgs.msg import Mesh, MeshTriangle
+    box = trimesh.creation.box(extents=(0.08, 0.06, 0.1))
+    for _ in range(5):
+        box = box.subdivide()
+    goal = ComputeGrasp.Goal(mesh=Mesh(
+        vertices=[Point(x=float(x), y=float(y), z=float(z)) for x, y, z in box.vertices],
+        triangles=[MeshTriangle(vertex_indices=[int(i) for i in t]) for t in box.faces]))
+    with _running_node(tmp_path) as (node, log_path, client_node, executor, plan):
+        action = ActionClient(client_node, ComputeGrasp, '/grasp_planner/compute_grasp')
+        try:
+            assert action.wait_for_server(timeout_sec=CALL_TIMEOUT)
+            resident = []
+            for i in range(45):
+                sent = action.send_goal_async(goal)
+                executor.spin_until_future_complete(sent, timeout_sec=CALL_TIMEOUT)
+                assert sent.done() and sent.result().accepted
+                result = sent.result().get_result_async()
+                executor.spin_until_future_complete(result, timeout_sec=CALL_TIMEOUT)
+                assert result.done() and result.result().result.success, result.result().result.message
+                resident.append(_memory_mib(node.pid)[0])
+        finally:
+            action.destroy()
+    print(f'soak: {len(box.faces)} triangles a goal; resident MiB after goal 5: {resident[4]:.0f}, '
+          f'after goal 45: {resident[-1]:.0f}')
+    assert resident[-1] - resident[4] < 40, resident

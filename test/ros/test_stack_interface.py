@@ -361,3 +361,43 @@ def test_destroying_the_node_takes_its_action_server_and_may_be_repeated(planner
     graph.node.destroy_node()  # a second time: nothing left to destroy, no error
     graph.nodes.remove(graph.node)
     assert not graph.spin_until(client.server_is_ready, timeout=1.0)
+
+
+# -- what a goal keeps ------------------------------------------------------------------------------------
+
+def test_a_goal_keeps_no_inline_mesh_and_is_forgotten_after_goal_result_timeout(planner_graph, cube_path):
+    """The action server keeps each goal's request until its result expires: the inline mesh is
+    dropped once converted, and the goal itself after ``goal_result_timeout``."""
+    graph = planner_graph(overrides=[Parameter('goal_result_timeout', value=1.0)])
+    mesh = trimesh.load(cube_path, process=False, force='mesh').subdivide()
+    goal = graph.send_goal(face_indices=PAPER_FACES, mesh=_mesh_msg(mesh.vertices, mesh.faces))
+    assert goal.accepted
+    status, result = graph.goal_result(goal)
+    assert status == GoalStatus.STATUS_SUCCEEDED and result.success, result.message
+    kept = graph.node._action._goal_handles  # rclpy's own table of the goals it keeps
+    request = kept[bytes(goal.goal_id.uuid)].request
+    assert len(request.mesh.vertices) == 0 and len(request.mesh.triangles) == 0
+    assert graph.spin_until(lambda: not kept, timeout=5.0), 'the goal outlived goal_result_timeout'
+    late = goal.get_result_async()
+    graph.executor.spin_until_future_complete(late, timeout_sec=5.0)
+    assert late.done() and late.result().status == GoalStatus.STATUS_UNKNOWN
+
+
+@pytest.mark.parametrize('frame, words', [
+    ('w' * 100_000, '100000 characters, more than max_frame_id_length = 256'),
+    ('/world', 'not a frame id'),
+    ('my frame', 'not a frame id'),
+    ('wörld', 'not a frame id'),
+])
+def test_an_object_pose_frame_id_that_is_not_one_is_refused(ros, frame, words):
+    response = ros.plan(face_indices=PAPER_FACES, object_pose=_pose_stamped(frame, (0, 0, 0, 1), (0, 0, 0)))
+    assert response.status == INVALID_REQUEST and words in response.message, response.message
+    assert len(response.message) < 400
+    frame_ok = 'robot_1/base_link.x-2'
+    placed = ros.plan(face_indices=PAPER_FACES, object_pose=_pose_stamped(frame_ok, (0, 0, 0, 1), (0, 0, 0)))
+    assert placed.success and placed.fingertip_poses.header.frame_id == frame_ok
+
+
+def test_a_frame_id_parameter_that_is_not_one_is_refused(ros):
+    assert not ros.set_parameter('frame_id', '/grasped object').successful
+    assert ros.set_parameter('frame_id', 'grasped_object_2').successful
