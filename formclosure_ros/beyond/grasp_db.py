@@ -18,9 +18,11 @@ footer, and decodes :data:`BATCH_ROWS` rows at a time.  What is wrong with a par
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import errno
 import fnmatch
+import logging
 import math
 import os
 import stat
@@ -35,6 +37,8 @@ from formclosure_ros.core.exceptions import InvalidInputError
 
 #: Rows per part file at most (a batch writes a part every this many rows, and at its end).
 PART_ROWS = 20_000
+#: The file a writing batch holds locked (``flock``) in the database folder, with its process id in it.
+LOCK_NAME = ".formclosure-batch.lock"
 #: The names of part files.
 PART_PATTERN = "part-*.parquet"
 #: Rows decoded at a time when a part is read (a reader converts a slice, then lets other threads run).
@@ -267,7 +271,14 @@ def read_rows(path: str | os.PathLike, on_row_problem: Callable[[int, str], None
 
 
 def write_rows(path: str | os.PathLike, rows: list[dict]) -> Path | None:
-    """Add ``rows`` to the database at ``path`` as a new part (written aside, then renamed into place)."""
+    """Add ``rows`` to the database at ``path`` as a new part (written aside, then renamed into place).
+
+    Raises
+    ------
+    OSError
+        When the part cannot be written (a full disk, no permission, a read-only file system): the
+        temporary file is removed and the database is as it was.
+    """
     if not rows:
         return None
     import pyarrow as pa
@@ -277,12 +288,70 @@ def write_rows(path: str | os.PathLike, rows: list[dict]) -> Path | None:
     name = f"part-{uuid.uuid4().hex}.parquet"
     table = pa.Table.from_pylist([{c: row[c] for c in COLUMNS} for row in rows], schema=_schema())
     temporary = folder / f".{name}.tmp"
-    pq.write_table(table, temporary)
-    with open(temporary, "rb+") as f:  # on disk before it is visible: never a truncated part
-        os.fsync(f.fileno())
     final = folder / name
-    os.replace(temporary, final)
+    try:
+        pq.write_table(table, temporary)
+        with open(temporary, "rb+") as f:  # on disk before it is visible: never a truncated part
+            os.fsync(f.fileno())
+        os.replace(temporary, final)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(temporary)
+        raise
     return final
+
+
+class DatabaseBusyError(InvalidInputError):
+    """Another batch holds the database's writer lock (:func:`writer_lock`)."""
+
+
+@contextlib.contextmanager
+def writer_lock(path: str | os.PathLike) -> Iterator[None]:
+    """Hold the writer lock of the database at ``path`` (made if missing) for a batch.
+
+    An exclusive, non-blocking ``flock`` on :data:`LOCK_NAME` in the folder (released when the process
+    ends, however it ends), which holds the owner's process id: two batches never read the same
+    contents and both write the same rows.  A file system without ``flock`` is written without it (a
+    warning).  Readers (the node, Parquet readers) take no lock: a part appears whole, by a rename.
+
+    Raises
+    ------
+    DatabaseBusyError
+        When another batch holds it: "database X is being written by another batch (pid N)".
+    InvalidInputError
+        When the folder or the lock file cannot be made or opened (no permission, a read-only file
+        system).
+    """
+    import fcntl
+    folder = Path(path)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(folder / LOCK_NAME, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
+    except OSError as exc:
+        raise InvalidInputError(f"cannot write the grasp database {path}: {exc.strerror or exc}") from None
+    try:
+        locked = True
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            owner = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            raise DatabaseBusyError(f"database {path} is being written by another batch "
+                                    f"(pid {owner})") from None
+        except OSError as exc:  # ENOLCK, EOPNOTSUPP: some network file systems
+            locked = False
+            logging.getLogger(__name__).warning("grasp database %s cannot be locked (%s): two batches at "
+                                                "once would write their rows twice", path, exc.strerror)
+        if locked:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        try:
+            yield
+        finally:
+            if locked:
+                with contextlib.suppress(OSError):  # no stale owner for the next one to name
+                    os.ftruncate(fd, 0)
+    finally:
+        os.close(fd)
 
 
 @dataclass(frozen=True)
@@ -311,13 +380,23 @@ class GraspDatabase:
 
     def __init__(self, rows: Iterable[dict] = ()) -> None:
         self._by_key: dict[tuple[str, str], list[dict]] = defaultdict(list)
+        plans: dict[tuple[str, str], tuple] = {}
         seen = set()
         for row in rows:
             key = (row["mesh_sha256"], row["options_hash"])
-            if row["status"] != "failed":  # a grasp rank (or the no-grasp row) once: the first part's
-                if (key, row["status"], row["rank"]) in seen:
+            if row["status"] == "failed":  # a failure repeated (the same mesh path and reason) once
+                mark = (key, row["status"], row["mesh_path"], row["reason"])
+            else:
+                # The rows of one plan share its path and timing.  Of two plans of the same mesh and
+                # options (two batches at once, a part copied), the first one's rows are kept, not a mix:
+                # a plan cut short by its time limit may have fewer grasps or none.
+                plan = (row["mesh_path"], row["plan_seconds"])
+                if plans.setdefault(key, plan) != plan:
                     continue
-                seen.add((key, row["status"], row["rank"]))
+                mark = (key, row["status"], row["rank"])  # and each rank once (a part written twice)
+            if mark in seen:
+                continue
+            seen.add(mark)
             self._by_key[key].append(row)
         for found in self._by_key.values():
             found.sort(key=lambda r: r["rank"])
