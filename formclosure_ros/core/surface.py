@@ -37,6 +37,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from formclosure_ros.core.budget import Budget
 from formclosure_ros.core.exceptions import InvalidInputError, PlanningStopped
+from formclosure_ros.core.outcomes import Termination
 
 __all__ = ["SurfaceReport", "object_surface"]
 
@@ -172,8 +173,11 @@ def _go_on(budget: Budget | None) -> None:
     """Raise PlanningStopped if ``budget`` has expired."""
     if budget is not None and budget.expired():
         why = budget.why()
+        hint = "" if why is Termination.CANCELLED else (
+            "; nothing of it is kept, so a request with the same time limit stops here again: give this "
+            "mesh a larger max_planning_time")
         raise PlanningStopped(f"the mesh clean-up was stopped ({why.replace('_', ' ')}) before the "
-                              "union of its pieces", why)
+                              f"union of its pieces{hint}", why)
 
 
 def _cleaned(mesh: trimesh.Trimesh, where: str) -> tuple[trimesh.Trimesh, int, int]:
