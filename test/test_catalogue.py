@@ -208,3 +208,266 @@ def test_the_command_line(meshes, tmp_path, capsys, monkeypatch):
         assert batch.main(argv) == batch.EXIT_BAD_INPUT, argv
         err = capsys.readouterr().err.strip()
         assert err.startswith("formclosure-batch: error:") and words in err and "\n" not in err, err
+
+
+def _within(seconds, work, fifos=()):
+    """Run ``work()`` in a thread; fail if it has not returned after ``seconds`` (a read blocked on one
+    of ``fifos`` is then released by opening its write end, so that the thread ends)."""
+    import os
+    import threading
+    box = {}
+
+    def run():
+        try:
+            box["value"] = work()
+        except BaseException as exc:  # noqa: B902  (re-raised in the test's thread)
+            box["error"] = exc
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    thread.join(seconds)
+    if thread.is_alive():
+        for fifo in fifos:
+            try:
+                os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
+            except OSError:
+                pass
+        thread.join(5)
+        pytest.fail(f"still blocked after {seconds} s")
+    if "error" in box:
+        raise box["error"]
+    return box["value"]
+
+
+def test_a_fifo_a_device_or_a_folder_is_never_opened_as_a_mesh(meshes, tmp_path, capsys):
+    """A FIFO in a folder or a manifest, a device and a folder in a manifest are recorded as failed with
+    the reason, without being opened; a FIFO on the command line or as the manifest is refused (exit 2)."""
+    import os
+    folder = tmp_path / "in"
+    folder.mkdir()
+    (folder / "box.stl").write_bytes((meshes / "box.stl").read_bytes())
+    os.mkfifo(folder / "pipe.stl")
+    os.mkfifo(tmp_path / "listed.obj")
+    (tmp_path / "folder.stl").mkdir()
+    manifest = tmp_path / "list.txt"
+    manifest.write_text("listed.obj\n/dev/null\nfolder.stl\n")
+    fifos = [folder / "pipe.stl", tmp_path / "listed.obj"]
+    with pytest.raises(OSError, match="not a regular file \\(a FIFO\\)"):
+        _within(10, lambda: catalogue.file_sha256(folder / "pipe.stl"), fifos)
+    out = str(tmp_path / "db")
+    code = _within(60, lambda: batch.main([str(folder), str(manifest), "--out", out, "--fingers", "4",
+                                           "--grasps", "1", "--synchronous"]), fifos)
+    assert code == batch.EXIT_FAILURES
+    assert "5 meshes (0 already in" in capsys.readouterr().out
+    database = grasp_db.GraspDatabase.load(out)
+    rows = {pathlib.Path(r["mesh_path"]).name: r
+            for k in database.keys() for r in database.query(*k, status=None)}
+    assert rows["box.stl"]["status"] == "grasp"
+    assert rows["pipe.stl"]["status"] == "failed"
+    assert "not a regular file (a FIFO)" in rows["pipe.stl"]["reason"]
+    assert rows["listed.obj"]["status"] == "failed" and "(a FIFO)" in rows["listed.obj"]["reason"]
+    assert "(a character device)" in rows["null"]["reason"]
+    assert "(a directory)" in rows["folder.stl"]["reason"]
+    os.mkfifo(tmp_path / "fifo.txt")
+    fifos.append(tmp_path / "fifo.txt")
+    for given, words in ((folder / "pipe.stl", "not a regular file (a FIFO)"),
+                         (tmp_path / "fifo.txt", "the manifest"), ("/dev/null", "a character device")):
+        assert _within(10, lambda: batch.main([str(given), "--out", out, "--synchronous"]), fifos) == \
+            batch.EXIT_BAD_INPUT, given
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("formclosure-batch: error:") and words in err and "\n" not in err, err
+
+
+def _slow_meshes(meshes, tmp_path):
+    """box.stl, and copies of other meshes named to hang in the loader and to be slow in the planner."""
+    folder = tmp_path / "in"
+    folder.mkdir()
+    for name, source in (("box.stl", "box.stl"), ("hang.stl", "cylinder.stl"), ("slow.obj", "sphere.obj")):
+        (folder / name).write_bytes((meshes / source).read_bytes())
+    return [str(folder / name) for name in ("box.stl", "hang.stl", "slow.obj")]
+
+
+def test_a_mesh_that_hangs_is_timed_out_and_the_batch_goes_on(meshes, tmp_path, monkeypatch):
+    """Synchronously: a plan slower than the time limit is cancelled at it (the planner's cancel); a
+    load that cannot be interrupted is left behind at the limit and a grace; both are recorded."""
+    import threading
+    import time
+    release = threading.Event()
+    real_load, real_plan = catalogue.load_object, catalogue.plan_grasp
+
+    def load(path, **limits):
+        if pathlib.Path(path).name == "hang.stl":
+            release.wait(60)                      # not interruptible: the batch must not wait for it
+        return real_load(path, **limits)
+
+    def plan(obj, faces, options, **kwargs):
+        if pathlib.Path(obj.path).name == "slow.obj":
+            assert kwargs["cancel"].wait(60)      # as slow as the planner's own limit allows
+        return real_plan(obj, faces, options, **kwargs)
+
+    monkeypatch.setattr(catalogue, "load_object", load)
+    monkeypatch.setattr(catalogue, "plan_grasp", plan)
+    monkeypatch.setattr(catalogue_batch, "HARD_GRACE_SECONDS", 0.5)
+    paths = _slow_meshes(meshes, tmp_path)
+    t0 = time.perf_counter()
+    try:
+        summary = _within(30, lambda: catalogue_batch.run_batch(paths, str(tmp_path / "db"), [(4, 0.5)],
+                                                                OPTIONS, synchronous=True, mesh_timeout=1.0))
+    finally:
+        release.set()
+    wall = time.perf_counter() - t0
+    assert (summary["planned"], summary["failed"], summary["timed_out"]) == (3, 2, 2)
+    assert wall < 6.0, wall
+    summaries = {pathlib.Path(s.mesh_path).name: s for s in grasp_db.GraspDatabase.load(tmp_path / "db")
+                 .summaries()}
+    assert summaries["box.stl"].grasps == 3
+    for name in ("hang.stl", "slow.obj"):
+        assert summaries[name].status == "failed" and summaries[name].reason == "timed out after 1 s", name
+
+
+def test_a_hung_dask_worker_is_restarted_and_the_batch_finishes(meshes, tmp_path, monkeypatch):
+    """On a real cluster, a task stuck where nothing can interrupt it is recorded at the time limit and
+    its worker restarted (a fresh process): the batch finishes, with every worker back."""
+    import os
+    import time
+    from distributed import Client, LocalCluster
+
+    def hang_in_the_loader():                     # run in each worker: the parent's patches do not reach it
+        import time as worker_time
+        from formclosure_ros.beyond import catalogue as worker_catalogue
+        real = worker_catalogue.load_object
+
+        def load(path, **limits):
+            if str(path).endswith("/hang.stl"):
+                worker_time.sleep(3600)
+            return real(path, **limits)
+
+        worker_catalogue.load_object = load
+
+    monkeypatch.setattr(catalogue_batch, "HARD_GRACE_SECONDS", 0.5)
+    paths = _slow_meshes(meshes, tmp_path)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        client.run(hang_in_the_loader)
+
+        def pids():
+            try:
+                return set(client.run(os.getpid).values())
+            except Exception:                     # a worker going away meanwhile
+                return set()
+
+        before = pids()
+        t0 = time.perf_counter()
+        summary = _within(60, lambda: catalogue_batch.run_batch(
+            paths, str(tmp_path / "db"), [(4, 0.5)], OPTIONS, scheduler=cluster.scheduler_address,
+            mesh_timeout=1.0))
+        wall = time.perf_counter() - t0
+        deadline = time.monotonic() + 30
+        while (len(pids()) != 2 or pids() == before) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        after = pids()
+    assert (summary["planned"], summary["failed"], summary["timed_out"]) == (3, 1, 1)
+    assert len(after) == 2 and len(after & before) == 1   # one worker process was replaced
+    assert wall < 10, wall
+    summaries = {pathlib.Path(s.mesh_path).name: s for s in grasp_db.GraspDatabase.load(tmp_path / "db")
+                 .summaries()}
+    assert summaries["box.stl"].grasps == 3 and summaries["slow.obj"].grasps == 3
+    assert summaries["hang.stl"].status == "failed" and summaries["hang.stl"].reason == "timed out after 1 s"
+
+
+def test_two_batches_into_one_database_at_once_write_each_row_once(meshes, tmp_path, monkeypatch, capsys):
+    """While a batch writes a database, another (a thread here, a process below) is refused in one line
+    naming the first one's process; the database then holds the rows of one batch."""
+    import os
+    import subprocess
+    import sys
+    import threading
+    import pyarrow.parquet as pq
+    started, release, calls = threading.Event(), threading.Event(), []
+    real_plan = catalogue.plan_grasp
+
+    def plan(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 1:                       # the first batch stays inside its plan for a while
+            started.set()
+            release.wait(30)
+        return real_plan(*args, **kwargs)
+
+    monkeypatch.setattr(catalogue, "plan_grasp", plan)
+    out = str(tmp_path / "db")
+    argv = [str(meshes / "box.stl"), "--out", out, "--fingers", "4", "--grasps", "2", "--synchronous"]
+    first = {}
+    thread = threading.Thread(target=lambda: first.update(code=batch.main(argv)), daemon=True)
+    thread.start()
+    assert started.wait(30)
+    try:
+        second = batch.main(argv)
+    finally:
+        release.set()
+        thread.join(30)
+    assert first["code"] == 0 and second == batch.EXIT_BAD_INPUT
+    err = capsys.readouterr().err.strip()
+    assert err == f"formclosure-batch: error: database {out} is being written by another batch " \
+                  f"(pid {os.getpid()})", err
+    assert pq.read_table(out).num_rows == 2 == len(grasp_db.GraspDatabase.load(out))   # once, any reader
+    holder = subprocess.Popen([sys.executable, "-c",
+                               "import sys\nfrom formclosure_ros.beyond import grasp_db\n"
+                               "with grasp_db.writer_lock(sys.argv[1]):\n    print('held', flush=True)\n"
+                               "    sys.stdin.read()\n", out],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        assert batch.main([str(meshes / "sphere.obj"), "--out", out, "--synchronous"]) == batch.EXIT_BAD_INPUT
+        assert f"another batch (pid {holder.pid})" in capsys.readouterr().err
+    finally:
+        holder.communicate("", timeout=30)
+    assert batch.main([str(meshes / "sphere.obj"), "--out", out, "--fingers", "4", "--grasps", "1",
+                       "--synchronous"]) == 0     # released with the process
+    capsys.readouterr()
+
+
+def test_the_database_keeps_the_rows_of_one_plan_per_mesh_and_options(meshes):
+    """Rows of two plans of one mesh and options (two batches that ran at once before the lock, a part
+    copied by hand) are not mixed: the first plan's rows, each rank once; a failure repeated is one row."""
+    rows = catalogue.object_rows(str(meshes / "box.stl"), [(4, 0.5)], OPTIONS)
+    assert len(rows) == 3
+    shorter = [dict(r, plan_seconds=r["plan_seconds"] + 1.0, epsilon=r["epsilon"] / 2) for r in rows[:2]]
+    none = [dict(rows[0], status="no_grasp", rank=-1, plan_seconds=9.0, face_indices=[], reason="none")]
+    failed = catalogue.failed_rows(str(meshes / "box.stl"), rows[0]["mesh_sha256"], [(4, 0.5)], OPTIONS, "x")
+    key = rows[0]["mesh_sha256"], rows[0]["options_hash"]
+    for mixed, kept in ((shorter + rows + none, shorter), (rows + shorter + rows, rows), (none + rows, none)):
+        database = grasp_db.GraspDatabase(failed + mixed + failed)
+        assert [r for r in database.query(*key, status=None) if r["status"] != "failed"] == kept
+        assert len(database.query(*key, status="failed")) == 1
+
+
+def test_a_write_error_keeps_what_was_written_and_ends_in_one_line(meshes, tmp_path, monkeypatch, capsys):
+    """The disk fills up at the second part: the first part's rows stay, the partial file is removed,
+    and the command line says in one line how many meshes were written and that a re-run plans the rest."""
+    import errno
+    import pyarrow.parquet as pq
+    real_write, calls = pq.write_table, []
+
+    def write_table(table, where, **kwargs):
+        calls.append(where)
+        real_write(table, where, **kwargs)        # a partial file on disk, then the error
+        if len(calls) == 2:
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(pq, "write_table", write_table)
+    monkeypatch.setattr(catalogue_batch, "FLUSH_SECONDS", -1.0)       # a part after every mesh
+    out = tmp_path / "db"
+    argv = [str(meshes / name) for name in ("box.stl", "cylinder.stl", "sphere.obj")]
+    code = batch.main([*argv, "--out", str(out), "--fingers", "4", "--grasps", "2", "--synchronous"])
+    captured = capsys.readouterr()
+    assert code == batch.EXIT_FAILURES and captured.out == ""
+    err = captured.err.strip()
+    assert err == (f"formclosure-batch: error: cannot write the grasp database {out}: No space left on "
+                   "device; the rows of 1 of 3 meshes were written, 2 were not (a re-run plans them)"), err
+    assert len(calls) == 2 and not [p for p in out.iterdir() if p.name.endswith(".tmp")]
+    written = grasp_db.GraspDatabase.load(out)
+    assert {r["mesh_path"] for k in written.keys() for r in written.query(*k)} == {argv[0]}
+    assert len(written) == 2
+    monkeypatch.setattr(pq, "write_table", real_write)
+    assert batch.main([*argv, "--out", str(out), "--fingers", "4", "--grasps", "2", "--synchronous"]) == 0
+    assert "3 meshes (1 already in" in capsys.readouterr().out

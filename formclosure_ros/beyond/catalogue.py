@@ -18,9 +18,13 @@ limit (``time_limited`` says when one did).  Points and poses are in the mesh fi
 from __future__ import annotations
 
 import dataclasses
+import errno
 import functools
 import hashlib
 import json
+import os
+import stat
+import threading
 import time
 from pathlib import Path
 from typing import Sequence
@@ -30,7 +34,7 @@ import numpy as np
 from formclosure_ros.beyond.auto_faces import SAMPLING_SHARE
 from formclosure_ros.beyond.request import plan_grasp
 from formclosure_ros.core.exceptions import InvalidInputError
-from formclosure_ros.core.mesh import GraspObject, load_object
+from formclosure_ros.core.mesh import GraspObject, _kind, load_object
 from formclosure_ros.core.options import PlanOptions
 from formclosure_ros.core.outcomes import Termination
 from formclosure_ros.core.verification import contact_problems
@@ -58,13 +62,51 @@ COLUMNS = ("mesh_sha256", "mesh_path", "status", "reason", "fingers", "mu", "con
            "unverified_dropped", "options_json", "plan_seconds")
 
 
+def open_regular(path: str | Path):
+    """A regular file opened for reading in binary mode, without ever blocking on what it is.
+
+    The path is checked with ``os.stat`` before it is opened (a device is never opened) and opened with
+    ``O_NONBLOCK`` (a FIFO swapped in meanwhile is not waited on), then checked again on the open file,
+    as the mesh loader reads a file (:mod:`formclosure_ros.core.mesh`).
+
+    Raises
+    ------
+    OSError
+        For a missing or unreadable path, and (``EINVAL``, with ``strerror`` "not a regular file (a
+        FIFO)" and the like) for anything but a regular file.
+    """
+    name = os.fspath(path)
+
+    def refuse(mode: int) -> OSError:
+        kind = "a directory" if stat.S_ISDIR(mode) else _kind(mode)
+        return OSError(errno.EINVAL, f"not a regular file ({kind})", name)
+
+    mode = os.stat(name).st_mode
+    if not stat.S_ISREG(mode):
+        raise refuse(mode)
+    fd = os.open(name, os.O_RDONLY | os.O_NONBLOCK)
+    try:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            raise refuse(mode)
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
 def file_sha256(path: str | Path) -> str:
-    """SHA-256 of a file's bytes (hex), read in 1 MiB blocks."""
+    """SHA-256 of a regular file's bytes (hex), read in 1 MiB blocks (see :func:`open_regular`)."""
     digest = hashlib.sha256()
-    with open(path, "rb") as f:
+    with open_regular(path) as f:
         for block in iter(lambda: f.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+def timeout_reason(seconds: float) -> str:
+    """The reason of the ``"failed"`` rows of a mesh that reached its time limit."""
+    return f"timed out after {seconds:g} s"
 
 
 def hashed_options(options: PlanOptions) -> dict:
@@ -90,13 +132,14 @@ def combinations(fingers: Sequence[int], mus: Sequence[float]) -> list[tuple[int
 
 
 def object_rows(path: str, pairs: Sequence[tuple[int, float]], options: PlanOptions,
-                mesh_sha256: str | None = None, max_triangles: int | None = None) -> list[dict]:
+                mesh_sha256: str | None = None, max_triangles: int | None = None,
+                time_limit: float | None = None) -> list[dict]:
     """The rows of one mesh file: its verified ranked grasps for every (finger count, ``mu``) pair.
 
     Parameters
     ----------
     path
-        The mesh file.
+        The mesh file (anything but a regular file is a ``"failed"`` row, and is never opened).
     pairs
         Finger counts and friction coefficients to plan (see :func:`combinations`).
     options
@@ -105,6 +148,11 @@ def object_rows(path: str, pairs: Sequence[tuple[int, float]], options: PlanOpti
         The file's hash if the caller has it (else it is computed here).
     max_triangles
         Refuse larger meshes (a ``"failed"`` row).
+    time_limit
+        Seconds for the whole mesh: a plan still running then is cancelled (the planner's ``cancel``)
+        and the mesh is ``"failed"`` (:func:`timeout_reason`).  Reading, hashing and loading the mesh,
+        one iteration of the search and the independent checks are not interrupted: the limit is seen
+        after them.
 
     Returns
     -------
@@ -116,23 +164,36 @@ def object_rows(path: str, pairs: Sequence[tuple[int, float]], options: PlanOpti
     def failed(reason: str) -> list[dict]:
         return failed_rows(path, base["mesh_sha256"], pairs, options, reason)
 
+    cancel = threading.Event()
+    timer = None
+    if time_limit is not None:
+        timer = threading.Timer(time_limit, cancel.set)
+        timer.daemon = True
+        timer.start()
     try:
-        # The rows are keyed by the bytes that were read: hashed before and after the load, which
-        # must agree (a file replaced meanwhile, or another copy than the caller hashed, is caught).
-        base["mesh_sha256"] = before = file_sha256(path)
-        obj = load_object(path, max_triangles=max_triangles)
-        after = file_sha256(path)
-    except OSError as exc:
-        return failed(f"cannot read {path}: {exc.strerror}")
-    except InvalidInputError as exc:
-        return failed(" ".join(str(exc).split()))
-    if before != after or (mesh_sha256 and mesh_sha256 != before):
-        return failed(f"{path} changed while the batch read it: plan it again")
-    base.update(_summary(obj))
-    rows = []
-    for count, mu in dict.fromkeys(pairs):
-        rows += _combination_rows(obj, base, combination_options(options, count, mu))
-    return rows
+        try:
+            # The rows are keyed by the bytes that were read: hashed before and after the load, which
+            # must agree (a file replaced meanwhile, or another copy than the caller hashed, is caught).
+            base["mesh_sha256"] = before = file_sha256(path)
+            obj = load_object(path, max_triangles=max_triangles)
+            after = file_sha256(path)
+        except OSError as exc:
+            return failed(f"cannot read {path}: {exc.strerror or exc}")
+        except InvalidInputError as exc:
+            return failed(" ".join(str(exc).split()))
+        if before != after or (mesh_sha256 and mesh_sha256 != before):
+            return failed(f"{path} changed while the batch read it: plan it again")
+        base.update(_summary(obj))
+        rows = []
+        for count, mu in dict.fromkeys(pairs):
+            if not cancel.is_set():
+                rows += _combination_rows(obj, base, combination_options(options, count, mu), cancel)
+            if cancel.is_set():  # a plan cut short is not the mesh's answer: none of its rows are kept
+                return failed(timeout_reason(time_limit))
+        return rows
+    finally:
+        if timer is not None:
+            timer.cancel()
 
 
 def failed_rows(path: str, mesh_sha256: str | None, pairs: Sequence[tuple[int, float]], options: PlanOptions,
@@ -150,16 +211,19 @@ def _key(options: PlanOptions) -> dict:
             "options_json": json.dumps(hashed_options(options), sort_keys=True)}
 
 
-def _combination_rows(obj: GraspObject, base: dict, options: PlanOptions) -> list[dict]:
+def _combination_rows(obj: GraspObject, base: dict, options: PlanOptions,
+                      cancel: threading.Event | None = None) -> list[dict]:
     key = _key(options)
     t0 = time.perf_counter()
     try:
-        result = plan_grasp(obj, None, options)
+        result = plan_grasp(obj, None, options, cancel=cancel)
     except InvalidInputError as exc:
         return [_row(base, **key, status="failed", reason=" ".join(str(exc).split()))]
     except Exception as exc:  # a bug or no memory: this mesh's reason, and the batch goes on
         return [_row(base, **key, status="failed", reason=f"internal error ({type(exc).__name__}): {exc}")]
     seconds = time.perf_counter() - t0
+    if cancel is not None and cancel.is_set():
+        return []  # the caller records the time limit
     # The face search stops its random draws at a share of the time limit: past that share, the answer
     # may depend on the machine's speed.
     key.update(torque_scale=float(result.torque_scale), plan_seconds=seconds,

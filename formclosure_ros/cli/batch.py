@@ -8,9 +8,11 @@ tasks one after another in this process (for debugging); ``--scheduler ADDRESS``
 cluster, whose workers must read the mesh paths and import this package.
 
 The database (``--out DB``) is a Parquet folder (:mod:`formclosure_ros.beyond.grasp_db`); meshes whose
-hash and options are in it already are skipped, so a batch can be resumed.  Exit status: 0 when every
-mesh has its rows, 1 when some mesh could not be read or planned (its reason is in the database),
-2 for bad input.
+hash and options are in it already are skipped, so a batch can be resumed.  One batch writes a database
+at a time (a second is refused).  A mesh that takes longer than ``--mesh-timeout`` is recorded as
+failed and the batch goes on.  Exit status: 0 when every mesh has its rows, 1 when some mesh could not
+be read or planned (its reason is in the database) or when the database could not be written (the
+batch stops; one line says how many meshes' rows were written), 2 for bad input.
 """
 
 from __future__ import annotations
@@ -19,7 +21,9 @@ import argparse
 import os
 import sys
 
-from formclosure_ros.beyond.catalogue_batch import MANIFEST_SUFFIXES, MESH_SUFFIXES, expand_inputs, run_batch
+from formclosure_ros.beyond.catalogue_batch import (LOAD_SECONDS, MANIFEST_SUFFIXES, MESH_SUFFIXES,
+                                                    PLAN_TIME_FACTOR, DatabaseWriteError, expand_inputs,
+                                                    run_batch)
 from formclosure_ros.cli.main import _add_option
 from formclosure_ros.core.exceptions import InvalidInputError
 from formclosure_ros.core.options import PLAN_OPTIONS, PlanOptions
@@ -58,6 +62,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--synchronous", action="store_true", help="run the tasks in this process, in order")
     p.add_argument("--max-triangles", metavar="N", type=int, default=200_000,
                    help="refuse larger meshes (default 200000, the node's default)")
+    p.add_argument("--mesh-timeout", metavar="SECONDS", type=float,
+                   help=f"time limit of one mesh, after which it is recorded as failed and the batch goes "
+                        f"on (default {LOAD_SECONDS:g} s and {PLAN_TIME_FACTOR:g} x max_planning_time per "
+                        f"finger count and mu)")
     options = p.add_argument_group("plan options (the same names, defaults and ranges as the node's "
                                    "parameters)")
     for opt in PLAN_OPTIONS:
@@ -104,6 +112,8 @@ def main(argv: list[str] | None = None) -> int:
             raise _UsageError("give at least one INPUT")
         if args.workers is not None and args.workers < 1:
             raise _UsageError("--workers must be at least 1")
+        if args.mesh_timeout is not None and not args.mesh_timeout > 0:
+            raise _UsageError(f"--mesh-timeout must be positive, got {args.mesh_timeout:g}")
         if os.path.exists(args.out) and not os.path.isdir(args.out):
             raise _UsageError(f"--out {args.out} is a file, not a database folder")
         options = batch_options(args)
@@ -118,18 +128,25 @@ def main(argv: list[str] | None = None) -> int:
 
         summary = run_batch(paths, args.out, combinations(args.fingers, args.mu), options,
                             scheduler=args.scheduler, workers=args.workers, synchronous=args.synchronous,
-                            max_triangles=args.max_triangles, progress=progress)
+                            max_triangles=args.max_triangles, progress=progress,
+                            mesh_timeout=args.mesh_timeout)
         if tty:
             print(file=sys.stderr)
+        timed_out = f" ({summary['timed_out']} timed out)" if summary["timed_out"] else ""
         print(f"{PROG}: {summary['meshes']} meshes ({summary['skipped']} already in {args.out}), "
               f"{summary['planned']} planned, {summary['grasps']} grasps written, "
-              f"{summary['failed']} failed, "
+              f"{summary['failed']} failed{timed_out}, "
               f"{summary['no_grasp']} without a grasp; {summary['wall_s']:.1f} s, "
               f"{summary['objects_per_s']:.2f} meshes/s")
         return EXIT_FAILURES if summary["failed"] else EXIT_OK
     except (_UsageError, InvalidInputError) as exc:
         print(f"{PROG}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except DatabaseWriteError as exc:  # what was written stays; a re-run plans the rest
+        if sys.stderr.isatty():
+            print(file=sys.stderr)  # after the progress line
+        print(f"{PROG}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return EXIT_FAILURES
 
 
 if __name__ == "__main__":
