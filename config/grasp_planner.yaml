@@ -13,6 +13,8 @@ grasp_planner:
     mesh_cache_bytes: 134217728  # 128 MiB
     grasp_database: ""           # formclosure-batch's Parquet folder; empty: plan every request
     max_concurrent_goals: 1      # ~/compute_grasp goals at once; more are rejected
+    goal_result_timeout: 60.0    # s a finished goal's result is kept
+    max_frame_id_length: 256     # object_pose.header.frame_id
     # plan options (the library's PlanOptions and the CLI's flags, same names)
     friction_coefficient: 0.1
     cone_edges: 8

@@ -16,6 +16,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from formclosure_ros.core.options import (PLAN_OPTIONS, Option, PlanOptions, declared_options, markdown_table,
                                           option)
 from formclosure_ros.core.planner import check_finger_count
+from formclosure_ros.ros.placement import check_frame_id
 
 DEFAULT_MESH_URI = 'package://formclosure_ros/meshes/example1_cube.obj'
 
@@ -65,6 +66,13 @@ class NodeSettings:
         1, 'Goals of ~/compute_grasp planned at once; a goal sent while that many run is rejected (the '
         'client may send it again). Read-only: set at start-up, it sizes the executor.', low=1, high=8,
         cli=None)
+    goal_result_timeout: float = option(
+        60.0, 'How long the result of a finished ~/compute_grasp goal is kept for a client that asks for it '
+        'late; the goal is forgotten after it. Read-only: set at start-up, it is the action server\'s.',
+        unit='s', low=1.0, high=86400.0, cli=None)
+    max_frame_id_length: int = option(
+        256, "Longest object_pose.header.frame_id accepted (a frame id is letters, digits, '_', '-', '.' "
+        "and '/').", low=1, high=4096, cli=None)
     plan: PlanOptions = field(default_factory=PlanOptions)
 
     def __post_init__(self) -> None:
@@ -72,6 +80,7 @@ class NodeSettings:
             object.__setattr__(self, opt.name, opt.check(getattr(self, opt.name)))
         if self.face_indices:
             check_finger_count(len(self.face_indices))
+        check_frame_id(self.frame_id, self.max_frame_id_length, 'frame_id')
 
 
 #: The node's own parameters, then the plan options: every parameter the node declares, in order.
@@ -82,7 +91,7 @@ _BY_NAME = {o.name: o for o in PARAMETERS}
 PARAMETER_NAMES = frozenset(_BY_NAME)
 
 #: Parameters set at start-up only (-p, a params file): the executor's threads are sized from them.
-READ_ONLY = frozenset({'max_concurrent_goals'})
+READ_ONLY = frozenset({'max_concurrent_goals', 'goal_result_timeout'})
 
 #: Names of the parameters declared as doubles (an integer given for one is accepted as a double).
 DOUBLE_PARAMETERS = frozenset(o.name for o in PARAMETERS if o.type is float)
