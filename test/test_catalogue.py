@@ -326,20 +326,21 @@ def test_a_mesh_that_hangs_is_timed_out_and_the_batch_goes_on(meshes, tmp_path, 
 
 
 def test_a_hung_dask_worker_is_restarted_and_the_batch_finishes(meshes, tmp_path, monkeypatch):
-    """On a real cluster, a task stuck where nothing can interrupt it is recorded at the time limit and
-    its worker restarted (a fresh process): the batch finishes, with every worker back."""
+    """On a real cluster, a task stuck where nothing can interrupt it (in C, holding the GIL: the worker's
+    own event loop is stuck too) is recorded at the time limit and its worker process killed by its
+    nanny, which starts a fresh one: the batch finishes, with every worker back."""
     import os
     import time
     from distributed import Client, LocalCluster
 
     def hang_in_the_loader():                     # run in each worker: the parent's patches do not reach it
-        import time as worker_time
+        import re
         from formclosure_ros.beyond import catalogue as worker_catalogue
         real = worker_catalogue.load_object
 
         def load(path, **limits):
-            if str(path).endswith("/hang.stl"):
-                worker_time.sleep(3600)
+            if str(path).endswith("/hang.stl"):   # stuck in C code holding the GIL (for years)
+                re.match(r"(a+)+$", "a" * 60 + "b")
             return real(path, **limits)
 
         worker_catalogue.load_object = load

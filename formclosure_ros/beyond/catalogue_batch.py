@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import signal
 import stat
 import threading
 import time
@@ -37,6 +38,8 @@ LOAD_SECONDS, PLAN_TIME_FACTOR = 60.0, 3.0
 HARD_GRACE_SECONDS = 5.0
 #: Seconds between two looks at which tasks the Dask workers are running.
 POLL_SECONDS = 0.25
+#: Seconds the batch waits at its end for stuck workers to be ended.
+ENDING_SECONDS = 5.0
 
 
 def expand_inputs(inputs: list[str]) -> list[str]:
@@ -294,7 +297,7 @@ def _run_on(client, jobs, options, max_triangles, take, mesh_timeout) -> float:
     pending = list(reversed(jobs))
     running: dict = {}  # future -> [job, the time it was first seen running, its worker]
     t0 = time.perf_counter()
-    last_look, no_workers_since = 0.0, None
+    last_look, no_workers_since, ending = 0.0, None, []
     while pending or running:
         while pending and len(running) < slots:
             path, pairs, sha = job = pending.pop()
@@ -331,7 +334,7 @@ def _run_on(client, jobs, options, max_triangles, take, mesh_timeout) -> float:
             (path, pairs, sha), _, worker = running.pop(future)
             future.cancel()
             take(failed_rows(path, sha, pairs, options, timeout_reason(mesh_timeout)))
-            _replace_worker(client, worker, path)
+            ending.append(_replace_worker(client, worker, path))
         if where or client.nthreads():
             no_workers_since = None
         elif no_workers_since is None:
@@ -343,16 +346,42 @@ def _run_on(client, jobs, options, max_triangles, take, mesh_timeout) -> float:
             for path, pairs, sha in reversed(pending):
                 take(failed_rows(path, sha, pairs, options, "no Dask worker left to run it"))
             break
+    for thread in ending:  # a nanny answers at once; a worker that does not is left to the client's close
+        thread.join(ENDING_SECONDS)
     return time.perf_counter() - t0
 
 
-def _replace_worker(client, worker: str, path: str) -> None:
-    """End the process of the worker stuck on the task of ``path`` at once (its nanny starts a fresh
-    one; a worker without a nanny is gone); the batch does not wait for it."""
-    logging.getLogger(__name__).warning("%s: still running past its time limit, worker %s stopped", path,
+def _replace_worker(client, worker: str, path: str) -> threading.Thread:
+    """End the process of the worker stuck on the task of ``path``, in a thread of its own (a call to
+    an unresponsive worker must not hold up the batch); returns the thread.
+
+    Its nanny kills it (``SIGKILL``: a task stuck in C code holding the GIL is ended too) and starts a
+    fresh one; a worker without a nanny is asked to end itself from its event loop (which a task holding
+    the GIL blocks) and is gone.
+    """
+    logging.getLogger(__name__).warning("%s: still running past its time limit, worker %s ended", path,
                                         worker)
-    with contextlib.suppress(Exception):  # gone already
-        client.run(_stop_worker, workers=[worker], wait=False)
+
+    def end():
+        try:
+            killed = client.run(_kill_worker_process, workers=[worker], nanny=True)
+        except Exception:  # the nanny is gone, or is no nanny
+            killed = {}
+        if not any(killed.values()):
+            with contextlib.suppress(Exception):  # gone already, or the client closed
+                client.run(_stop_worker, workers=[worker], wait=False)
+
+    thread = threading.Thread(target=end, name=f"formclosure-batch end {worker}", daemon=True)
+    thread.start()
+    return thread
+
+
+def _kill_worker_process(dask_worker) -> int | None:
+    """Run in a worker's nanny (``dask_worker`` is the nanny): kill its worker process; its pid."""
+    pid = dask_worker.pid
+    if pid:
+        os.kill(pid, signal.SIGKILL)
+    return pid
 
 
 async def _stop_worker() -> None:
