@@ -201,6 +201,7 @@ def test_the_command_line(meshes, tmp_path, capsys, monkeypatch):
                         ([str(tmp_path / "nothing"), "--out", out], "no such file"),
                         ([str(meshes), "--out", out, "--fingers", "2"], "finger"),
                         ([str(meshes), "--out", out, "--mu", "-1"], "friction_coefficient"),
+                        ([str(meshes), "--out", out, "--mesh-timeout", "0"], "--mesh-timeout must be"),
                         ([str(meshes), "--out", str(tmp_path / "db2"), "--scheduler", "tcp://127.0.0.1:9"],
                          "cannot reach the Dask scheduler"),
                         ([str(meshes), "--out", str(manifest)], "is a file"),
