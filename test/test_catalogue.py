@@ -202,6 +202,7 @@ def test_the_command_line(meshes, tmp_path, capsys, monkeypatch):
                         ([str(meshes), "--out", out, "--fingers", "2"], "finger"),
                         ([str(meshes), "--out", out, "--mu", "-1"], "friction_coefficient"),
                         ([str(meshes), "--out", out, "--mesh-timeout", "0"], "--mesh-timeout must be"),
+                        ([str(meshes), "--out", out, "--max-pieces", "0"], "--max-pieces must be at least 1"),
                         ([str(meshes), "--out", str(tmp_path / "db2"), "--scheduler", "tcp://127.0.0.1:9"],
                          "cannot reach the Dask scheduler"),
                         ([str(meshes), "--out", str(manifest)], "is a file"),
@@ -473,3 +474,13 @@ def test_a_write_error_keeps_what_was_written_and_ends_in_one_line(meshes, tmp_p
     monkeypatch.setattr(pq, "write_table", real_write)
     assert batch.main([*argv, "--out", str(out), "--fingers", "4", "--grasps", "2", "--synchronous"]) == 0
     assert "3 meshes (1 already in" in capsys.readouterr().out
+
+
+def test_a_mesh_of_more_pieces_than_max_pieces_is_failed_before_its_clean_up(tmp_path, capsys):
+    """The CoACD torus holds 11 convex pieces: with --max-pieces 10 it is failed, naming the limit."""
+    torus = pathlib.Path(__file__).parent / "meshes" / "torus_coacd.obj"
+    out = str(tmp_path / "db")
+    code = batch.main([str(torus), "--out", out, "--max-pieces", "10", "--synchronous", "--grasps", "1"])
+    assert code == batch.EXIT_FAILURES
+    rows = grasp_db.GraspDatabase.load(out).query(catalogue.file_sha256(torus), status="failed")
+    assert rows and "more than max_pieces = 10" in rows[0]["reason"], rows

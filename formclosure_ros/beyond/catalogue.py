@@ -22,6 +22,7 @@ import errno
 import functools
 import hashlib
 import json
+import math
 import os
 import stat
 import threading
@@ -33,7 +34,8 @@ import numpy as np
 
 from formclosure_ros.beyond.auto_faces import SAMPLING_SHARE
 from formclosure_ros.beyond.request import plan_grasp
-from formclosure_ros.core.exceptions import InvalidInputError
+from formclosure_ros.core.budget import Budget
+from formclosure_ros.core.exceptions import InvalidInputError, PlanningStopped
 from formclosure_ros.core.mesh import GraspObject, _kind, load_object
 from formclosure_ros.core.options import PlanOptions
 from formclosure_ros.core.outcomes import Termination
@@ -133,7 +135,7 @@ def combinations(fingers: Sequence[int], mus: Sequence[float]) -> list[tuple[int
 
 def object_rows(path: str, pairs: Sequence[tuple[int, float]], options: PlanOptions,
                 mesh_sha256: str | None = None, max_triangles: int | None = None,
-                time_limit: float | None = None) -> list[dict]:
+                time_limit: float | None = None, max_pieces: int | None = None) -> list[dict]:
     """The rows of one mesh file: its verified ranked grasps for every (finger count, ``mu``) pair.
 
     Parameters
@@ -146,8 +148,8 @@ def object_rows(path: str, pairs: Sequence[tuple[int, float]], options: PlanOpti
         Plan options (``max_grasps`` grasps are asked for each pair).
     mesh_sha256
         The file's hash if the caller has it (else it is computed here).
-    max_triangles
-        Refuse larger meshes (a ``"failed"`` row).
+    max_triangles, max_pieces
+        Refuse larger meshes, or meshes of more separate pieces (a ``"failed"`` row).
     time_limit
         Seconds for the whole mesh: a plan still running then is cancelled (the planner's ``cancel``)
         and the mesh is ``"failed"`` (:func:`timeout_reason`).  Reading, hashing and loading the mesh,
@@ -175,10 +177,13 @@ def object_rows(path: str, pairs: Sequence[tuple[int, float]], options: PlanOpti
             # The rows are keyed by the bytes that were read: hashed before and after the load, which
             # must agree (a file replaced meanwhile, or another copy than the caller hashed, is caught).
             base["mesh_sha256"] = before = file_sha256(path)
-            obj = load_object(path, max_triangles=max_triangles)
+            obj = load_object(path, max_triangles=max_triangles, max_pieces=max_pieces,
+                              budget=Budget(math.inf, cancel))  # the clean-up stops at the time limit
             after = file_sha256(path)
         except OSError as exc:
             return failed(f"cannot read {path}: {exc.strerror or exc}")
+        except PlanningStopped:
+            return failed(timeout_reason(time_limit))
         except InvalidInputError as exc:
             return failed(" ".join(str(exc).split()))
         if before != after or (mesh_sha256 and mesh_sha256 != before):

@@ -119,7 +119,7 @@ class DatabaseWriteError(Exception):
 
 def run_batch(paths: list[str], out: str, pairs, options: PlanOptions, *, scheduler: str | None = None,
               workers: int | None = None, synchronous: bool = False, max_triangles: int | None = None,
-              progress=None, mesh_timeout: float | None = None) -> dict:
+              progress=None, mesh_timeout: float | None = None, max_pieces: int | None = None) -> dict:
     """Plan every mesh of ``paths`` not yet in the database ``out``; return the batch's summary.
 
     Parameters
@@ -136,8 +136,8 @@ def run_batch(paths: list[str], out: str, pairs, options: PlanOptions, *, schedu
     scheduler, workers, synchronous
         Where the tasks run: a running Dask scheduler, a local cluster of ``workers`` processes, or
         this process.
-    max_triangles
-        Larger meshes are ``"failed"``.
+    max_triangles, max_pieces
+        Larger meshes, and meshes of more separate pieces, are ``"failed"``.
     progress
         Called as ``progress(done, total, grasps, failed)`` after each mesh.
     mesh_timeout
@@ -204,8 +204,8 @@ def run_batch(paths: list[str], out: str, pairs, options: PlanOptions, *, schedu
         tasks_s = 0.0
         try:
             if jobs:
-                tasks_s = _run(jobs, options, max_triangles, take, scheduler, workers, synchronous,
-                               mesh_timeout)
+                limits = {"max_triangles": max_triangles, "max_pieces": max_pieces}
+                tasks_s = _run(jobs, options, limits, take, scheduler, workers, synchronous, mesh_timeout)
         except DatabaseWriteError:
             raise  # the disk refused a part: writing the rest now would fail the same way
         except BaseException:
@@ -220,13 +220,13 @@ def run_batch(paths: list[str], out: str, pairs, options: PlanOptions, *, schedu
             "parts": writer.parts}
 
 
-def _run(jobs, options, max_triangles, take, scheduler, workers, synchronous, mesh_timeout) -> float:
+def _run(jobs, options, limits, take, scheduler, workers, synchronous, mesh_timeout) -> float:
     """The tasks on Dask: synchronously, on a running scheduler, or on an embedded local cluster.
 
     Returns the seconds from the first task submitted to the last result (the cluster's start excluded).
     """
     if synchronous:
-        return _run_here(jobs, options, max_triangles, take, mesh_timeout)
+        return _run_here(jobs, options, limits, take, mesh_timeout)
     from distributed import Client, LocalCluster
 
     cluster = None
@@ -248,14 +248,14 @@ def _run(jobs, options, max_triangles, take, scheduler, workers, synchronous, me
             client.run(_import_solver)
         except Exception as exc:
             raise InvalidInputError(f"the Dask workers cannot run the solver: {type(exc).__name__}: {exc}")
-        return _run_on(client, jobs, options, max_triangles, take, mesh_timeout)
+        return _run_on(client, jobs, options, limits, take, mesh_timeout)
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
 
 
-def _run_here(jobs, options, max_triangles, take, mesh_timeout) -> float:
+def _run_here(jobs, options, limits, take, mesh_timeout) -> float:
     """The tasks one after another in this process, each in a thread of its own that is waited on for
     its time limit and :data:`HARD_GRACE_SECONDS` (a plan stops at the limit by itself; a task stuck
     elsewhere is left running, its result discarded)."""
@@ -269,7 +269,7 @@ def _run_here(jobs, options, max_triangles, take, mesh_timeout) -> float:
         def task(path=path, pairs=pairs, sha=sha, box=box):
             try:
                 box["rows"] = dask.delayed(object_rows, pure=True)(
-                    path, pairs, options, sha, max_triangles, mesh_timeout).compute(scheduler="synchronous")
+                    path, pairs, options, sha, time_limit=mesh_timeout, **limits).compute(scheduler="synchronous")
             except Exception as exc:  # as a worker's failure is recorded: the mesh's reason
                 box["rows"] = failed_rows(path, sha, pairs, options,
                                           f"the task failed: {type(exc).__name__}: {exc}")
@@ -285,7 +285,7 @@ def _run_here(jobs, options, max_triangles, take, mesh_timeout) -> float:
     return time.perf_counter() - t0
 
 
-def _run_on(client, jobs, options, max_triangles, take, mesh_timeout) -> float:
+def _run_on(client, jobs, options, limits, take, mesh_timeout) -> float:
     """The tasks on the workers of ``client``: as many at a time as the workers have threads, each given
     up :data:`HARD_GRACE_SECONDS` past its time limit counted from when it was first seen running (its
     worker process then ended, so that a fresh one runs the next tasks)."""
@@ -302,9 +302,9 @@ def _run_on(client, jobs, options, max_triangles, take, mesh_timeout) -> float:
         while pending and len(running) < slots:
             path, pairs, sha = job = pending.pop()
             # Keys name the whole task: two batches with other options on one scheduler never share a result.
-            key = f"formclosure-object-{tokenize(path, pairs, options, sha, max_triangles, mesh_timeout)}"
-            future = client.submit(object_rows, path, pairs, options, sha, max_triangles, mesh_timeout,
-                                   key=key)
+            key = f"formclosure-object-{tokenize(path, pairs, options, sha, limits, mesh_timeout)}"
+            future = client.submit(object_rows, path, pairs, options, sha, time_limit=mesh_timeout, key=key,
+                                   **limits)
             running[future] = [job, None, None]
         try:
             done = wait(list(running), timeout=POLL_SECONDS, return_when="FIRST_COMPLETED").done

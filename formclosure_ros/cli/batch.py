@@ -62,6 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--synchronous", action="store_true", help="run the tasks in this process, in order")
     p.add_argument("--max-triangles", metavar="N", type=int, default=200_000,
                    help="refuse larger meshes (default 200000, the node's default)")
+    p.add_argument("--max-pieces", metavar="N", type=int, default=256,
+                   help="refuse meshes of more separate pieces (default 256, the node's default)")
     p.add_argument("--mesh-timeout", metavar="SECONDS", type=float,
                    help=f"time limit of one mesh, after which it is recorded as failed and the batch goes "
                         f"on (default {LOAD_SECONDS:g} s and {PLAN_TIME_FACTOR:g} x max_planning_time per "
@@ -112,6 +114,9 @@ def main(argv: list[str] | None = None) -> int:
             raise _UsageError("give at least one INPUT")
         if args.workers is not None and args.workers < 1:
             raise _UsageError("--workers must be at least 1")
+        for flag, value in (("--max-triangles", args.max_triangles), ("--max-pieces", args.max_pieces)):
+            if value < 1:
+                raise _UsageError(f"{flag} must be at least 1, got {value}")
         if args.mesh_timeout is not None and not args.mesh_timeout > 0:
             raise _UsageError(f"--mesh-timeout must be positive, got {args.mesh_timeout:g}")
         if os.path.exists(args.out) and not os.path.isdir(args.out):
@@ -128,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
 
         summary = run_batch(paths, args.out, combinations(args.fingers, args.mu), options,
                             scheduler=args.scheduler, workers=args.workers, synchronous=args.synchronous,
-                            max_triangles=args.max_triangles, progress=progress,
+                            max_triangles=args.max_triangles, max_pieces=args.max_pieces, progress=progress,
                             mesh_timeout=args.mesh_timeout)
         if tty:
             print(file=sys.stderr)
