@@ -268,8 +268,9 @@ def _run_here(jobs, options, limits, take, mesh_timeout) -> float:
 
         def task(path=path, pairs=pairs, sha=sha, box=box):
             try:
-                box["rows"] = dask.delayed(object_rows, pure=True)(
-                    path, pairs, options, sha, time_limit=mesh_timeout, **limits).compute(scheduler="synchronous")
+                task_rows = dask.delayed(object_rows, pure=True)(path, pairs, options, sha,
+                                                                 time_limit=mesh_timeout, **limits)
+                box["rows"] = task_rows.compute(scheduler="synchronous")
             except Exception as exc:  # as a worker's failure is recorded: the mesh's reason
                 box["rows"] = failed_rows(path, sha, pairs, options,
                                           f"the task failed: {type(exc).__name__}: {exc}")
