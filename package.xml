@@ -47,6 +47,7 @@
   <test_depend>python3-yaml</test_depend>
   <test_depend>python3-matplotlib</test_depend>
   <test_depend>python3-psutil</test_depend>
+  <test_depend>unique_identifier_msgs</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
