@@ -264,7 +264,7 @@ def test_a_flood_of_calls_goals_and_cancels_is_answered_in_full(tmp_path):
     """30 PlanGrasp clients and 50 goals at once, then a cancel of every accepted goal and 200 cancels
     of goals that do not exist: every call is answered, every goal accepted or rejected, every accepted
     goal gets its result and every cancel request a reply (rclpy's default request QoS, the last 10,
-    answered 11 of 30 calls and 10-13 of 50 goals)."""
+    answered 11 of 30 calls and 15 of 50 goals in one run)."""
     from rclpy.action.client import ClientGoalHandle
     from unique_identifier_msgs.msg import UUID
     with _running_node(tmp_path, 'max_concurrent_goals:=2') as (node, log_path, client_node, executor, plan):
