@@ -76,6 +76,10 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 REQUEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
 
+#: Vertices and triangles of an inline mesh above which the memory its message held is handed back to
+#: the system once converted (``malloc_trim`` costs milliseconds; a small mesh frees little).
+TRIM_ELEMENTS = 10_000
+
 #: Executor threads besides one per goal: the service plan, list_faces, parameters, the client watch and
 #: the action's goal and cancel requests.
 EXECUTOR_THREADS = 4
@@ -249,7 +253,7 @@ class GraspPlannerNode(Node):
                                              settings.max_frame_id_length)
             inline = convert.has_inline_mesh(request)
             budget = Budget(settings.plan.max_planning_time, in_flight.cancel, started)  # plan_grasp's
-            hardware_id, obj = self._object_of(request, settings, budget)
+            hardware_id, obj = self._object_of(request, inline, settings, budget)
             initial_points = convert.initial_points(request, placement)
             result = None
             if settings.grasp_database and not settings.face_indices and initial_points is None \
@@ -288,17 +292,20 @@ class GraspPlannerNode(Node):
                 self._grasp_database = DatabaseSource(path, warn=self.get_logger().warning)
             return self._grasp_database
 
-    def _object_of(self, request, settings: NodeSettings, budget: Budget) -> tuple[str, GraspObject]:
-        """The request's object and how diagnostics name it: its inline mesh, or the mesh file."""
-        if not convert.has_inline_mesh(request):
+    def _object_of(self, request, inline: bool, settings: NodeSettings,
+                   budget: Budget) -> tuple[str, GraspObject]:
+        """The request's object and how diagnostics name it: its ``inline`` mesh, or the mesh file."""
+        if not inline:
             return self._load(settings.mesh_path, settings, budget)
+        large = len(request.mesh.vertices) + len(request.mesh.triangles) > TRIM_ELEMENTS
         try:
             vertices, triangles = convert.mesh_arrays(request.mesh, settings.max_triangles)
         finally:
             # A goal's request lives as long as its result (goal_result_timeout): its mesh, one Python
-            # object a point, goes now, and the memory it held back to the system.
+            # object a point, goes now, and the memory a large one held back to the system.
             request.mesh.vertices, request.mesh.triangles = [], []
-            release_free_memory()
+            if large:
+                release_free_memory()
         self.meshes.capacity_bytes = settings.mesh_cache_bytes
         return 'inline mesh', self.meshes.get_inline(vertices, triangles, settings.max_triangles,
                                                      max_pieces=settings.max_pieces, budget=budget)
