@@ -280,3 +280,29 @@ def test_the_rows_read_are_the_rows_written(box, tmp_path):
         assert math.isclose(stored.mu, row["mu"]) and stored.torque_scale == row["torque_scale"]
         np.testing.assert_array_equal(stored.contact_points, row["contact_points"])
         np.testing.assert_array_equal(stored.fingertip_poses, row["fingertip_poses"])
+
+
+def test_a_grasp_repeated_at_another_rank_is_never_served(box, tmp_path, source_of):
+    """Rank 1 a copy of rank 0 (its rank and epsilon the same, each row checks alone): two ranks of one
+    grasp are no ranked answer."""
+    mesh, obj, rows = box
+    crafted = copy.deepcopy(rows)
+    crafted[1] = dict(copy.deepcopy(rows[0]), rank=1)
+    part = grasp_db.write_rows(tmp_path / "db", crafted)
+    source = source_of(tmp_path / "db")
+    assert source.answer(mesh, obj, OPTIONS) is None
+    assert any(part.name in w and "the grasp of rank 0 again" in w for w in source.warnings), source.warnings
+
+
+def test_the_ranks_of_two_parts_are_never_mixed(box, tmp_path, source_of):
+    """Two parts with rows of one mesh and options (a copied part, two batches): the answer is the rows
+    of one of them.  Here the second holds rank 1 of the first as its own rank 0, so a mix by rank
+    (the first row of each rank over the parts) would serve one grasp twice, in one order of the
+    parts' names or the other."""
+    mesh, obj, rows = box
+    alone = [dict(copy.deepcopy(rows[1]), rank=0)]
+    for name, part_rows in (("part-1.parquet", rows), ("part-0.parquet", alone)):
+        grasp_db.write_rows(tmp_path / "db", part_rows).rename(tmp_path / "db" / name)  # part-0 is first
+    source = source_of(tmp_path / "db")
+    answer = source.answer(mesh, obj, OPTIONS)
+    assert answer is not None and [g.epsilon for g in answer.grasps] == [rows[1]["epsilon"]]

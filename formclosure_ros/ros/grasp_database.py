@@ -41,6 +41,7 @@ import numpy as np
 
 from formclosure_ros.beyond.catalogue import file_sha256, options_hash
 from formclosure_ros.beyond.grasp_db import PartError, PartFile, PartOutcome, PartReader, scan
+from formclosure_ros.beyond.ranked import SAME_POINT, distinct
 from formclosure_ros.core.exceptions import InvalidInputError
 from formclosure_ros.core.mesh import GraspObject
 from formclosure_ros.core.options import PlanOptions
@@ -301,12 +302,14 @@ def grasp_problems(rows: tuple[StoredGrasp, ...], obj: GraspObject, options: Pla
     :data:`CONTACT_TOLERANCE` of the characteristic length), its torque scale the one the planner uses,
     the grasp must pass :func:`~formclosure_ros.core.verification.contact_problems` (the margin LP on the
     rebuilt wrenches, the contacts on the outer surface and apart), its epsilon must be the Ferrari-Canny
-    epsilon of those wrenches and its poses the planner's; the epsilons must not grow with the rank.
+    epsilon of those wrenches and its poses the planner's; the epsilons must not grow with the rank, and
+    no grasp may repeat another (:func:`~formclosure_ros.beyond.ranked.distinct`, as the planner ranks).
     """
     length = obj.characteristic_length
     scale = options.torque_scale_for(length)
+    apart = max(options.min_contact_distance, SAME_POINT) * length  # the planner's distinct grasps
     previous = math.inf
-    for row in rows:
+    for n, row in enumerate(rows):
         where = row.where
         if row.fingers != options.finger_count or not math.isclose(row.mu, options.friction_coefficient,
                                                                    rel_tol=0.0, abs_tol=1e-12):
@@ -337,6 +340,9 @@ def grasp_problems(rows: tuple[StoredGrasp, ...], obj: GraspObject, options: Pla
         if row.epsilon > previous:
             return f"{where}: epsilon {row.epsilon:.6g} above the previous rank's {previous:.6g}"
         previous = row.epsilon
+        same = [kept for kept in rows[:n] if not distinct(row, kept, apart)]
+        if same:
+            return f"{where}: the grasp of rank {same[0].rank} again"
         for face, point, pose in zip(faces, row.contact_points, row.fingertip_poses):
             expected = fingertip_pose(face, point, options.fingertip_radius)
             if not (np.abs(pose[:3] - expected.position).max() <= POSE_TOLERANCE * length
@@ -543,15 +549,18 @@ class DatabaseSource:
             pass
 
     def _merged(self, key: Key, names: list[str]) -> Entry:
-        """A key's rows over its parts, in the order of their names: the first row of each rank."""
-        by_rank: dict[int, Ref] = {}
+        """A key's rows: those of the first of its parts in the order of their names, ranked (a batch
+        writes one plan's rows into one part; two plans, from a copied part or two batches, are never
+        mixed, as :class:`~formclosure_ros.beyond.grasp_db.GraspDatabase` keeps them); a problem of any
+        of its parts stands."""
+        refs: list[Ref] = []
         problem = ''
         for name in names:
             contents = self._parts[name][1]
             problem = problem or contents.refused.get(key, '')
-            for chunk, i in contents.rows.get(key, ()):
-                by_rank.setdefault(chunk.rank(i), (chunk, i))
-        return Entry(tuple(by_rank[rank] for rank in sorted(by_rank)), problem)
+            if not refs:
+                refs = list(contents.rows.get(key, ()))
+        return Entry(tuple(sorted(refs, key=lambda ref: ref[0].rank(ref[1]))), problem)
 
     # -- the answers -----------------------------------------------------------------------------------
     def mesh_sha256(self, path: str) -> str:
