@@ -484,3 +484,20 @@ def test_a_mesh_of_more_pieces_than_max_pieces_is_failed_before_its_clean_up(tmp
     assert code == batch.EXIT_FAILURES
     rows = grasp_db.GraspDatabase.load(out).query(catalogue.file_sha256(torus), status="failed")
     assert rows and "more than max_pieces = 10" in rows[0]["reason"], rows
+
+
+def test_a_lock_file_that_cannot_be_written_is_one_line(meshes, tmp_path, monkeypatch, capsys):
+    """A full disk before anything is planned: the lock file's pid cannot be written (a traceback
+    before); one line, exit 2, nothing planned."""
+    import errno
+    import os
+
+    def full(*args):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(os, "pwrite", full)
+    code = batch.main([str(meshes / "box.stl"), "--out", str(tmp_path / "db"), "--synchronous"])
+    err = capsys.readouterr().err.strip()
+    assert code == batch.EXIT_BAD_INPUT
+    assert err == f"formclosure-batch: error: cannot write the grasp database {tmp_path / 'db'}: " \
+                  "No space left on device", err

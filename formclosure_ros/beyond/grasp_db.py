@@ -319,8 +319,8 @@ def writer_lock(path: str | os.PathLike) -> Iterator[None]:
     DatabaseBusyError
         When another batch holds it: "database X is being written by another batch (pid N)".
     InvalidInputError
-        When the folder or the lock file cannot be made or opened (no permission, a read-only file
-        system).
+        When the folder or the lock file cannot be made, opened or written (no permission, a read-only
+        or full file system).
     """
     import fcntl
     folder = Path(path)
@@ -342,8 +342,12 @@ def writer_lock(path: str | os.PathLike) -> Iterator[None]:
             logging.getLogger(__name__).warning("grasp database %s cannot be locked (%s): two batches at "
                                                 "once would write their rows twice", path, exc.strerror)
         if locked:
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            try:
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            except OSError as exc:  # a full disk: nothing is planned yet, nothing is lost
+                raise InvalidInputError(f"cannot write the grasp database {path}: "
+                                        f"{exc.strerror or exc}") from None
         try:
             yield
         finally:
