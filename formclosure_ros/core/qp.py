@@ -196,11 +196,11 @@ class _Workspace:
 #: and restores the saved one around every solve; two solves overlapping in two threads (OSQP releases
 #: the GIL) restore in the wrong order and leave OSQP's handler installed for good, after which SIGINT
 #: never reaches Python.  Serialised, the saves and restores nest.
-_SOLVE_LOCK = threading.Lock()
+SOLVE_LOCK = threading.Lock()
 
 
 def _solution(prob: osqp.OSQP, scaling: _Scaling) -> QPSolution:
-    with _SOLVE_LOCK:
+    with SOLVE_LOCK:
         res = prob.solve(raise_error=False)
     if res.info.status_val == osqp.SolverStatus.OSQP_SIGINT:
         # OSQP catches SIGINT while it solves and keeps it: give it back to the process, whose handler

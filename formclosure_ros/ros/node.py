@@ -46,6 +46,7 @@ from rclpy.signals import SignalHandlerOptions
 from visualization_msgs.msg import MarkerArray
 
 from formclosure_ros.beyond.request import plan_grasp
+from formclosure_ros.core import qp
 from formclosure_ros.core.budget import Budget
 from formclosure_ros.core.exceptions import InvalidInputError, PlanningStopped
 from formclosure_ros.core.mesh import GraspObject
@@ -632,7 +633,7 @@ def main(args=None) -> int:
         if node is not None:
             node.cancel_plans()
 
-    signals = ShutdownSignals(on_signal)
+    signals = ShutdownSignals(on_signal, borrowed=qp.SOLVE_LOCK)
     try:
         node = GraspPlannerNode()
         executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS + node.goal_capacity)

@@ -2,7 +2,7 @@
 
 A library may install a handler of its own in C (``sigaction``) and fail to give the process's back:
 OSQP does this around every solve, and two solves in two threads used to leave its handler in place
-for good (the solver now serialises them, :data:`formclosure_ros.core.qp._SOLVE_LOCK`).  Python cannot
+for good (the solver now serialises them, :data:`formclosure_ros.core.qp.SOLVE_LOCK`).  Python cannot
 see such a change (``signal.getsignal`` reports what Python installed), so :class:`ShutdownSignals`
 reads the C-level handler itself and installs Python's again when another has taken its place.
 """
@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ctypes
 import signal
+import threading
 
 #: The signals that stop the node.
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -47,22 +48,33 @@ class ShutdownSignals:
     ----------
     handler
         ``handler(signum, frame)``, as :func:`signal.signal` takes it.
+    borrowed
+        A lock held while a library has the handler for a moment and gives it back (OSQP's solve,
+        :data:`formclosure_ros.core.qp.SOLVE_LOCK`): its handler seen then is no takeover, so
+        :meth:`keep` looks only while it can take that lock at once.
 
     Call :meth:`keep` often (the node's spin loop does, every wait) and :meth:`restore` at the end.
     """
 
-    def __init__(self, handler) -> None:
+    def __init__(self, handler, borrowed=None) -> None:
         self.handler = handler
+        self.borrowed = borrowed if borrowed is not None else threading.Lock()
         self.previous = {s: signal.signal(s, handler) for s in SIGNALS}
         self._ours = {s: c_handler(s) for s in SIGNALS}
         #: Times a handler had been replaced behind Python's back and was installed again.
         self.reinstalled = 0
 
     def keep(self) -> bool:
-        """Install the handler again where a library replaced it in C; True if one had been replaced."""
-        taken = [s for s, ours in self._ours.items() if ours is not None and c_handler(s) != ours]
-        for s in taken:
-            signal.signal(s, self.handler)
+        """Install the handler again where a library replaced it in C and did not give it back; True if
+        one had been replaced (False too while the handler is lent)."""
+        if not self.borrowed.acquire(blocking=False):
+            return False
+        try:
+            taken = [s for s, ours in self._ours.items() if ours is not None and c_handler(s) != ours]
+            for s in taken:
+                signal.signal(s, self.handler)
+        finally:
+            self.borrowed.release()
         self.reinstalled += len(taken)
         return bool(taken)
 
