@@ -265,6 +265,8 @@ def main(argv=None) -> int:
                         help="skip the performance-target table (benchmarks/targets.py)")
     parser.add_argument("--no-catalogue", action="store_true",
                         help="skip the grasp catalogue on Dask (benchmarks/catalogue_benchmark.py)")
+    parser.add_argument("--no-pieces", action="store_true",
+                        help="skip the meshes of many pieces (benchmarks/pieces_benchmark.py)")
     args = parser.parse_args(argv)
     cube_path = args.mesh or example1_mesh()
     obj = load_object(cube_path)
@@ -295,6 +297,10 @@ def main(argv=None) -> int:
         catalogue_benchmark.print_report(results["catalogue"])
     if "targets" in results:
         targets.print_table(results["targets"])
+    if not args.no_pieces:
+        from formclosure_ros.benchmarks import pieces_benchmark
+        print("\nMeshes of many separate pieces (benchmarks/pieces_benchmark.py)")
+        pieces_benchmark.main(["--quick"] if args.quick else [])
     Path(args.json).write_text(json.dumps(results, indent=1))
     print(f"\nwritten: {args.json}")
     return 0
