@@ -306,3 +306,17 @@ def test_the_ranks_of_two_parts_are_never_mixed(box, tmp_path, source_of):
     source = source_of(tmp_path / "db")
     answer = source.answer(mesh, obj, OPTIONS)
     assert answer is not None and [g.epsilon for g in answer.grasps] == [rows[1]["epsilon"]]
+
+
+def test_a_database_folder_that_cannot_be_listed_is_one_error(tmp_path, monkeypatch):
+    import errno
+
+    from formclosure_ros.core.exceptions import InvalidInputError
+
+    def refused(path):
+        raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(path))
+
+    (tmp_path / "db").mkdir()
+    monkeypatch.setattr(os, "scandir", refused)
+    with pytest.raises(InvalidInputError, match="cannot list the grasp database .*Permission denied"):
+        grasp_db.GraspDatabase.load(tmp_path / "db")

@@ -415,7 +415,11 @@ class GraspDatabase:
         such a part or row is left out and ``on_warning`` is called with a line that names it.
         """
         rows = []
-        for part in scan(path):
+        try:
+            found = scan(path)
+        except OSError as exc:
+            raise InvalidInputError(f"cannot list the grasp database {path}: {exc.strerror or exc}") from None
+        for part in found:
             try:
                 if not part.regular:
                     raise PartError(part.path, PartOutcome.NOT_A_FILE, "a symbolic link, not a regular file")

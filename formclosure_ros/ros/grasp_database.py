@@ -466,10 +466,11 @@ class DatabaseSource:
             return
         try:
             self._apply(files)
-        except Exception as exc:  # a bug: keep serving what was loaded, say why
+        except Exception as exc:  # a bug: keep serving what was loaded, say why (once a state of the folder)
             with self._lock:
                 self.error = f'internal error ({type(exc).__name__}): {exc}'
-            self._report(f'grasp database {self.path}: not reloaded: {self.error}')
+            self._report_once(('internal', current, type(exc).__name__),
+                              f'grasp database {self.path}: not reloaded: {self.error}')
             return
         self._signature = current
 

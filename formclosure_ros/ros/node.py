@@ -232,6 +232,8 @@ class GraspPlannerNode(Node):
             changes['face_indices'] = ()  # the untyped empty list of a YAML file, retyped just after
         with self._settings_lock:
             self._settings = settings_with(self._settings, changes)
+        if changes.get('grasp_database'):
+            self._database(changes['grasp_database'])  # read in the background from now, not on first use
 
     # -- services --------------------------------------------------------------------------------------
     def _on_plan_grasp(self, request: PlanGrasp.Request, response: PlanGrasp.Response) -> PlanGrasp.Response:
@@ -290,7 +292,10 @@ class GraspPlannerNode(Node):
         """The grasp database at ``path`` (a new source when the parameter names another folder)."""
         with self._settings_lock:
             if self._grasp_database is None or self._grasp_database.path != path:
+                if self._grasp_database is not None:
+                    self._grasp_database.close(timeout=0)  # its reader stops between two slices
                 self._grasp_database = DatabaseSource(path, warn=self.get_logger().warning)
+                self._grasp_database.refresh()
             return self._grasp_database
 
     def _object_of(self, request, inline: bool, settings: NodeSettings,
@@ -299,17 +304,19 @@ class GraspPlannerNode(Node):
         if not inline:
             return self._load(settings.mesh_path, settings, budget)
         large = len(request.mesh.vertices) + len(request.mesh.triangles) > TRIM_ELEMENTS
+        loads = self.meshes.loads
         try:
             vertices, triangles = convert.mesh_arrays(request.mesh, settings.max_triangles)
-        finally:
             # A goal's request lives as long as its result (goal_result_timeout): its mesh, one Python
-            # object a point, goes now, and the memory a large one held back to the system.
+            # object a point, goes now.
             request.mesh.vertices, request.mesh.triangles = [], []
-            if large:
-                release_free_memory()
-        self.meshes.capacity_bytes = settings.mesh_cache_bytes
-        return 'inline mesh', self.meshes.get_inline(vertices, triangles, settings.max_triangles,
-                                                     max_pieces=settings.max_pieces, budget=budget)
+            self.meshes.capacity_bytes = settings.mesh_cache_bytes
+            return 'inline mesh', self.meshes.get_inline(vertices, triangles, settings.max_triangles,
+                                                         max_pieces=settings.max_pieces, budget=budget)
+        finally:
+            request.mesh.vertices, request.mesh.triangles = [], []
+            if large and self.meshes.loads == loads:  # the memory it held back to the system (a load
+                release_free_memory()                 # by the cache has done so already)
 
     # -- action ----------------------------------------------------------------------------------------
     def goals_in_flight(self) -> int:
@@ -435,6 +442,8 @@ class GraspPlannerNode(Node):
         """Cancel the plans in flight (they answer within an iteration), then destroy the node and its
         action server (which rclpy's destroy_node leaves)."""
         self.cancel_plans()
+        if self._grasp_database is not None:
+            self._grasp_database.close(SHUTDOWN_TIMEOUT)
         if self._action is not None:
             self._action.destroy()
             self._action = None

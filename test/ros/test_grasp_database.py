@@ -190,3 +190,21 @@ def test_crafted_rows_are_never_served(planner_graph, tmp_path):
         assert answer.epsilon < 1.0
         part = next(folder.glob('part-*.parquet')).name
         assert any(part in w and 'row 0' in w for w in source.warnings), list(source.warnings)
+
+
+def test_the_database_is_read_from_start_up_and_closed_with_the_node(planner_graph, tmp_path):
+    """With the parameter given at start-up the database is read at once, so that the first request is
+    answered from it; destroying the node stops its reader."""
+    from rclpy.parameter import Parameter
+    mesh = tmp_path / 'box.stl'
+    trimesh.creation.box(extents=(0.1, 0.06, 0.04)).export(mesh)
+    folder = _database(tmp_path, mesh)
+    ros = planner_graph(overrides=[Parameter('mesh_path', value=str(mesh)),
+                                   Parameter('grasp_database', value=str(folder))])
+    source = ros.node._grasp_database
+    assert source is not None and source.path == str(folder)    # made at start-up, not by a request
+    assert source.wait(10.0) and len(source) > 0
+    answer = ros.plan()
+    assert answer.status == FORM_CLOSURE and 'from the grasp database' in answer.message, answer.message
+    ros.node.destroy_node()
+    assert source._stop.is_set() and not source.loading
