@@ -287,20 +287,21 @@ def _run_here(jobs, options, limits, take, mesh_timeout) -> float:
 
 
 def _run_on(client, jobs, options, limits, take, mesh_timeout) -> float:
-    """The tasks on the workers of ``client``: as many at a time as the workers have threads, each given
-    up :data:`HARD_GRACE_SECONDS` past its time limit counted from when it was first seen running (its
-    worker process then ended, so that a fresh one runs the next tasks)."""
+    """The tasks on the workers of ``client``: as many at a time as the workers there have threads, each
+    given up :data:`HARD_GRACE_SECONDS` past its time limit counted from when it was first seen running
+    (on a worker with no more tasks than threads; its worker process then ended, so that a fresh one
+    runs the next tasks)."""
     from dask.base import tokenize
     from distributed import wait
     from formclosure_ros.beyond.catalogue import failed_rows, object_rows, timeout_reason
 
-    slots = max(1, sum(client.nthreads().values()))
     pending = list(reversed(jobs))
     running: dict = {}  # future -> [job, the time it was first seen running, its worker]
     t0 = time.perf_counter()
     last_look, no_workers_since, ending = 0.0, None, []
     while pending or running:
-        while pending and len(running) < slots:
+        threads = client.nthreads()  # the workers there now: none is given more tasks than it runs at once
+        while pending and len(running) < max(1, sum(threads.values())):
             path, pairs, sha = job = pending.pop()
             # Keys name the whole task: two batches with other options on one scheduler never share a result.
             key = f"formclosure-object-{tokenize(path, pairs, options, sha, limits, mesh_timeout)}"
@@ -322,11 +323,16 @@ def _run_on(client, jobs, options, limits, take, mesh_timeout) -> float:
         if not running or now - last_look < POLL_SECONDS:
             continue
         last_look = now
-        where = {key: worker for worker, keys in client.processing().items() for key in keys}
+        processing = client.processing()
+        where = {key: worker for worker, keys in processing.items() for key in keys}
+        # A worker's processing tasks are running when they are no more than its threads; beyond that
+        # some wait behind others (a worker that came back while tasks were rescheduled), and no clock
+        # starts on it until they are few enough.
+        running_on = {worker for worker, keys in processing.items() if len(keys) <= threads.get(worker, 1)}
         stuck = []
         for future, state in running.items():
             worker = where.get(future.key)
-            if worker is not None and worker != state[2]:
+            if worker is not None and worker != state[2] and worker in running_on:
                 state[1], state[2] = now, worker  # started, or started again on another worker
             elif state[1] is not None and now - state[1] > mesh_timeout + HARD_GRACE_SECONDS \
                     and not future.done():
