@@ -110,9 +110,9 @@ def test_the_options_hash_ignores_the_time_limit_only():
 def test_the_database_round_trips_and_answers_queries(meshes, tmp_path):
     rows = catalogue.object_rows(str(meshes / "box.stl"), PAIRS, OPTIONS)
     rows += catalogue.object_rows(str(meshes / "broken.stl"), PAIRS, OPTIONS)
-    assert grasp_db.signature(tmp_path / "db") == ()
+    assert grasp_db.scan(tmp_path / "db") == []
     grasp_db.write_rows(tmp_path / "db", rows)
-    first = grasp_db.signature(tmp_path / "db")
+    first = grasp_db.scan(tmp_path / "db")
     database = grasp_db.GraspDatabase.load(tmp_path / "db")
     assert len(database) == len(rows)
     assert _canonical(database) == _canonical(grasp_db.GraspDatabase(rows))
@@ -127,7 +127,7 @@ def test_the_database_round_trips_and_answers_queries(meshes, tmp_path):
     assert box.grasps == 3 and box.epsilon_max >= box.epsilon_min
     assert summary["broken.stl", 3].status == "failed" and "no triangles" in summary["broken.stl", 3].reason
     grasp_db.write_rows(tmp_path / "db", rows[:1])          # a rank written twice (two batches, say)
-    assert grasp_db.signature(tmp_path / "db") != first
+    assert len(grasp_db.scan(tmp_path / "db")) == len(first) + 1
     again = grasp_db.GraspDatabase.load(tmp_path / "db")
     assert len(again) == len(rows) and [r["rank"] for r in again.query(sha, key)] == [0, 1, 2]
 

@@ -18,13 +18,10 @@ limit (``time_limited`` says when one did).  Points and poses are in the mesh fi
 from __future__ import annotations
 
 import dataclasses
-import errno
 import functools
 import hashlib
 import json
 import math
-import os
-import stat
 import threading
 import time
 from pathlib import Path
@@ -36,7 +33,8 @@ from formclosure_ros.beyond.auto_faces import SAMPLING_SHARE
 from formclosure_ros.beyond.request import plan_grasp
 from formclosure_ros.core.budget import Budget
 from formclosure_ros.core.exceptions import InvalidInputError, PlanningStopped
-from formclosure_ros.core.mesh import GraspObject, _kind, load_object
+from formclosure_ros.core.files import open_regular
+from formclosure_ros.core.mesh import GraspObject, load_object
 from formclosure_ros.core.options import PlanOptions
 from formclosure_ros.core.outcomes import Termination
 from formclosure_ros.core.verification import contact_problems
@@ -64,41 +62,9 @@ COLUMNS = ("mesh_sha256", "mesh_path", "status", "reason", "fingers", "mu", "con
            "unverified_dropped", "options_json", "plan_seconds")
 
 
-def open_regular(path: str | Path):
-    """A regular file opened for reading in binary mode, without ever blocking on what it is.
-
-    The path is checked with ``os.stat`` before it is opened (a device is never opened) and opened with
-    ``O_NONBLOCK`` (a FIFO swapped in meanwhile is not waited on), then checked again on the open file,
-    as the mesh loader reads a file (:mod:`formclosure_ros.core.mesh`).
-
-    Raises
-    ------
-    OSError
-        For a missing or unreadable path, and (``EINVAL``, with ``strerror`` "not a regular file (a
-        FIFO)" and the like) for anything but a regular file.
-    """
-    name = os.fspath(path)
-
-    def refuse(mode: int) -> OSError:
-        kind = "a directory" if stat.S_ISDIR(mode) else _kind(mode)
-        return OSError(errno.EINVAL, f"not a regular file ({kind})", name)
-
-    mode = os.stat(name).st_mode
-    if not stat.S_ISREG(mode):
-        raise refuse(mode)
-    fd = os.open(name, os.O_RDONLY | os.O_NONBLOCK)
-    try:
-        mode = os.fstat(fd).st_mode
-        if not stat.S_ISREG(mode):
-            raise refuse(mode)
-        return os.fdopen(fd, "rb")
-    except BaseException:
-        os.close(fd)
-        raise
-
-
 def file_sha256(path: str | Path) -> str:
-    """SHA-256 of a regular file's bytes (hex), read in 1 MiB blocks (see :func:`open_regular`)."""
+    """SHA-256 of a regular file's bytes (hex), read in 1 MiB blocks; anything but a regular file is an
+    OSError (:func:`~formclosure_ros.core.files.open_regular`), never opened."""
     digest = hashlib.sha256()
     with open_regular(path) as f:
         for block in iter(lambda: f.read(1 << 20), b""):

@@ -55,8 +55,7 @@ def expand_inputs(inputs: list[str]) -> list[str]:
         For a missing input, an input that is neither a folder nor a regular file (a FIFO, a device, a
         socket), a manifest that cannot be read, and inputs without a mesh.
     """
-    from formclosure_ros.beyond.catalogue import open_regular
-    from formclosure_ros.core.mesh import _kind
+    from formclosure_ros.core.files import file_kind, open_regular
 
     out: list[str] = []
     for item in inputs:
@@ -85,7 +84,7 @@ def expand_inputs(inputs: list[str]) -> list[str]:
         elif stat.S_ISREG(mode):
             out.append(str(path))
         else:
-            raise InvalidInputError(f"not a regular file ({_kind(mode)}): {item}")
+            raise InvalidInputError(f"not a regular file ({file_kind(mode)}): {item}")
     if not out:
         raise InvalidInputError("no mesh files in the inputs")
     return list(dict.fromkeys(out))

@@ -5,8 +5,8 @@ A database is a folder of Parquet files (``part-*.parquet``), one row per grasp 
 interrupted batch loses nothing it wrote and a resumed one skips what is there.  Any Parquet reader
 (pandas, Dask, DuckDB, pyarrow) reads the folder as one table.
 
-:class:`GraspDatabase` loads it for lookups by mesh hash and options; :func:`signature` tells a reader
-(the node) that the folder changed and must be loaded again.
+:class:`GraspDatabase` loads it for lookups by mesh hash and options; :func:`scan` lists the part files
+and their versions (the node reads again those whose version changed).
 
 Reading is defensive: a file named like a part is read only if it is a regular file (a symbolic link,
 a folder or a fifo of that name is not followed), through :class:`PartReader`, which checks that it is
@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import contextlib
 import enum
-import errno
 import fnmatch
 import logging
 import math
@@ -34,6 +33,7 @@ from typing import Callable, Iterable, Iterator
 
 from formclosure_ros.beyond.catalogue import COLUMNS
 from formclosure_ros.core.exceptions import InvalidInputError
+from formclosure_ros.core.files import NotRegularFileError, one_line, open_regular
 
 #: Rows per part file at most (a batch writes a part every this many rows, and at its end).
 PART_ROWS = 20_000
@@ -61,7 +61,6 @@ def _schema():
 class PartOutcome(enum.Enum):
     """What became of a file named like a part when the database was read."""
 
-    LOADED = "loaded"
     NOT_A_FILE = "not a regular file"
     UNREADABLE = "not readable"
     FOREIGN_SCHEMA = "not a grasp table"
@@ -76,7 +75,7 @@ class PartError(InvalidInputError):
     part
         The part's path.
     outcome
-        Which of :class:`PartOutcome` (never ``LOADED``).
+        Which of :class:`PartOutcome`.
     detail
         Why, in a few words.
     """
@@ -139,22 +138,6 @@ def scan(path: str | os.PathLike) -> list[PartFile]:
     return sorted(out, key=lambda p: p.name)
 
 
-def parts(path: str | os.PathLike) -> list[Path]:
-    """The part files of the database at ``path`` that are regular files (none when there is no folder)."""
-    try:
-        return [p.path for p in scan(path) if p.regular]
-    except OSError:
-        return []
-
-
-def signature(path: str | os.PathLike) -> tuple:
-    """What changes when a part is added, removed or rewritten: names and versions of the part files."""
-    try:
-        return tuple((p.name, *p.version, p.regular) for p in scan(path))
-    except OSError:
-        return ()
-
-
 def _type_problem(name: str, found, expected) -> str:
     return "" if found.equals(expected) else f"column {name} is {found}, not {expected}"
 
@@ -185,23 +168,19 @@ class PartReader:
     def __init__(self, path: str | os.PathLike, columns: Iterable[str] = COLUMNS) -> None:
         import pyarrow.parquet as pq
         self.path, self.columns = Path(path), list(columns)
-        flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
         try:
-            fd = os.open(self.path, flags)  # O_NONBLOCK: a fifo of that name does not hang the open
+            self._file = open_regular(self.path, follow_symlinks=False)
+        except NotRegularFileError as exc:
+            raise PartError(path, PartOutcome.NOT_A_FILE, exc.kind) from None
         except OSError as exc:
-            if exc.errno == errno.ELOOP:
-                raise PartError(path, PartOutcome.NOT_A_FILE, "a symbolic link") from None
             raise PartError(path, PartOutcome.UNREADABLE, exc.strerror or str(exc)) from None
-        self._file = os.fdopen(fd, "rb")
         try:
-            if not stat.S_ISREG(os.fstat(fd).st_mode):
-                raise PartError(path, PartOutcome.NOT_A_FILE, "not a regular file")
             try:
                 self._parquet = pq.ParquetFile(self._file)
                 schema = self._parquet.schema_arrow
                 self.rows = int(self._parquet.metadata.num_rows)
             except Exception as exc:  # pyarrow raises ArrowInvalid (a ValueError), OSError, ...
-                raise PartError(path, PartOutcome.UNREADABLE, _one_line(exc)) from None
+                raise PartError(path, PartOutcome.UNREADABLE, one_line(exc)) from None
             expected = _schema()
             for name in self.columns:
                 if schema.names.count(name) != 1:
@@ -223,7 +202,7 @@ class PartReader:
             yield from self._parquet.iter_batches(batch_size=batch_rows, columns=self.columns,
                                                   use_threads=False)
         except Exception as exc:
-            raise PartError(self.path, PartOutcome.UNREADABLE, _one_line(exc)) from None
+            raise PartError(self.path, PartOutcome.UNREADABLE, one_line(exc)) from None
 
     def close(self) -> None:
         self._file.close()
@@ -233,10 +212,6 @@ class PartReader:
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__
 
 
 def null_columns(row: dict) -> list[str]:

@@ -43,7 +43,6 @@ import gc
 import io
 import operator
 import os
-import stat
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -52,6 +51,7 @@ from trimesh.exchange.stl import load_stl_binary
 
 from formclosure_ros.core.budget import Budget
 from formclosure_ros.core.exceptions import InvalidInputError
+from formclosure_ros.core.files import NotRegularFileError, one_line, open_regular
 from formclosure_ros.core.faces import Face, FaceList, _extract, _frozen, check_mesh
 from formclosure_ros.core.surface import SurfaceReport, object_surface
 
@@ -196,7 +196,7 @@ def load_object(path: str | os.PathLike[str], max_bytes: int | None = None,
         if mesh is None:
             mesh = trimesh.load(io.BytesIO(data), file_type=suffix, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for bad files
-        raise InvalidInputError(f"cannot parse mesh file {name}: {_one_line(exc)}") from None
+        raise InvalidInputError(f"cannot parse mesh file {name}: {one_line(exc)}") from None
     del data
     if not isinstance(mesh, trimesh.Trimesh):
         raise InvalidInputError(f"mesh file {name} does not contain a triangle mesh")
@@ -251,39 +251,27 @@ def object_from_arrays(vertices, triangles, max_triangles: int | None = None,
 
 
 def _read_regular_file(name: str, max_bytes: int | None) -> bytes:
-    """The bytes of a regular file, opened without blocking (a FIFO swapped in is refused, not waited on)."""
+    """The bytes of a regular file, opened without blocking (:func:`~formclosure_ros.core.files.
+    open_regular`: a FIFO, even one swapped in, is refused, not waited on)."""
     try:
-        st = os.stat(name)
+        f = open_regular(name)
     except FileNotFoundError:
         raise InvalidInputError(f"mesh file not found: {name}") from None
+    except NotRegularFileError as exc:
+        if exc.kind == "a directory":
+            raise InvalidInputError(f"mesh path is a directory, not a file: {name}") from None
+        raise InvalidInputError(f"mesh path is not a regular file ({exc.kind}): {name}") from None
     except OSError as exc:
         raise InvalidInputError(f"cannot read mesh file {name}: {exc.strerror or exc}") from None
-    if stat.S_ISDIR(st.st_mode):
-        raise InvalidInputError(f"mesh path is a directory, not a file: {name}")
-    if not stat.S_ISREG(st.st_mode):
-        raise InvalidInputError(f"mesh path is not a regular file ({_kind(st.st_mode)}): {name}")
-    if max_bytes is not None and st.st_size > max_bytes:
-        raise InvalidInputError(f"mesh file {name} has {st.st_size} bytes, more than max_mesh_bytes = "
-                                f"{max_bytes}")
-    try:
-        fd = os.open(name, os.O_RDONLY | os.O_NONBLOCK)
-    except OSError as exc:
-        raise InvalidInputError(f"cannot read mesh file {name}: {exc.strerror or exc}") from None
-    with os.fdopen(fd, "rb") as f:
-        if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
-            raise InvalidInputError(f"mesh path is not a regular file: {name}")
+    with f:
+        size = os.fstat(f.fileno()).st_size
+        if max_bytes is not None and size > max_bytes:
+            raise InvalidInputError(f"mesh file {name} has {size} bytes, more than max_mesh_bytes = "
+                                    f"{max_bytes}")
         data = f.read(-1 if max_bytes is None else max_bytes + 1)
     if max_bytes is not None and len(data) > max_bytes:
         raise InvalidInputError(f"mesh file {name} has more than max_mesh_bytes = {max_bytes} bytes")
     return data
-
-
-def _kind(mode: int) -> str:
-    for test, kind in ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
-                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
-        if test(mode):
-            return kind
-    return "not a file"
 
 
 def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None, name: str | None = None, *,
@@ -373,11 +361,6 @@ def _parse_binary_stl(data: bytes) -> trimesh.Trimesh | None:
     if "faces" not in loaded:
         return None
     return trimesh.Trimesh(vertices=loaded["vertices"], faces=loaded["faces"], process=False)
-
-
-def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split())
-    return text or type(exc).__name__
 
 
 def _center_of_mass(mesh: trimesh.Trimesh, where: str) -> tuple[np.ndarray, str]:

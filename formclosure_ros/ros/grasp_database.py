@@ -147,7 +147,7 @@ class PartContents:
 class Entry:
     """What the database holds for one key: its grasp rows by rank, or why the key is not served."""
 
-    __slots__ = ("refs", "problem", "__weakref__")
+    __slots__ = ("refs", "problem")
 
     def __init__(self, refs: tuple[Ref, ...], problem: str = "") -> None:
         self.refs, self.problem = refs, problem
