@@ -21,6 +21,7 @@ messages and the solver (:mod:`formclosure_ros.ros.convert`); the solver does th
 
 from __future__ import annotations
 
+import math
 import sys
 import threading
 import time
@@ -391,14 +392,22 @@ class GraspPlannerNode(Node):
 
     def _on_list_faces(self, request: ListFaces.Request, response: ListFaces.Response) -> ListFaces.Response:
         uri = request.mesh_path or self.settings().mesh_path
+        in_flight = _InFlight(watched=False)  # shutdown's cancel reaches the mesh's clean-up too
+        with self._in_flight_lock:
+            self._in_flight.add(in_flight)
+            if self._stopping:
+                in_flight.cancel.set()
         try:
-            _, obj = self._load(uri, self.settings())
-        except InvalidInputError as exc:
+            _, obj = self._load(uri, self.settings(), Budget(math.inf, in_flight.cancel))
+        except (InvalidInputError, PlanningStopped) as exc:
             response.success, response.message = False, ' '.join(str(exc).split())
             return response
         except Exception as exc:
             response.success, response.message = False, self._internal_error('list_faces', exc)
             return response
+        finally:
+            with self._in_flight_lock:
+                self._in_flight.discard(in_flight)
         convert.fill_faces_response(response, obj)
         response.success, response.message = True, f'{uri}: {obj.summary()}'
         return response

@@ -718,3 +718,23 @@ def test_a_mesh_of_many_pieces_is_refused_or_stopped_and_never_cached(ros, tmp_p
     assert ros.set_parameter('max_planning_time', 5.0).successful
     assert ros.plan(mesh_path=str(overlapping), friction_coefficient=0.5).success
     assert ros.node.meshes.loads == loads + 1 and len(ros.node.meshes) == entries + 1
+
+
+def test_shutdown_stops_list_faces_in_a_mesh_clean_up(ros, tmp_path):
+    """~/list_faces of a mesh of 250 boxes in a row across gaps (a clean-up of about half a second here)
+    is stopped by the node's shutdown cancel and answered with the reason."""
+    import threading
+
+    import trimesh
+
+    from formclosure_ros.benchmarks.pieces_benchmark import boxes as boxes_in_a_row
+    boxes = tmp_path / 'boxes.obj'  # text: the gaps of 1e-5 survive (a float32 STL closes them)
+    trimesh.Trimesh(*boxes_in_a_row(250, 1.0 + 1e-5), process=False).export(boxes)
+    timer = threading.Timer(0.1, ros.node.cancel_plans)
+    timer.start()
+    try:
+        listed = ros.list_faces(str(boxes))
+    finally:
+        timer.cancel()
+    assert not listed.success and 'clean-up was stopped (cancelled)' in listed.message, listed.message
+    assert len(ros.node.meshes) == 0
