@@ -320,3 +320,17 @@ def test_a_database_folder_that_cannot_be_listed_is_one_error(tmp_path, monkeypa
     monkeypatch.setattr(os, "scandir", refused)
     with pytest.raises(InvalidInputError, match="cannot list the grasp database .*Permission denied"):
         grasp_db.GraspDatabase.load(tmp_path / "db")
+
+
+def test_the_first_check_stops_with_the_request_and_concludes_nothing(box, tmp_path, source_of):
+    """A request whose budget has run out (cancelled, or past its time limit) is not answered from rows
+    still unchecked, and no verdict is kept: the next request checks them and is served."""
+    from formclosure_ros.core.budget import Budget
+    mesh, obj, rows = box
+    grasp_db.write_rows(tmp_path / "db", rows)
+    source = source_of(tmp_path / "db")
+    cancelled = Budget(60.0)
+    cancelled.cancel.set()
+    assert source.answer(mesh, obj, OPTIONS, cancelled) is None and not source.warnings
+    assert source.answer(mesh, obj, OPTIONS, Budget(60.0)) is not None
+    assert source.answer(mesh, obj, OPTIONS, cancelled) is not None  # checked already: a lookup

@@ -42,6 +42,7 @@ import numpy as np
 from formclosure_ros.beyond.catalogue import file_sha256, options_hash
 from formclosure_ros.beyond.grasp_db import PartError, PartFile, PartOutcome, PartReader, scan
 from formclosure_ros.beyond.ranked import SAME_POINT, distinct
+from formclosure_ros.core.budget import Budget
 from formclosure_ros.core.exceptions import InvalidInputError
 from formclosure_ros.core.mesh import GraspObject
 from formclosure_ros.core.options import PlanOptions
@@ -294,9 +295,11 @@ def _lists(array, width: int | None, integers: bool = False):
     return values, leaf_offsets[outer], row_ok & _all_within(inner_ok, outer)
 
 
-def grasp_problems(rows: tuple[StoredGrasp, ...], obj: GraspObject, options: PlanOptions) -> str:
+def grasp_problems(rows: tuple[StoredGrasp, ...], obj: GraspObject, options: PlanOptions,
+                   budget: Budget | None = None) -> str | None:
     """What is wrong with serving ``rows`` (ranks 0, 1, ...) as the answer for ``obj`` and ``options``
-    (empty: nothing), naming the part and the row.
+    (empty: nothing; None: ``budget``, the request's, ran out before every row was checked), naming the
+    part and the row.
 
     Each row's face indices must be faces of ``obj``, its contacts on their faces' contact regions (within
     :data:`CONTACT_TOLERANCE` of the characteristic length), its torque scale the one the planner uses,
@@ -310,6 +313,8 @@ def grasp_problems(rows: tuple[StoredGrasp, ...], obj: GraspObject, options: Pla
     apart = max(options.min_contact_distance, SAME_POINT) * length  # the planner's distinct grasps
     previous = math.inf
     for n, row in enumerate(rows):
+        if budget is not None and budget.expired():
+            return None
         where = row.where
         if row.fingers != options.finger_count or not math.isclose(row.mu, options.friction_coefficient,
                                                                    rel_tol=0.0, abs_tol=1e-12):
@@ -575,8 +580,10 @@ class DatabaseSource:
             self._hashes[key] = sha
         return sha
 
-    def answer(self, mesh_path: str, obj: GraspObject, options: PlanOptions) -> PlanResult | None:
-        """The database's answer to automatic faces on ``mesh_path`` with ``options``, or None (plan it)."""
+    def answer(self, mesh_path: str, obj: GraspObject, options: PlanOptions,
+               budget: Budget | None = None) -> PlanResult | None:
+        """The database's answer to automatic faces on ``mesh_path`` with ``options``, or None (plan it);
+        the first check of a key's rows stops when ``budget`` (the request's) has expired."""
         try:
             sha = self.mesh_sha256(mesh_path)
         except OSError:
@@ -585,7 +592,7 @@ class DatabaseSource:
         entry = self.database().get(key)
         if entry is None:
             return None
-        grasps = self._verdict(key, entry, mesh_path, obj, options)
+        grasps = self._verdict(key, entry, mesh_path, obj, options, budget)
         if grasps is None:
             return None
         best, scale = grasps[0], options.torque_scale_for(obj.characteristic_length)
@@ -599,8 +606,8 @@ class DatabaseSource:
                           center_of_mass=obj.center_of_mass, center_of_mass_source=obj.center_of_mass_source,
                           grasps=grasps)
 
-    def _verdict(self, key: Key, entry: Entry, mesh_path: str, obj: GraspObject,
-                 options: PlanOptions) -> tuple[Grasp, ...] | None:
+    def _verdict(self, key: Key, entry: Entry, mesh_path: str, obj: GraspObject, options: PlanOptions,
+                 budget: Budget | None) -> tuple[Grasp, ...] | None:
         """The grasps to serve for ``entry`` on ``obj`` (None: plan afresh), checked once per object, key
         and contents."""
         with self._lock:
@@ -613,7 +620,9 @@ class DatabaseSource:
         if not problem and not _fresh(rows):  # not a fresh plan's answer: planned, nothing is wrong
             grasps = None
         else:
-            problem = problem or grasp_problems(rows, obj, options)
+            problem = problem or grasp_problems(rows, obj, options, budget)
+            if problem is None:  # the request ran out of time or was cancelled: nothing concluded
+                return None
             grasps = None if problem else tuple(_grasp(r) for r in rows)
         if problem:
             self._report(f'grasp database {self.path}: not served for {mesh_path} (mesh {key[0][:12]}, '

@@ -262,7 +262,8 @@ class GraspPlannerNode(Node):
             result = None
             if settings.grasp_database and not settings.face_indices and initial_points is None \
                     and not inline:
-                result = self._database(settings.grasp_database).answer(hardware_id, obj, settings.plan)
+                database = self._database(settings.grasp_database)
+                result = database.answer(hardware_id, obj, settings.plan, budget)
             if result is None:
                 publisher = _IterationPublisher(self, obj, placement, settings.plan.fingertip_radius,
                                                 hardware_id, in_flight.cancel, feedback, goal_handle)
