@@ -51,3 +51,25 @@ def paper_options():
     def make(**overrides) -> PlanOptions:
         return PlanOptions.preset("paper", **overrides)
     return make
+
+
+@pytest.fixture
+def held_part_reads(monkeypatch):
+    """The grasp database's part reads held up until ``release`` is set: ``(started, release)``, two
+    :class:`threading.Event`; ``started`` is set when a read has begun.  Released at the end."""
+    import threading
+
+    from formclosure_ros.ros import grasp_database  # imported here: the solver's tests import no ROS
+    started, release = threading.Event(), threading.Event()
+    real = grasp_database.read_part
+
+    def held(*args):
+        started.set()
+        assert release.wait(20.0)
+        return real(*args)
+
+    monkeypatch.setattr(grasp_database, "read_part", held)
+    try:
+        yield started, release
+    finally:
+        release.set()

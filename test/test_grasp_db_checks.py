@@ -4,7 +4,6 @@ and the others served, loads run in the background, read only what changed, and 
 import copy
 import math
 import os
-import threading
 
 import numpy as np
 import pyarrow as pa
@@ -244,21 +243,13 @@ def test_parts_over_the_limits_are_left_out_with_a_warning(box, tmp_path, source
     assert sum("over the database's limits" in w for w in source.warnings) == 2
 
 
-def test_a_slow_load_serves_the_previous_contents_meanwhile(box, tmp_path, source_of, monkeypatch):
+def test_a_slow_load_serves_the_previous_contents_meanwhile(box, tmp_path, source_of, held_part_reads):
     mesh, obj, rows = box
     folder = tmp_path / "db"
     source = source_of(folder)
     assert len(source.database()) == 0
     grasp_db.write_rows(folder, rows)
-    started, release = threading.Event(), threading.Event()
-    real = grasp_database.read_part
-
-    def slow(*args):
-        started.set()
-        assert release.wait(10.0)
-        return real(*args)
-
-    monkeypatch.setattr(grasp_database, "read_part", slow)
+    started, release = held_part_reads
     assert source.wait(5.0) and source.refresh() and started.wait(5.0)
     assert source.answer(mesh, obj, OPTIONS) is None and source.loading   # answered while it reads
     release.set()

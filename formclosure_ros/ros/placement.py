@@ -60,7 +60,7 @@ class Placement:
                     np.array_equal(self.quaternion, [0.0, 0.0, 0.0, 1.0]))
 
     @classmethod
-    def of_request(cls, pose_stamped, default_frame: str, max_frame_id_length: int = 256) -> 'Placement':
+    def of_request(cls, pose_stamped, default_frame: str, max_frame_id_length: int) -> 'Placement':
         """The placement a request asks for: its ``object_pose`` if that names a frame, else none.
 
         Raises InvalidInputError for a frame id that is not one (:func:`check_frame_id`), a non-finite

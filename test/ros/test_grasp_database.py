@@ -1,7 +1,6 @@
 """The node serves the grasp database of formclosure-batch: the answers of a fresh plan, from a lookup."""
 
 import os
-import threading
 import time
 
 import numpy as np
@@ -121,26 +120,18 @@ def test_a_mesh_rewritten_in_place_is_not_answered_from_the_old_rows(planner_gra
     assert answer.status == FORM_CLOSURE and 'grasp database' not in answer.message, answer.message
 
 
-def test_a_slow_load_does_not_hold_up_a_request(planner_graph, tmp_path, monkeypatch):
+def test_a_slow_load_does_not_hold_up_a_request(planner_graph, tmp_path, held_part_reads):
     """While the database is read (held up here until released), a request is planned afresh and answered;
     once the read is done, the next one is answered from it."""
     mesh = tmp_path / 'box.stl'
     trimesh.creation.box(extents=(0.1, 0.06, 0.04)).export(mesh)
     folder = _database(tmp_path, mesh)
-    started, release = threading.Event(), threading.Event()
-    real = grasp_database.read_part
-
-    def slow(*args):
-        started.set()
-        assert release.wait(20.0)
-        return real(*args)
-
-    monkeypatch.setattr(grasp_database, 'read_part', slow)
+    started, release = held_part_reads
     ros = planner_graph(overrides=[])
     assert ros.set_parameter('mesh_path', str(mesh)).successful
-    assert ros.set_parameter('grasp_database', str(folder)).successful
+    assert ros.set_parameter('grasp_database', str(folder)).successful  # starts the load, held in read_part
     try:
-        planned = ros.plan()                      # starts the load, which stays in read_part
+        planned = ros.plan()
         assert started.wait(5.0) and ros.node._database(str(folder)).loading
         assert planned.status == FORM_CLOSURE and 'grasp database' not in planned.message
         again = ros.plan()
