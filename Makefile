@@ -14,7 +14,7 @@ SOURCE_INSTALL := $(ROS_ENV); set +u; source $(CURDIR)/install/setup.bash
 
 SOURCES := package.xml setup.py setup.cfg resource/formclosure_ros \
 	$(wildcard config/*.yaml meshes/*) $(shell find formclosure_ros -name '*.py' -o -name '*.c' 2>/dev/null) \
-	srv_schema/package.xml srv_schema/CMakeLists.txt $(wildcard srv_schema/srv/*.srv srv_schema/msg/*.msg srv_schema/action/*.action)
+	formclosure_interfaces/package.xml formclosure_interfaces/CMakeLists.txt $(wildcard formclosure_interfaces/srv/*.srv formclosure_interfaces/msg/*.msg formclosure_interfaces/action/*.action)
 
 .PHONY: venv build test demo benchmark clean
 
@@ -22,7 +22,7 @@ venv: $(VENV_STAMP)
 
 # The pinned pip goes in first (python3 -m venv brings pip 23, twice as slow on these pins).
 # The editable install puts formclosure-plan, grasp_planner_node, ... into .venv/bin.
-$(VENV_STAMP): requirements.txt tools/patch_ros_cmake.py setup.py setup.cfg formclosure_ros/core/_ray_lp.c
+$(VENV_STAMP): requirements.txt tools/patch_ros_cmake.py setup.py setup.cfg formclosure_ros/solver/_ray_lp.c
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q $(shell grep '^pip==' requirements.txt)
 	$(PY) -m pip install -q -r requirements.txt
@@ -33,7 +33,7 @@ $(VENV_STAMP): requirements.txt tools/patch_ros_cmake.py setup.py setup.cfg form
 build: $(BUILD_STAMP)
 
 $(BUILD_STAMP): $(VENV_STAMP) $(SOURCES)
-	$(ROS_ENV); colcon build --paths . srv_schema \
+	$(ROS_ENV); colcon build --paths . formclosure_interfaces \
 		--cmake-args -G Ninja -DBUILD_TESTING=OFF -DPython3_EXECUTABLE=$(PY)
 	touch $@
 

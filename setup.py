@@ -11,7 +11,7 @@ setup(
     packages=find_packages(exclude=[
         'test', 'test.*', 'tests', 'tests.*',
         'build', 'build.*', 'install', 'install.*', 'log', 'log.*',
-        'srv_schema', 'srv_schema.*', 'tools', 'tools.*',
+        'formclosure_interfaces', 'formclosure_interfaces.*', 'tools', 'tools.*',
     ]),
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
@@ -20,7 +20,7 @@ setup(
         ('share/' + package_name + '/meshes', glob('meshes/*')),
     ],
     # Liu's ray-shooting LP in C, loaded with ctypes (no Python API); closure.py uses HiGHS without it.
-    ext_modules=[Extension('formclosure_ros.core._ray_lp', ['formclosure_ros/core/_ray_lp.c'],
+    ext_modules=[Extension('formclosure_ros.solver._ray_lp', ['formclosure_ros/solver/_ray_lp.c'],
                            extra_compile_args=['-O2'], libraries=['m'])],
     install_requires=['setuptools'],
     # pip names of the optional parts (package.xml lists them as test_depend): --plot, make benchmark.
@@ -37,7 +37,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'formclosure-plan = formclosure_ros.cli.main:main',
+            'formclosure-plan = formclosure_ros.cli.plan:main',
             'formclosure-batch = formclosure_ros.cli.batch:main',
             'grasp_planner_node = formclosure_ros.ros.node:main',
             'formclosure-demo-client = formclosure_ros.ros.demo_client:main',

@@ -3,11 +3,13 @@
 The method is Ding, Liu and Wang, "Computation of Fingertip Positions for a Form-Closure Grasp",
 ICRA 2001.  The package is in layers, each importing only those before it:
 
-* :mod:`formclosure_ros.core` -- the paper's method on one face set and the types all layers share
-  (no ROS);
-* :mod:`formclosure_ros.beyond` -- aggregates of plans: automatic faces, epsilon refinement, one
-  request (no ROS);
-* :mod:`formclosure_ros.cli` -- ``formclosure-plan`` and its figure (no ROS);
+* :mod:`formclosure_ros.common` -- options, outcomes, results, the budget and errors, which all share;
+* :mod:`formclosure_ros.geometry` -- the object: mesh loading, surface, planar faces;
+* :mod:`formclosure_ros.solver` -- the paper's method on one face set (wrenches, closure test, QPs,
+  planner) and the checks of its answer;
+* :mod:`formclosure_ros.planning` -- one request: given or automatic faces, refinement, ranked grasps;
+* :mod:`formclosure_ros.catalogue` -- grasp catalogues of many meshes, on Dask, in a Parquet database;
+* :mod:`formclosure_ros.cli` -- ``formclosure-plan`` and ``formclosure-batch`` (no ROS);
 * :mod:`formclosure_ros.ros` -- the ROS 2 node ``grasp_planner`` and its demo client;
 * :mod:`formclosure_ros.benchmarks` -- what ``make benchmark`` runs (nothing imports it).
 
@@ -25,34 +27,34 @@ import importlib
 #: Public name -> module that defines it.
 _API = {
     # one request: explicit or automatic faces, then refinement
-    "plan_grasp": "formclosure_ros.beyond.request",
-    "plan_automatic_faces": "formclosure_ros.beyond.auto_faces",
+    "plan_grasp": "formclosure_ros.planning.request",
+    "plan_automatic_faces": "formclosure_ros.planning.auto_faces",
     # the object
-    "load_object": "formclosure_ros.core.mesh",
-    "object_from_mesh": "formclosure_ros.core.mesh",
-    "GraspObject": "formclosure_ros.core.mesh",
-    "Face": "formclosure_ros.core.faces",
+    "load_object": "formclosure_ros.geometry.mesh",
+    "object_from_mesh": "formclosure_ros.geometry.mesh",
+    "GraspObject": "formclosure_ros.geometry.mesh",
+    "Face": "formclosure_ros.geometry.faces",
     # options
-    "PlanOptions": "formclosure_ros.core.options",
-    "PLAN_OPTIONS": "formclosure_ros.core.options",
-    "PRESETS": "formclosure_ros.core.options",
+    "PlanOptions": "formclosure_ros.common.options",
+    "PLAN_OPTIONS": "formclosure_ros.common.options",
+    "PRESETS": "formclosure_ros.common.options",
     # one face set, and the closure analysis
-    "GraspPlanner": "formclosure_ros.core.planner",
-    "QualitativeTest": "formclosure_ros.core.closure",
-    "ClosureTest": "formclosure_ros.core.closure",
-    "ContactWrenchModel": "formclosure_ros.core.wrenches",
-    "ferrari_canny_epsilon": "formclosure_ros.core.quality",
-    "infeasibility_reason": "formclosure_ros.core.certificates",
+    "GraspPlanner": "formclosure_ros.solver.planner",
+    "QualitativeTest": "formclosure_ros.solver.closure",
+    "ClosureTest": "formclosure_ros.solver.closure",
+    "ContactWrenchModel": "formclosure_ros.solver.wrenches",
+    "ferrari_canny_epsilon": "formclosure_ros.solver.quality",
+    "infeasibility_reason": "formclosure_ros.solver.certificates",
     # outcomes and results
-    "PlanStatus": "formclosure_ros.core.outcomes",
-    "Termination": "formclosure_ros.core.outcomes",
-    "ClosureStatus": "formclosure_ros.core.outcomes",
-    "PlanResult": "formclosure_ros.core.result",
-    "IterationRecord": "formclosure_ros.core.result",
-    "FingertipPose": "formclosure_ros.core.result",
+    "PlanStatus": "formclosure_ros.common.outcomes",
+    "Termination": "formclosure_ros.common.outcomes",
+    "ClosureStatus": "formclosure_ros.common.outcomes",
+    "PlanResult": "formclosure_ros.common.result",
+    "IterationRecord": "formclosure_ros.common.result",
+    "FingertipPose": "formclosure_ros.common.result",
     # errors
-    "FormClosureError": "formclosure_ros.core.exceptions",
-    "InvalidInputError": "formclosure_ros.core.exceptions",
+    "FormClosureError": "formclosure_ros.common.exceptions",
+    "InvalidInputError": "formclosure_ros.common.exceptions",
 }
 
 __all__ = sorted(_API)

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from formclosure_ros.core import example1
-from formclosure_ros.core.mesh import load_object
-from formclosure_ros.core.options import PlanOptions
+from formclosure_ros.common.options import PlanOptions
+from formclosure_ros.geometry.mesh import load_object
+from formclosure_ros.solver import example1
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -59,16 +59,16 @@ def held_part_reads(monkeypatch):
     :class:`threading.Event`; ``started`` is set when a read has begun.  Released at the end."""
     import threading
 
-    from formclosure_ros.ros import grasp_database  # imported here: the solver's tests import no ROS
+    from formclosure_ros.ros import database_source  # imported here: the solver's tests import no ROS
     started, release = threading.Event(), threading.Event()
-    real = grasp_database.read_part
+    real = database_source.read_part
 
     def held(*args):
         started.set()
         assert release.wait(20.0)
         return real(*args)
 
-    monkeypatch.setattr(grasp_database, "read_part", held)
+    monkeypatch.setattr(database_source, "read_part", held)
     try:
         yield started, release
     finally:

@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 import trimesh
 
-from formclosure_ros.beyond.auto_faces import plan_automatic_faces, rank_face_sets
-from formclosure_ros.beyond.request import plan_grasp
-from formclosure_ros.core.certificates import infeasibility_reason
-from formclosure_ros.core.closure import positive_combination_margin
-from formclosure_ros.core.mesh import object_from_mesh
-from formclosure_ros.core.options import PlanOptions
-from formclosure_ros.core.wrenches import ContactWrenchModel
+from formclosure_ros.common.options import PlanOptions
+from formclosure_ros.geometry.mesh import object_from_mesh
+from formclosure_ros.planning.auto_faces import plan_automatic_faces, rank_face_sets
+from formclosure_ros.planning.request import plan_grasp
+from formclosure_ros.solver.certificates import infeasibility_reason
+from formclosure_ros.solver.closure import positive_combination_margin
+from formclosure_ros.solver.wrenches import ContactWrenchModel
 
 
 @pytest.fixture(scope='module')

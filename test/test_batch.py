@@ -3,10 +3,10 @@
 import numpy as np
 import trimesh
 
-from formclosure_ros.beyond.batch import plan_face_sets, plan_objects
-from formclosure_ros.beyond.request import plan_grasp
-from formclosure_ros.core.mesh import object_from_mesh
-from formclosure_ros.core.options import PlanOptions
+from formclosure_ros.common.options import PlanOptions
+from formclosure_ros.geometry.mesh import object_from_mesh
+from formclosure_ros.planning.face_sets import plan_face_sets, plan_objects
+from formclosure_ros.planning.request import plan_grasp
 
 
 def test_a_batch_of_face_sets_answers_as_single_requests():

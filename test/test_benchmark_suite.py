@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from formclosure_ros.benchmarks import suite as bs
-from formclosure_ros.core.certificates import infeasibility_reason
-from formclosure_ros.core.closure import QualitativeTest
-from formclosure_ros.core.planner import random_points_on_faces
+from formclosure_ros.solver.certificates import infeasibility_reason
+from formclosure_ros.solver.closure import QualitativeTest
+from formclosure_ros.solver.planner import random_points_on_faces
 
 
 @pytest.fixture(scope="module")

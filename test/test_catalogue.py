@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 import trimesh
 
-from formclosure_ros.beyond import catalogue, catalogue_batch, grasp_db
-from formclosure_ros.beyond.request import plan_grasp
+from formclosure_ros.catalogue import dask_runner, grasp_database, grasp_rows
 from formclosure_ros.cli import batch
-from formclosure_ros.core import verification
-from formclosure_ros.core.mesh import load_object
-from formclosure_ros.core.options import PlanOptions
+from formclosure_ros.common.options import PlanOptions
+from formclosure_ros.geometry.mesh import load_object
+from formclosure_ros.planning.request import plan_grasp
+from formclosure_ros.solver import verification
 
 OPTIONS = PlanOptions(max_grasps=3)
-PAIRS = catalogue.combinations([3, 4], [0.5])
+PAIRS = grasp_rows.combinations([3, 4], [0.5])
 
 
 @pytest.fixture(scope="module")
@@ -38,10 +38,10 @@ def _canonical(database):
 
 def test_rows_are_the_ranked_grasps_of_a_fresh_plan_each_verified(meshes):
     path = str(meshes / "cylinder.stl")
-    rows = catalogue.object_rows(path, PAIRS, OPTIONS)
+    rows = grasp_rows.object_rows(path, PAIRS, OPTIONS)
     obj = load_object(path)
     for fingers, mu in PAIRS:
-        options = catalogue.combination_options(OPTIONS, fingers, mu)
+        options = grasp_rows.combination_options(OPTIONS, fingers, mu)
         mine = [r for r in rows if r["fingers"] == fingers]
         fresh = plan_grasp(obj, None, options)
         assert fresh.success and [r["status"] for r in mine] == ["grasp"] * len(fresh.grasps)
@@ -50,8 +50,8 @@ def test_rows_are_the_ranked_grasps_of_a_fresh_plan_each_verified(meshes):
             assert row["face_indices"] == list(grasp.face_indices)
             np.testing.assert_array_equal(row["contact_points"], grasp.contact_points)
             assert row["epsilon"] == grasp.epsilon
-            assert row["options_hash"] == catalogue.options_hash(options)
-            assert row["mesh_sha256"] == catalogue.file_sha256(path)
+            assert row["options_hash"] == grasp_rows.options_hash(options)
+            assert row["mesh_sha256"] == grasp_rows.file_sha256(path)
             assert row["triangles"] == len(obj.mesh.faces)
             assert not verification.contact_problems(obj, row["face_indices"], row["contact_points"],
                                                      row["torque_scale"], options)
@@ -60,64 +60,64 @@ def test_rows_are_the_ranked_grasps_of_a_fresh_plan_each_verified(meshes):
 
 
 def test_a_grasp_that_fails_the_checks_is_not_written(meshes, monkeypatch):
-    monkeypatch.setattr(catalogue, "contact_problems", lambda *args: ["pretend: inside the solid"])
-    rows = catalogue.object_rows(str(meshes / "box.stl"), [(4, 0.5)], OPTIONS)
+    monkeypatch.setattr(grasp_rows, "contact_problems", lambda *args: ["pretend: inside the solid"])
+    rows = grasp_rows.object_rows(str(meshes / "box.stl"), [(4, 0.5)], OPTIONS)
     assert [r["status"] for r in rows] == ["no_grasp"]
     assert rows[0]["unverified_dropped"] == 3 and "independent checks" in rows[0]["reason"]
 
 
 def test_bad_files_give_failed_rows_with_the_reason(meshes, tmp_path):
-    broken = catalogue.object_rows(str(meshes / "broken.stl"), PAIRS, OPTIONS)
+    broken = grasp_rows.object_rows(str(meshes / "broken.stl"), PAIRS, OPTIONS)
     assert [r["status"] for r in broken] == ["failed", "failed"]
     assert "no triangles" in broken[0]["reason"] and broken[0]["mesh_sha256"]
-    assert {r["options_hash"] for r in broken} == {catalogue.options_hash(
-        catalogue.combination_options(OPTIONS, f, mu)) for f, mu in PAIRS}
-    missing = catalogue.object_rows(str(tmp_path / "missing.stl"), [(4, 0.5)], OPTIONS)
+    assert {r["options_hash"] for r in broken} == {grasp_rows.options_hash(
+        grasp_rows.combination_options(OPTIONS, f, mu)) for f, mu in PAIRS}
+    missing = grasp_rows.object_rows(str(tmp_path / "missing.stl"), [(4, 0.5)], OPTIONS)
     assert missing[0]["status"] == "failed" and "cannot read" in missing[0]["reason"]
 
 
 def test_a_file_changed_while_it_is_read_and_a_failing_plan_are_recorded(meshes, tmp_path, monkeypatch):
     path = tmp_path / "moving.stl"
     trimesh.creation.box(extents=(0.1, 0.06, 0.04)).export(path)
-    real_load = catalogue.load_object
+    real_load = grasp_rows.load_object
 
     def load_then_replace(name, **limits):
         obj = real_load(name, **limits)
         trimesh.creation.icosphere(1, radius=0.05).export(path)   # replaced after it was read
         return obj
 
-    monkeypatch.setattr(catalogue, "load_object", load_then_replace)
-    rows = catalogue.object_rows(str(path), [(4, 0.5)], OPTIONS)
+    monkeypatch.setattr(grasp_rows, "load_object", load_then_replace)
+    rows = grasp_rows.object_rows(str(path), [(4, 0.5)], OPTIONS)
     assert [r["status"] for r in rows] == ["failed"] and "changed while" in rows[0]["reason"]
-    monkeypatch.setattr(catalogue, "load_object", real_load)
+    monkeypatch.setattr(grasp_rows, "load_object", real_load)
 
     def broken_plan(*args, **kwargs):
         raise RuntimeError("a solver bug")
 
-    monkeypatch.setattr(catalogue, "plan_grasp", broken_plan)
-    rows = catalogue.object_rows(str(meshes / "box.stl"), PAIRS, OPTIONS)
+    monkeypatch.setattr(grasp_rows, "plan_grasp", broken_plan)
+    rows = grasp_rows.object_rows(str(meshes / "box.stl"), PAIRS, OPTIONS)
     assert [r["status"] for r in rows] == ["failed", "failed"] and "a solver bug" in rows[0]["reason"]
-    assert rows[0]["mesh_sha256"] == catalogue.file_sha256(meshes / "box.stl")
+    assert rows[0]["mesh_sha256"] == grasp_rows.file_sha256(meshes / "box.stl")
 
 
 def test_the_options_hash_ignores_the_time_limit_only():
-    base = catalogue.options_hash(OPTIONS)
-    assert catalogue.options_hash(PlanOptions(max_grasps=3, max_planning_time=60.0)) == base
+    base = grasp_rows.options_hash(OPTIONS)
+    assert grasp_rows.options_hash(PlanOptions(max_grasps=3, max_planning_time=60.0)) == base
     for changed in (dict(seed=1), dict(cone_edges=6), dict(max_grasps=2), dict(fingertip_radius=0.01)):
-        assert catalogue.options_hash(PlanOptions(**{"max_grasps": 3, **changed})) != base, changed
+        assert grasp_rows.options_hash(PlanOptions(**{"max_grasps": 3, **changed})) != base, changed
 
 
 def test_the_database_round_trips_and_answers_queries(meshes, tmp_path):
-    rows = catalogue.object_rows(str(meshes / "box.stl"), PAIRS, OPTIONS)
-    rows += catalogue.object_rows(str(meshes / "broken.stl"), PAIRS, OPTIONS)
-    assert grasp_db.scan(tmp_path / "db") == []
-    grasp_db.write_rows(tmp_path / "db", rows)
-    first = grasp_db.scan(tmp_path / "db")
-    database = grasp_db.GraspDatabase.load(tmp_path / "db")
+    rows = grasp_rows.object_rows(str(meshes / "box.stl"), PAIRS, OPTIONS)
+    rows += grasp_rows.object_rows(str(meshes / "broken.stl"), PAIRS, OPTIONS)
+    assert grasp_database.scan(tmp_path / "db") == []
+    grasp_database.write_rows(tmp_path / "db", rows)
+    first = grasp_database.scan(tmp_path / "db")
+    database = grasp_database.GraspDatabase.load(tmp_path / "db")
     assert len(database) == len(rows)
-    assert _canonical(database) == _canonical(grasp_db.GraspDatabase(rows))
+    assert _canonical(database) == _canonical(grasp_database.GraspDatabase(rows))
     sha = rows[0]["mesh_sha256"]
-    key = catalogue.options_hash(catalogue.combination_options(OPTIONS, 4, 0.5))
+    key = grasp_rows.options_hash(grasp_rows.combination_options(OPTIONS, 4, 0.5))
     found = database.query(sha, key)
     assert [r["rank"] for r in found] == [0, 1, 2] and all(r["fingers"] == 4 for r in found)
     assert database.query(sha, fingers=3, mu=0.5)[0]["fingers"] == 3
@@ -126,16 +126,16 @@ def test_the_database_round_trips_and_answers_queries(meshes, tmp_path):
     box = summary["box.stl", 4]
     assert box.grasps == 3 and box.epsilon_max >= box.epsilon_min
     assert summary["broken.stl", 3].status == "failed" and "no triangles" in summary["broken.stl", 3].reason
-    grasp_db.write_rows(tmp_path / "db", rows[:1])          # a rank written twice (two batches, say)
-    assert len(grasp_db.scan(tmp_path / "db")) == len(first) + 1
-    again = grasp_db.GraspDatabase.load(tmp_path / "db")
+    grasp_database.write_rows(tmp_path / "db", rows[:1])          # a rank written twice (two batches, say)
+    assert len(grasp_database.scan(tmp_path / "db")) == len(first) + 1
+    again = grasp_database.GraspDatabase.load(tmp_path / "db")
     assert len(again) == len(rows) and [r["rank"] for r in again.query(sha, key)] == [0, 1, 2]
 
 
 def test_a_part_that_is_not_a_grasp_table_is_refused(tmp_path):
     (tmp_path / "part-bad.parquet").write_bytes(b"not parquet")
     with pytest.raises(Exception, match="not readable"):
-        grasp_db.GraspDatabase.load(tmp_path)
+        grasp_database.GraspDatabase.load(tmp_path)
 
 
 def test_winding_number_in_blocks_is_the_same(monkeypatch):
@@ -152,41 +152,41 @@ def test_batch_on_a_local_dask_cluster_is_deterministic_and_resumable(meshes, tm
     """Two workers (real distributed processes), embedded or behind a scheduler address, write the rows
     the synchronous run writes; a second run plans nothing; a new mesh alone is planned on the third;
     the broken file is recorded."""
-    paths = catalogue_batch.expand_inputs([str(meshes)])
+    paths = dask_runner.expand_inputs([str(meshes)])
     assert [p.rsplit("/", 1)[1] for p in paths] == ["box.stl", "broken.stl", "cylinder.stl", "sphere.obj"]
-    local = catalogue_batch.run_batch(paths, str(tmp_path / "local"), PAIRS, OPTIONS, workers=2)
+    local = dask_runner.run_batch(paths, str(tmp_path / "local"), PAIRS, OPTIONS, workers=2)
     assert local["planned"] == 4 and local["failed"] == 1 and local["grasps"] == 18
-    synchronous = catalogue_batch.run_batch(paths, str(tmp_path / "sync"), PAIRS, OPTIONS, synchronous=True)
-    assert _canonical(grasp_db.GraspDatabase.load(tmp_path / "local")) == \
-        _canonical(grasp_db.GraspDatabase.load(tmp_path / "sync"))
+    synchronous = dask_runner.run_batch(paths, str(tmp_path / "sync"), PAIRS, OPTIONS, synchronous=True)
+    assert _canonical(grasp_database.GraspDatabase.load(tmp_path / "local")) == \
+        _canonical(grasp_database.GraspDatabase.load(tmp_path / "sync"))
     assert synchronous["grasps"] == 18
     from distributed import LocalCluster
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        remote = catalogue_batch.run_batch(paths, str(tmp_path / "remote"), PAIRS, OPTIONS,
-                                           scheduler=cluster.scheduler_address)
-        other = catalogue_batch.run_batch(paths, str(tmp_path / "other"), [(4, 0.8)], OPTIONS,
-                                          scheduler=cluster.scheduler_address)   # the same scheduler
-    other_rows = grasp_db.GraspDatabase.load(tmp_path / "other")
+        remote = dask_runner.run_batch(paths, str(tmp_path / "remote"), PAIRS, OPTIONS,
+                                       scheduler=cluster.scheduler_address)
+        other = dask_runner.run_batch(paths, str(tmp_path / "other"), [(4, 0.8)], OPTIONS,
+                                      scheduler=cluster.scheduler_address)   # the same scheduler
+    other_rows = grasp_database.GraspDatabase.load(tmp_path / "other")
     assert other["planned"] == 4
     assert {r["mu"] for k in other_rows.keys() for r in other_rows.query(*k)} == {0.8}
-    assert remote["grasps"] == 18 and _canonical(grasp_db.GraspDatabase.load(tmp_path / "remote")) == \
-        _canonical(grasp_db.GraspDatabase.load(tmp_path / "sync"))
-    again = catalogue_batch.run_batch(paths, str(tmp_path / "local"), PAIRS, OPTIONS, workers=2)
+    assert remote["grasps"] == 18 and _canonical(grasp_database.GraspDatabase.load(tmp_path / "remote")) == \
+        _canonical(grasp_database.GraspDatabase.load(tmp_path / "sync"))
+    again = dask_runner.run_batch(paths, str(tmp_path / "local"), PAIRS, OPTIONS, workers=2)
     assert (again["planned"], again["skipped"], again["failed"]) == (1, 3, 1)   # the failed one again
     copy = tmp_path / "copy of box.stl"
     copy.write_bytes(pathlib.Path(paths[0]).read_bytes())     # the same bytes: planned once, not twice
-    twice = catalogue_batch.run_batch([paths[0], str(copy)], str(tmp_path / "twice"), PAIRS, OPTIONS,
-                                      synchronous=True)
+    twice = dask_runner.run_batch([paths[0], str(copy)], str(tmp_path / "twice"), PAIRS, OPTIONS,
+                                  synchronous=True)
     assert (twice["planned"], twice["skipped"]) == (1, 1)
     extra = tmp_path / "extra.stl"
     trimesh.creation.box(extents=(0.2, 0.1, 0.05)).export(extra)
-    more = catalogue_batch.run_batch([*paths, str(extra)], str(tmp_path / "local"), PAIRS, OPTIONS,
-                                     synchronous=True)
+    more = dask_runner.run_batch([*paths, str(extra)], str(tmp_path / "local"), PAIRS, OPTIONS,
+                                 synchronous=True)
     assert (more["planned"], more["skipped"]) == (2, 3)      # the new mesh, and the failed one again
 
 
 def test_the_command_line(meshes, tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(catalogue_batch, "SCHEDULER_TIMEOUT", 1)
+    monkeypatch.setattr(dask_runner, "SCHEDULER_TIMEOUT", 1)
     manifest = tmp_path / "meshes.txt"
     manifest.write_text(f"# two meshes\n{meshes / 'box.stl'}\n\n{meshes / 'broken.stl'}\n")
     out = str(tmp_path / "db")
@@ -255,13 +255,13 @@ def test_a_fifo_a_device_or_a_folder_is_never_opened_as_a_mesh(meshes, tmp_path,
     manifest.write_text("listed.obj\n/dev/null\nfolder.stl\n")
     fifos = [folder / "pipe.stl", tmp_path / "listed.obj"]
     with pytest.raises(OSError, match="not a regular file \\(a FIFO\\)"):
-        _within(10, lambda: catalogue.file_sha256(folder / "pipe.stl"), fifos)
+        _within(10, lambda: grasp_rows.file_sha256(folder / "pipe.stl"), fifos)
     out = str(tmp_path / "db")
     code = _within(60, lambda: batch.main([str(folder), str(manifest), "--out", out, "--fingers", "4",
                                            "--grasps", "1", "--synchronous"]), fifos)
     assert code == batch.EXIT_FAILURES
     assert "5 meshes (0 already in" in capsys.readouterr().out
-    database = grasp_db.GraspDatabase.load(out)
+    database = grasp_database.GraspDatabase.load(out)
     rows = {pathlib.Path(r["mesh_path"]).name: r
             for k in database.keys() for r in database.query(*k, status=None)}
     assert rows["box.stl"]["status"] == "grasp"
@@ -295,7 +295,7 @@ def test_a_mesh_that_hangs_is_timed_out_and_the_batch_goes_on(meshes, tmp_path, 
     import threading
     import time
     release = threading.Event()
-    real_load, real_plan = catalogue.load_object, catalogue.plan_grasp
+    real_load, real_plan = grasp_rows.load_object, grasp_rows.plan_grasp
 
     def load(path, **limits):
         if pathlib.Path(path).name == "hang.stl":
@@ -307,20 +307,20 @@ def test_a_mesh_that_hangs_is_timed_out_and_the_batch_goes_on(meshes, tmp_path, 
             assert kwargs["cancel"].wait(60)      # as slow as the planner's own limit allows
         return real_plan(obj, faces, options, **kwargs)
 
-    monkeypatch.setattr(catalogue, "load_object", load)
-    monkeypatch.setattr(catalogue, "plan_grasp", plan)
-    monkeypatch.setattr(catalogue_batch, "HARD_GRACE_SECONDS", 0.5)
+    monkeypatch.setattr(grasp_rows, "load_object", load)
+    monkeypatch.setattr(grasp_rows, "plan_grasp", plan)
+    monkeypatch.setattr(dask_runner, "HARD_GRACE_SECONDS", 0.5)
     paths = _slow_meshes(meshes, tmp_path)
     t0 = time.perf_counter()
     try:
-        summary = _within(30, lambda: catalogue_batch.run_batch(paths, str(tmp_path / "db"), [(4, 0.5)],
-                                                                OPTIONS, synchronous=True, mesh_timeout=1.0))
+        summary = _within(30, lambda: dask_runner.run_batch(paths, str(tmp_path / "db"), [(4, 0.5)],
+                                                            OPTIONS, synchronous=True, mesh_timeout=1.0))
     finally:
         release.set()
     wall = time.perf_counter() - t0
     assert (summary["planned"], summary["failed"], summary["timed_out"]) == (3, 2, 2)
     assert wall < 6.0, wall
-    summaries = {pathlib.Path(s.mesh_path).name: s for s in grasp_db.GraspDatabase.load(tmp_path / "db")
+    summaries = {pathlib.Path(s.mesh_path).name: s for s in grasp_database.GraspDatabase.load(tmp_path / "db")
                  .summaries()}
     assert summaries["box.stl"].grasps == 3
     for name in ("hang.stl", "slow.obj"):
@@ -333,11 +333,13 @@ def test_a_hung_dask_worker_is_restarted_and_the_batch_finishes(meshes, tmp_path
     nanny, which starts a fresh one: the batch finishes, with every worker back."""
     import os
     import time
+
     from distributed import Client, LocalCluster
 
     def hang_in_the_loader():                     # run in each worker: the parent's patches do not reach it
         import re
-        from formclosure_ros.beyond import catalogue as worker_catalogue
+
+        from formclosure_ros.catalogue import grasp_rows as worker_catalogue
         real = worker_catalogue.load_object
 
         def load(path, **limits):
@@ -347,7 +349,7 @@ def test_a_hung_dask_worker_is_restarted_and_the_batch_finishes(meshes, tmp_path
 
         worker_catalogue.load_object = load
 
-    monkeypatch.setattr(catalogue_batch, "HARD_GRACE_SECONDS", 0.5)
+    monkeypatch.setattr(dask_runner, "HARD_GRACE_SECONDS", 0.5)
     paths = _slow_meshes(meshes, tmp_path)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
             Client(cluster) as client:
@@ -361,7 +363,7 @@ def test_a_hung_dask_worker_is_restarted_and_the_batch_finishes(meshes, tmp_path
 
         before = pids()
         t0 = time.perf_counter()
-        summary = _within(60, lambda: catalogue_batch.run_batch(
+        summary = _within(60, lambda: dask_runner.run_batch(
             paths, str(tmp_path / "db"), [(4, 0.5)], OPTIONS, scheduler=cluster.scheduler_address,
             mesh_timeout=1.0))
         wall = time.perf_counter() - t0
@@ -372,7 +374,7 @@ def test_a_hung_dask_worker_is_restarted_and_the_batch_finishes(meshes, tmp_path
     assert (summary["planned"], summary["failed"], summary["timed_out"]) == (3, 1, 1)
     assert len(after) == 2 and len(after & before) == 1   # one worker process was replaced
     assert wall < 10, wall
-    summaries = {pathlib.Path(s.mesh_path).name: s for s in grasp_db.GraspDatabase.load(tmp_path / "db")
+    summaries = {pathlib.Path(s.mesh_path).name: s for s in grasp_database.GraspDatabase.load(tmp_path / "db")
                  .summaries()}
     assert summaries["box.stl"].grasps == 3 and summaries["slow.obj"].grasps == 3
     assert summaries["hang.stl"].status == "failed" and summaries["hang.stl"].reason == "timed out after 1 s"
@@ -385,9 +387,10 @@ def test_two_batches_into_one_database_at_once_write_each_row_once(meshes, tmp_p
     import subprocess
     import sys
     import threading
+
     import pyarrow.parquet as pq
     started, release, calls = threading.Event(), threading.Event(), []
-    real_plan = catalogue.plan_grasp
+    real_plan = grasp_rows.plan_grasp
 
     def plan(*args, **kwargs):
         calls.append(1)
@@ -396,7 +399,7 @@ def test_two_batches_into_one_database_at_once_write_each_row_once(meshes, tmp_p
             release.wait(30)
         return real_plan(*args, **kwargs)
 
-    monkeypatch.setattr(catalogue, "plan_grasp", plan)
+    monkeypatch.setattr(grasp_rows, "plan_grasp", plan)
     out = str(tmp_path / "db")
     argv = [str(meshes / "box.stl"), "--out", out, "--fingers", "4", "--grasps", "2", "--synchronous"]
     first = {}
@@ -412,10 +415,10 @@ def test_two_batches_into_one_database_at_once_write_each_row_once(meshes, tmp_p
     err = capsys.readouterr().err.strip()
     assert err == f"formclosure-batch: error: database {out} is being written by another batch " \
                   f"(pid {os.getpid()})", err
-    assert pq.read_table(out).num_rows == 2 == len(grasp_db.GraspDatabase.load(out))   # once, any reader
+    assert pq.read_table(out).num_rows == 2 == len(grasp_database.GraspDatabase.load(out))  # once, any reader
     holder = subprocess.Popen([sys.executable, "-c",
-                               "import sys\nfrom formclosure_ros.beyond import grasp_db\n"
-                               "with grasp_db.writer_lock(sys.argv[1]):\n    print('held', flush=True)\n"
+                               "import sys\nfrom formclosure_ros.catalogue import grasp_database as db\n"
+                               "with db.writer_lock(sys.argv[1]):\n    print('held', flush=True)\n"
                                "    sys.stdin.read()\n", out],
                               stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
@@ -432,14 +435,14 @@ def test_two_batches_into_one_database_at_once_write_each_row_once(meshes, tmp_p
 def test_the_database_keeps_the_rows_of_one_plan_per_mesh_and_options(meshes):
     """Rows of two plans of one mesh and options (two batches that ran at once before the lock, a part
     copied by hand) are not mixed: the first plan's rows, each rank once; a failure repeated is one row."""
-    rows = catalogue.object_rows(str(meshes / "box.stl"), [(4, 0.5)], OPTIONS)
+    rows = grasp_rows.object_rows(str(meshes / "box.stl"), [(4, 0.5)], OPTIONS)
     assert len(rows) == 3
     shorter = [dict(r, plan_seconds=r["plan_seconds"] + 1.0, epsilon=r["epsilon"] / 2) for r in rows[:2]]
     none = [dict(rows[0], status="no_grasp", rank=-1, plan_seconds=9.0, face_indices=[], reason="none")]
-    failed = catalogue.failed_rows(str(meshes / "box.stl"), rows[0]["mesh_sha256"], [(4, 0.5)], OPTIONS, "x")
+    failed = grasp_rows.failed_rows(str(meshes / "box.stl"), rows[0]["mesh_sha256"], [(4, 0.5)], OPTIONS, "x")
     key = rows[0]["mesh_sha256"], rows[0]["options_hash"]
     for mixed, kept in ((shorter + rows + none, shorter), (rows + shorter + rows, rows), (none + rows, none)):
-        database = grasp_db.GraspDatabase(failed + mixed + failed)
+        database = grasp_database.GraspDatabase(failed + mixed + failed)
         assert [r for r in database.query(*key, status=None) if r["status"] != "failed"] == kept
         assert len(database.query(*key, status="failed")) == 1
 
@@ -448,6 +451,7 @@ def test_a_write_error_keeps_what_was_written_and_ends_in_one_line(meshes, tmp_p
     """The disk fills up at the second part: the first part's rows stay, the partial file is removed,
     and the command line says in one line how many meshes were written and that a re-run plans the rest."""
     import errno
+
     import pyarrow.parquet as pq
     real_write, calls = pq.write_table, []
 
@@ -458,7 +462,7 @@ def test_a_write_error_keeps_what_was_written_and_ends_in_one_line(meshes, tmp_p
             raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(pq, "write_table", write_table)
-    monkeypatch.setattr(catalogue_batch, "FLUSH_SECONDS", -1.0)       # a part after every mesh
+    monkeypatch.setattr(dask_runner, "FLUSH_SECONDS", -1.0)       # a part after every mesh
     out = tmp_path / "db"
     argv = [str(meshes / name) for name in ("box.stl", "cylinder.stl", "sphere.obj")]
     code = batch.main([*argv, "--out", str(out), "--fingers", "4", "--grasps", "2", "--synchronous"])
@@ -468,7 +472,7 @@ def test_a_write_error_keeps_what_was_written_and_ends_in_one_line(meshes, tmp_p
     assert err == (f"formclosure-batch: error: cannot write the grasp database {out}: No space left on "
                    "device; the rows of 1 of 3 meshes were written, 2 were not (a re-run plans them)"), err
     assert len(calls) == 2 and not [p for p in out.iterdir() if p.name.endswith(".tmp")]
-    written = grasp_db.GraspDatabase.load(out)
+    written = grasp_database.GraspDatabase.load(out)
     assert {r["mesh_path"] for k in written.keys() for r in written.query(*k)} == {argv[0]}
     assert len(written) == 2
     monkeypatch.setattr(pq, "write_table", real_write)
@@ -482,7 +486,7 @@ def test_a_mesh_of_more_pieces_than_max_pieces_is_failed_before_its_clean_up(tmp
     out = str(tmp_path / "db")
     code = batch.main([str(torus), "--out", out, "--max-pieces", "10", "--synchronous", "--grasps", "1"])
     assert code == batch.EXIT_FAILURES
-    rows = grasp_db.GraspDatabase.load(out).query(catalogue.file_sha256(torus), status="failed")
+    rows = grasp_database.GraspDatabase.load(out).query(grasp_rows.file_sha256(torus), status="failed")
     assert rows and "more than max_pieces = 10" in rows[0]["reason"], rows
 
 

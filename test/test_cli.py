@@ -9,8 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-from formclosure_ros.cli.main import build_parser, main, plan_options
-from formclosure_ros.core.options import PLAN_OPTIONS, PlanOptions
+from formclosure_ros.cli.plan import build_parser, main, plan_options
+from formclosure_ros.common.options import PLAN_OPTIONS, PlanOptions
 
 PAPER_FACES = ['--faces', '0', '1', '2', '3']
 # Example 1's random initial grip points (Approach 1).
@@ -117,7 +117,7 @@ def test_a_closed_output_pipe_ends_quietly(CUBE):
     read, write = os.pipe()
     os.close(read)  # the reader (`| head`) is gone before anything is written
     try:
-        proc = subprocess.run([sys.executable, '-m', 'formclosure_ros.cli.main', CUBE, '--list-faces'],
+        proc = subprocess.run([sys.executable, '-m', 'formclosure_ros.cli.plan', CUBE, '--list-faces'],
                               stdout=write, stderr=subprocess.PIPE, text=True, timeout=120)
     finally:
         os.close(write)
@@ -236,7 +236,7 @@ def test_fewer_than_three_faces_message(capsys, CUBE):
 
 
 def test_module_entry_point_exit_code_and_single_stderr_line(CUBE):
-    proc = subprocess.run([sys.executable, '-m', 'formclosure_ros.cli.main', CUBE, *PAPER_FACES, '--mu', '0'],
+    proc = subprocess.run([sys.executable, '-m', 'formclosure_ros.cli.plan', CUBE, *PAPER_FACES, '--mu', '0'],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert proc.stdout == ''
@@ -291,7 +291,7 @@ def test_ranked_grasps_in_the_json_and_the_report(capsys, CUBE):
 
 def test_help_and_bad_arguments_do_not_import_the_solver():
     """--help and argument errors answer without the half second of trimesh/scipy imports."""
-    code = ("import sys\nfrom formclosure_ros.cli.main import main\n"
+    code = ("import sys\nfrom formclosure_ros.cli.plan import main\n"
             "rc = main(['meshes/example1_cube.obj', '--friction-coefficient', '-1'])\n"  # bad input
             "print(rc, sorted(m for m in ('trimesh', 'scipy', 'osqp', 'highspy') if m in sys.modules))")
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True,

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull, QhullError
 
-from formclosure_ros.core.closure import QualitativeTest, positive_combination_margin, positively_spans
-from formclosure_ros.core.quality import ferrari_canny_epsilon
+from formclosure_ros.solver.closure import QualitativeTest, positive_combination_margin, positively_spans
+from formclosure_ros.solver.quality import ferrari_canny_epsilon
 
 
 def _qhull_contains_origin(W):

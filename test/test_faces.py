@@ -1,4 +1,4 @@
-"""Tests of formclosure_ros.core.faces: planar faces, tolerances and contact regions."""
+"""Tests of formclosure_ros.geometry.faces: planar faces, tolerances and contact regions."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from formclosure_ros.core.exceptions import InvalidInputError
-from formclosure_ros.core.faces import DISTANCE_TOLERANCE, Face, extract_faces
-from formclosure_ros.core.mesh import GraspObject, load_object, object_from_mesh
+from formclosure_ros.common.exceptions import InvalidInputError
+from formclosure_ros.geometry.faces import DISTANCE_TOLERANCE, Face, extract_faces
+from formclosure_ros.geometry.mesh import GraspObject, load_object, object_from_mesh
 
 CUBE = Path(__file__).resolve().parents[1] / "meshes" / "example1_cube.obj"
 

@@ -11,10 +11,10 @@ import pyarrow.parquet as pq
 import pytest
 import trimesh
 
-from formclosure_ros.beyond import catalogue, grasp_db
-from formclosure_ros.core.mesh import load_object
-from formclosure_ros.core.options import PlanOptions
-from formclosure_ros.ros import grasp_database
+from formclosure_ros.catalogue import grasp_database, grasp_rows
+from formclosure_ros.common.options import PlanOptions
+from formclosure_ros.geometry.mesh import load_object
+from formclosure_ros.ros import database_source
 
 OPTIONS = PlanOptions(max_grasps=2)
 
@@ -25,7 +25,7 @@ def box(tmp_path_factory):
     folder = tmp_path_factory.mktemp("box")
     mesh = folder / "box.stl"
     trimesh.creation.box(extents=(0.1, 0.06, 0.04)).export(mesh)
-    rows = catalogue.object_rows(str(mesh), [(OPTIONS.finger_count, OPTIONS.friction_coefficient)], OPTIONS)
+    rows = grasp_rows.object_rows(str(mesh), [(OPTIONS.finger_count, OPTIONS.friction_coefficient)], OPTIONS)
     assert [r["status"] for r in rows] == ["grasp", "grasp"]
     return str(mesh), load_object(str(mesh)), rows
 
@@ -33,11 +33,11 @@ def box(tmp_path_factory):
 @pytest.fixture
 def source_of(monkeypatch):
     """``source_of(folder, **limits) -> DatabaseSource`` loaded (waited for), looked at on every call."""
-    monkeypatch.setattr(grasp_database, "RECHECK_SECONDS", 0.0)
+    monkeypatch.setattr(database_source, "RECHECK_SECONDS", 0.0)
     sources = []
 
     def make(folder, **limits):
-        source = grasp_database.DatabaseSource(str(folder), **limits)
+        source = database_source.DatabaseSource(str(folder), **limits)
         sources.append(source)
         reload(source)
         return source
@@ -118,7 +118,7 @@ CRAFTS = [_far, _coincident, _one_point, _nan, _two_contacts, _thousand_lists, _
 @pytest.mark.parametrize("craft", CRAFTS, ids=[c.__name__.strip("_") for c in CRAFTS])
 def test_a_crafted_row_is_never_served(box, tmp_path, source_of, craft):
     mesh, obj, rows = box
-    part = grasp_db.write_rows(tmp_path / "db", _crafted(rows, craft))
+    part = grasp_database.write_rows(tmp_path / "db", _crafted(rows, craft))
     source = source_of(tmp_path / "db")
     assert source.answer(mesh, obj, OPTIONS) is None            # planned afresh
     assert source.answer(mesh, obj, OPTIONS) is None            # and again (the verdict is kept)
@@ -127,10 +127,10 @@ def test_a_crafted_row_is_never_served(box, tmp_path, source_of, craft):
 
 def test_the_honest_rows_are_served_and_checked_once(box, tmp_path, source_of, monkeypatch):
     mesh, obj, rows = box
-    grasp_db.write_rows(tmp_path / "db", rows)
+    grasp_database.write_rows(tmp_path / "db", rows)
     checks = []
-    real = grasp_database.grasp_problems
-    monkeypatch.setattr(grasp_database, "grasp_problems", lambda *a: checks.append(a) or real(*a))
+    real = database_source.grasp_problems
+    monkeypatch.setattr(database_source, "grasp_problems", lambda *a: checks.append(a) or real(*a))
     source = source_of(tmp_path / "db")
     for _ in range(3):
         answer = source.answer(mesh, obj, OPTIONS)
@@ -144,17 +144,17 @@ def test_the_honest_rows_are_served_and_checked_once(box, tmp_path, source_of, m
 
 def test_null_values_in_any_column_crash_nothing(box, tmp_path, source_of):
     mesh, obj, rows = box
-    for column in catalogue.COLUMNS:
+    for column in grasp_rows.COLUMNS:
         crafted = _crafted(rows, lambda row: row.update({column: None}))
-        grasp_db.write_rows(tmp_path / column, crafted)
+        grasp_database.write_rows(tmp_path / column, crafted)
         source = source_of(tmp_path / column)
         served = source.answer(mesh, obj, OPTIONS)
-        if column in grasp_database.NODE_COLUMNS:
+        if column in database_source.NODE_COLUMNS:
             assert served is None and any(f"null {column}" in w for w in source.warnings), column
         else:  # a column the node does not read
             assert served is not None, column
         warnings = []
-        database = grasp_db.GraspDatabase.load(tmp_path / column, on_warning=warnings.append)
+        database = grasp_database.GraspDatabase.load(tmp_path / column, on_warning=warnings.append)
         assert len(database) == len(rows) - 1 and f"null {column}" in warnings[0]
         database.summaries()
 
@@ -196,30 +196,30 @@ BAD_PARTS = [_truncated, _foreign, _wrong_types, _symlink, _directory, _fifo]
 def test_a_bad_part_is_left_out_and_the_others_served(box, tmp_path, source_of, bad):
     mesh, obj, rows = box
     folder = tmp_path / "db"
-    good = grasp_db.write_rows(folder, rows)
+    good = grasp_database.write_rows(folder, rows)
     bad(folder, good)
     name = next(p.name for p in folder.iterdir() if p.name != good.name)
     source = source_of(folder)
     assert source.answer(mesh, obj, OPTIONS) is not None
     assert any(name in w for w in source.warnings), list(source.warnings)
     warnings = []
-    assert len(grasp_db.GraspDatabase.load(folder, on_warning=warnings.append)) == len(rows)
+    assert len(grasp_database.GraspDatabase.load(folder, on_warning=warnings.append)) == len(rows)
     assert any(name in w for w in warnings)
-    with pytest.raises(grasp_db.PartError):
-        grasp_db.GraspDatabase.load(folder)   # without on_warning: refused, as the batch wants it
+    with pytest.raises(grasp_database.PartError):
+        grasp_database.GraspDatabase.load(folder)   # without on_warning: refused, as the batch wants it
 
 
 def test_a_reload_reads_only_the_new_parts_and_drops_the_removed(box, tmp_path, source_of, monkeypatch):
     mesh, obj, rows = box
     folder = tmp_path / "db"
-    first = grasp_db.write_rows(folder, [{**r, "mesh_sha256": "0" * 64} for r in rows])
+    first = grasp_database.write_rows(folder, [{**r, "mesh_sha256": "0" * 64} for r in rows])
     read = []
-    real = grasp_database.read_part
-    monkeypatch.setattr(grasp_database, "read_part",
+    real = database_source.read_part
+    monkeypatch.setattr(database_source, "read_part",
                         lambda path, *a: read.append(path.name) or real(path, *a))
     source = source_of(folder)
     assert read == [first.name] and source.answer(mesh, obj, OPTIONS) is None
-    second = grasp_db.write_rows(folder, rows)
+    second = grasp_database.write_rows(folder, rows)
     reload(source)
     assert read == [first.name, second.name] and source.answer(mesh, obj, OPTIONS) is not None
     reload(source)                                   # nothing changed: nothing read
@@ -234,7 +234,7 @@ def test_parts_over_the_limits_are_left_out_with_a_warning(box, tmp_path, source
     mesh, obj, rows = box
     folder = tmp_path / "db"
     for k in range(3):
-        grasp_db.write_rows(folder, [{**r, "mesh_sha256": f"{k}" * 64} for r in rows])
+        grasp_database.write_rows(folder, [{**r, "mesh_sha256": f"{k}" * 64} for r in rows])
     source = source_of(folder, max_parts=2)
     assert len(source) == 2 * len(rows)
     assert any("1 of 3 parts over the limits" in w for w in source.warnings), list(source.warnings)
@@ -248,7 +248,7 @@ def test_a_slow_load_serves_the_previous_contents_meanwhile(box, tmp_path, sourc
     folder = tmp_path / "db"
     source = source_of(folder)
     assert len(source.database()) == 0
-    grasp_db.write_rows(folder, rows)
+    grasp_database.write_rows(folder, rows)
     started, release = held_part_reads
     assert source.wait(5.0) and source.refresh() and started.wait(5.0)
     assert source.answer(mesh, obj, OPTIONS) is None and source.loading   # answered while it reads
@@ -259,8 +259,8 @@ def test_a_slow_load_serves_the_previous_contents_meanwhile(box, tmp_path, sourc
 def test_the_rows_read_are_the_rows_written(box, tmp_path):
     """The columnar copy the node keeps gives back every value of the rows."""
     mesh, obj, rows = box
-    part = grasp_db.write_rows(tmp_path / "db", rows + [{**rows[0], "status": "no_grasp", "rank": 5}])
-    contents = grasp_database.read_part(part)
+    part = grasp_database.write_rows(tmp_path / "db", rows + [{**rows[0], "status": "no_grasp", "rank": 5}])
+    contents = database_source.read_part(part)
     assert contents.count == len(rows) + 1 and not contents.refused
     [(key, refs)] = contents.rows.items()
     assert key == (rows[0]["mesh_sha256"], rows[0]["options_hash"])
@@ -279,7 +279,7 @@ def test_a_grasp_repeated_at_another_rank_is_never_served(box, tmp_path, source_
     mesh, obj, rows = box
     crafted = copy.deepcopy(rows)
     crafted[1] = dict(copy.deepcopy(rows[0]), rank=1)
-    part = grasp_db.write_rows(tmp_path / "db", crafted)
+    part = grasp_database.write_rows(tmp_path / "db", crafted)
     source = source_of(tmp_path / "db")
     assert source.answer(mesh, obj, OPTIONS) is None
     assert any(part.name in w and "the grasp of rank 0 again" in w for w in source.warnings), source.warnings
@@ -293,7 +293,7 @@ def test_the_ranks_of_two_parts_are_never_mixed(box, tmp_path, source_of):
     mesh, obj, rows = box
     alone = [dict(copy.deepcopy(rows[1]), rank=0)]
     for name, part_rows in (("part-1.parquet", rows), ("part-0.parquet", alone)):
-        grasp_db.write_rows(tmp_path / "db", part_rows).rename(tmp_path / "db" / name)  # part-0 is first
+        grasp_database.write_rows(tmp_path / "db", part_rows).rename(tmp_path / "db" / name)  # part-0 first
     source = source_of(tmp_path / "db")
     answer = source.answer(mesh, obj, OPTIONS)
     assert answer is not None and [g.epsilon for g in answer.grasps] == [rows[1]["epsilon"]]
@@ -302,7 +302,7 @@ def test_the_ranks_of_two_parts_are_never_mixed(box, tmp_path, source_of):
 def test_a_database_folder_that_cannot_be_listed_is_one_error(tmp_path, monkeypatch):
     import errno
 
-    from formclosure_ros.core.exceptions import InvalidInputError
+    from formclosure_ros.common.exceptions import InvalidInputError
 
     def refused(path):
         raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(path))
@@ -310,15 +310,15 @@ def test_a_database_folder_that_cannot_be_listed_is_one_error(tmp_path, monkeypa
     (tmp_path / "db").mkdir()
     monkeypatch.setattr(os, "scandir", refused)
     with pytest.raises(InvalidInputError, match="cannot list the grasp database .*Permission denied"):
-        grasp_db.GraspDatabase.load(tmp_path / "db")
+        grasp_database.GraspDatabase.load(tmp_path / "db")
 
 
 def test_the_first_check_stops_with_the_request_and_concludes_nothing(box, tmp_path, source_of):
     """A request whose budget has run out (cancelled, or past its time limit) is not answered from rows
     still unchecked, and no verdict is kept: the next request checks them and is served."""
-    from formclosure_ros.core.budget import Budget
+    from formclosure_ros.common.budget import Budget
     mesh, obj, rows = box
-    grasp_db.write_rows(tmp_path / "db", rows)
+    grasp_database.write_rows(tmp_path / "db", rows)
     source = source_of(tmp_path / "db")
     cancelled = Budget(60.0)
     cancelled.cancel.set()

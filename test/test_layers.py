@@ -13,13 +13,16 @@ import formclosure_ros
 PACKAGE = pathlib.Path(formclosure_ros.__file__).resolve().parent
 #: Each layer and the layers it may import.
 ALLOWED = {
-    'core': {'core'},
-    'beyond': {'core', 'beyond'},
-    'cli': {'core', 'beyond', 'cli'},
-    'ros': {'core', 'beyond', 'ros'},
-    'benchmarks': {'core', 'beyond', 'ros', 'benchmarks'},
+    'common': {'common'},
+    'geometry': {'common', 'geometry'},
+    'solver': {'common', 'geometry', 'solver'},
+    'planning': {'common', 'geometry', 'solver', 'planning'},
+    'catalogue': {'common', 'geometry', 'solver', 'planning', 'catalogue'},
+    'cli': {'common', 'geometry', 'solver', 'planning', 'catalogue', 'cli'},
+    'ros': {'common', 'geometry', 'solver', 'planning', 'catalogue', 'ros'},
+    'benchmarks': {'common', 'geometry', 'solver', 'planning', 'catalogue', 'ros', 'benchmarks'},
 }
-ROS_FREE = ('core', 'beyond', 'cli')
+ROS_FREE = ('common', 'geometry', 'solver', 'planning', 'catalogue', 'cli')
 
 
 def _modules(layer):
@@ -91,11 +94,11 @@ def test_the_public_api_is_importable_from_the_package():
     namespace = {}
     exec('from formclosure_ros import *', namespace)
     assert set(formclosure_ros.__all__) <= set(namespace)
-    from formclosure_ros.core.options import PlanOptions
-    from formclosure_ros.core.planner import GraspPlanner
+    from formclosure_ros.common.options import PlanOptions
+    from formclosure_ros.solver.planner import GraspPlanner
     assert namespace['PlanOptions'] is PlanOptions and namespace['GraspPlanner'] is GraspPlanner
     for name in formclosure_ros.__all__:  # the API is the ROS-free layers'
         defined_in = getattr(namespace[name], '__module__', None) or formclosure_ros._API[name]
-        assert defined_in.startswith(('formclosure_ros.core', 'formclosure_ros.beyond')), name
+        assert defined_in.split('.')[1] in ('common', 'geometry', 'solver', 'planning'), name
     with pytest.raises(AttributeError):
         formclosure_ros.no_such_name

@@ -2,7 +2,7 @@
 
 The reference here is the extraction as it was when every face was built at once with numpy's ``cross``,
 ``linalg.norm``, ``mean`` and ``max`` (:func:`eager_faces`), and trimesh's own vertex merging, STL loading
-and edge grouping; every face of :class:`~formclosure_ros.core.faces.FaceList` must equal it field by
+and edge grouping; every face of :class:`~formclosure_ros.geometry.faces.FaceList` must equal it field by
 field, bit for bit.
 """
 
@@ -19,21 +19,15 @@ import trimesh
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from formclosure_ros.beyond.auto_faces import rank_face_sets
-from formclosure_ros.core import faces as faces_module
-from formclosure_ros.core import mesh as mesh_module
-from formclosure_ros.core import surface as surface_module
-from formclosure_ros.core.exceptions import InvalidInputError
-from formclosure_ros.core.faces import (
-    ANGLE_TOLERANCE,
-    DISTANCE_TOLERANCE,
-    Face,
-    FaceList,
-    check_mesh,
-    extract_faces,
-)
-from formclosure_ros.core.mesh import load_object, object_from_mesh
-from formclosure_ros.core.polygons import cross, halfspaces, norm
+from formclosure_ros.common.exceptions import InvalidInputError
+from formclosure_ros.geometry import faces as faces_module
+from formclosure_ros.geometry import mesh as mesh_module
+from formclosure_ros.geometry import surface as surface_module
+from formclosure_ros.geometry.faces import (ANGLE_TOLERANCE, DISTANCE_TOLERANCE, Face, FaceList, check_mesh,
+                                            extract_faces)
+from formclosure_ros.geometry.mesh import load_object, object_from_mesh
+from formclosure_ros.geometry.polygons import cross, halfspaces, norm
+from formclosure_ros.planning.auto_faces import rank_face_sets
 
 ROOT = Path(__file__).resolve().parents[1]
 FILES = [ROOT / "meshes" / "example1_cube.obj", *sorted((ROOT / "test" / "meshes").iterdir())]

@@ -1,4 +1,4 @@
-"""Tests of formclosure_ros.core.mesh: loading meshes, bad files and the centre of mass."""
+"""Tests of formclosure_ros.geometry.mesh: loading meshes, bad files and the centre of mass."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from formclosure_ros.core.exceptions import InvalidInputError
-from formclosure_ros.core.faces import extract_faces
-from formclosure_ros.core.mesh import GraspObject, load_object, object_from_mesh
+from formclosure_ros.common.exceptions import InvalidInputError
+from formclosure_ros.geometry.faces import extract_faces
+from formclosure_ros.geometry.mesh import GraspObject, load_object, object_from_mesh
 
 CUBE = Path(__file__).resolve().parents[1] / "meshes" / "example1_cube.obj"
 

@@ -7,10 +7,10 @@ import pickle
 import numpy as np
 import pytest
 
-from formclosure_ros.beyond.request import plan_grasp
-from formclosure_ros.core.exceptions import InvalidInputError
-from formclosure_ros.core.options import PLAN_OPTIONS, PRESETS, Option, PlanOptions, markdown_table
-from formclosure_ros.core.outcomes import PlanStatus, Termination
+from formclosure_ros.common.exceptions import InvalidInputError
+from formclosure_ros.common.options import PLAN_OPTIONS, PRESETS, Option, PlanOptions, markdown_table
+from formclosure_ros.common.outcomes import PlanStatus, Termination
+from formclosure_ros.planning.request import plan_grasp
 
 
 def test_every_field_is_declared_once_and_its_default_passes_its_own_check():

@@ -32,8 +32,8 @@ MODULE_TO_KEY = {
     'pyarrow': 'python3-pyarrow-pip',
 }
 #: Run dependencies that a library of ours loads for us, not imported by name: key -> what loads it.
-INDIRECT = {'python3-manifold3d-pip': 'trimesh.boolean.union(engine="manifold") in core/surface.py',
-            'python3-networkx': 'trimesh.repair.fix_normals in core/mesh.py and core/surface.py',
+INDIRECT = {'python3-manifold3d-pip': 'trimesh.boolean.union(engine="manifold") in geometry/surface.py',
+            'python3-networkx': 'trimesh.repair.fix_normals in geometry/mesh.py and geometry/surface.py',
             'python3-charset-normalizer': "trimesh's parsers of text mesh files (ASCII STL, OBJ)"}
 PIP_NAMES = {'matplotlib': 'matplotlib', 'psutil': 'psutil', 'yaml': 'pyyaml', 'pytest': 'pytest'}
 

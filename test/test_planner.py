@@ -8,15 +8,15 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from formclosure_ros.core.closure import QualitativeTest, positive_combination_margin
-from formclosure_ros.core.exceptions import InvalidInputError
-from formclosure_ros.core.mesh import object_from_mesh
-from formclosure_ros.beyond.request import plan_grasp
-from formclosure_ros.core.options import PlanOptions
-from formclosure_ros.core.outcomes import PlanStatus, Termination
-from formclosure_ros.core.planner import GraspPlanner
-from formclosure_ros.core.quality import ferrari_canny_epsilon
-from formclosure_ros.core.wrenches import ContactWrenchModel
+from formclosure_ros.common.exceptions import InvalidInputError
+from formclosure_ros.common.options import PlanOptions
+from formclosure_ros.common.outcomes import PlanStatus, Termination
+from formclosure_ros.geometry.mesh import object_from_mesh
+from formclosure_ros.planning.request import plan_grasp
+from formclosure_ros.solver.closure import QualitativeTest, positive_combination_margin
+from formclosure_ros.solver.planner import GraspPlanner
+from formclosure_ros.solver.quality import ferrari_canny_epsilon
+from formclosure_ros.solver.wrenches import ContactWrenchModel
 
 
 @pytest.fixture
@@ -144,7 +144,7 @@ def test_the_default_torque_scale_makes_the_grasp_scale_with_the_mesh(cube, pape
 
 def test_planner_poses_are_fingertip_pose_exactly():
     """The planner keeps each face's quaternion; the poses are fingertip_pose's, bit for bit."""
-    from formclosure_ros.core.planner import fingertip_pose
+    from formclosure_ros.solver.planner import fingertip_pose
     obj = object_from_mesh(trimesh.creation.icosphere(subdivisions=2))
     planner = GraspPlanner(obj, [3, 40, 77, 150, 301], PlanOptions(fingertip_radius=0.013))
     points = planner.snap(np.array([f.centroid for f in planner.faces]) + 0.01)
@@ -380,7 +380,7 @@ def test_a_budget_spent_before_the_plan_says_so(cube, paper_faces):
 def test_the_closed_form_quaternion_is_scipys():
     from scipy.spatial.transform import Rotation
 
-    from formclosure_ros.core.planner import matrix_quaternion
+    from formclosure_ros.solver.planner import matrix_quaternion
     matrices = np.concatenate([Rotation.random(2000, random_state=7).as_matrix(),
                                Rotation.create_group('O').as_matrix()])  # the cube's frames: every branch
     for m in matrices:
@@ -388,7 +388,7 @@ def test_the_closed_form_quaternion_is_scipys():
 
 
 def test_a_reused_planner_answers_as_a_new_one(cube, paper_faces, paper_random_start):
-    from formclosure_ros.core.planner import cached_planner
+    from formclosure_ros.solver.planner import cached_planner
     options = PlanOptions(search_method="paper", torque_scale=1.0)
     fresh = GraspPlanner(cube, paper_faces, options).plan(paper_random_start)
     first = cached_planner(cube, paper_faces, options)
@@ -408,8 +408,8 @@ def test_the_planner_cache_does_not_keep_an_object_alive(cube_path):
     import gc
     import weakref
 
-    from formclosure_ros.beyond.request import plan_grasp
-    from formclosure_ros.core.mesh import load_object
+    from formclosure_ros.geometry.mesh import load_object
+    from formclosure_ros.planning.request import plan_grasp
     obj = load_object(cube_path)
     assert plan_grasp(obj, [0, 1, 2, 3]).success and plan_grasp(obj).success  # cached planners made
     alive = weakref.ref(obj)

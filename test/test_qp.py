@@ -6,10 +6,10 @@ import pytest
 import scipy.sparse as sp
 import trimesh
 
-from formclosure_ros.core import qp
-from formclosure_ros.core.mesh import object_from_mesh
-from formclosure_ros.core.options import PlanOptions
-from formclosure_ros.core.planner import GraspPlanner
+from formclosure_ros.common.options import PlanOptions
+from formclosure_ros.geometry.mesh import object_from_mesh
+from formclosure_ros.solver import qp
+from formclosure_ros.solver.planner import GraspPlanner
 
 
 def _same_csc(a, b):

@@ -7,12 +7,12 @@ import pytest
 import trimesh
 from scipy.spatial import ConvexHull as QhullConvexHull
 
-from formclosure_ros.core import quality
-from formclosure_ros.core.closure import QualitativeTest
-from formclosure_ros.core.mesh import object_from_mesh
-from formclosure_ros.core.planner import random_points_on_faces
-from formclosure_ros.core.quality import ferrari_canny_epsilon
-from formclosure_ros.core.wrenches import ContactWrenchModel
+from formclosure_ros.geometry.mesh import object_from_mesh
+from formclosure_ros.solver import quality
+from formclosure_ros.solver.closure import QualitativeTest
+from formclosure_ros.solver.planner import random_points_on_faces
+from formclosure_ros.solver.quality import ferrari_canny_epsilon
+from formclosure_ros.solver.wrenches import ContactWrenchModel
 
 
 def brute_force_epsilon(W):

@@ -7,11 +7,11 @@ import pathlib
 import numpy as np
 import pytest
 
-from formclosure_ros.benchmarks.checks import grasp_problems
-from formclosure_ros.beyond.ranked import distinct
-from formclosure_ros.beyond.request import plan_grasp
-from formclosure_ros.core.mesh import load_object
-from formclosure_ros.core.options import PlanOptions
+from formclosure_ros.common.options import PlanOptions
+from formclosure_ros.geometry.mesh import load_object
+from formclosure_ros.planning.ranked import distinct
+from formclosure_ros.planning.request import plan_grasp
+from formclosure_ros.solver.verification import grasp_problems
 
 MESHES = pathlib.Path(__file__).parent / 'meshes'
 

@@ -1,18 +1,18 @@
-"""The compiled ray-shooting LP (``core/_ray_lp.c``) against HiGHS, and its hand-backs to HiGHS."""
+"""The compiled ray-shooting LP (``solver/_ray_lp.c``) against HiGHS, and its hand-backs to HiGHS."""
 
 import numpy as np
 import pytest
 import trimesh
 
-from formclosure_ros.core import closure
-from formclosure_ros.core.closure import QualitativeTest
-from formclosure_ros.core.mesh import object_from_mesh
-from formclosure_ros.core.planner import random_points_on_faces
-from formclosure_ros.core.wrenches import ContactWrenchModel
+from formclosure_ros.geometry.mesh import object_from_mesh
+from formclosure_ros.solver import closure
+from formclosure_ros.solver.closure import QualitativeTest
+from formclosure_ros.solver.planner import random_points_on_faces
+from formclosure_ros.solver.wrenches import ContactWrenchModel
 
 
 def test_the_package_builds_the_compiled_solver():
-    assert closure.COMPILED_LP, "formclosure_ros/core/_ray_lp*.so is missing: the build skipped the C solver"
+    assert closure.COMPILED_LP, "solver/_ray_lp*.so is missing: the build skipped the C solver"
 
 
 def _ray_lps(seed, count):
@@ -87,8 +87,8 @@ def test_qualitative_test_gives_the_same_verdicts_without_the_compiled_solver(mo
 def test_a_tie_keeps_the_optimal_value_and_takes_highs_direction_when_asked(cube, paper_faces):
     """Example 1's good grasp is a tie (its centroid has no torque): the verdict needs no HiGHS, the
     direction is HiGHS's."""
-    from formclosure_ros.core.options import PlanOptions
-    from formclosure_ros.core.planner import GraspPlanner
+    from formclosure_ros.common.options import PlanOptions
+    from formclosure_ros.solver.planner import GraspPlanner
     planner = GraspPlanner(cube, paper_faces, PlanOptions.preset("paper"))
     W = planner.model.primitive_wrenches(planner.snap(planner.initial_qp.solve().points))
     test = QualitativeTest()

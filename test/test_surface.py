@@ -10,13 +10,13 @@ import trimesh
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from formclosure_ros.benchmarks import checks
-from formclosure_ros.beyond.request import plan_grasp
-from formclosure_ros.core.budget import Budget
-from formclosure_ros.core.exceptions import InvalidInputError, PlanningStopped
-from formclosure_ros.core.mesh import load_object, object_from_arrays, object_from_mesh
-from formclosure_ros.core.options import PlanOptions
-from formclosure_ros.core.outcomes import Termination
+from formclosure_ros.common.budget import Budget
+from formclosure_ros.common.exceptions import InvalidInputError, PlanningStopped
+from formclosure_ros.common.options import PlanOptions
+from formclosure_ros.common.outcomes import Termination
+from formclosure_ros.geometry.mesh import load_object, object_from_arrays, object_from_mesh
+from formclosure_ros.planning.request import plan_grasp
+from formclosure_ros.solver import verification
 
 
 def _box(extents, at=(0.0, 0.0, 0.0)):
@@ -26,7 +26,7 @@ def _box(extents, at=(0.0, 0.0, 0.0)):
 
 
 def winding_number(mesh, points):
-    return checks.winding_number(np.asarray(mesh.vertices), np.asarray(mesh.faces), points)
+    return verification.winding_number(np.asarray(mesh.vertices), np.asarray(mesh.faces), points)
 
 
 def _assert_on_the_outer_surface(obj, points, face_indices):

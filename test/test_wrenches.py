@@ -5,8 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from formclosure_ros.core.mesh import load_object
-from formclosure_ros.core.wrenches import ContactWrenchModel, friction_cone_edges, tangent_basis
+from formclosure_ros.geometry.mesh import load_object
+from formclosure_ros.solver.wrenches import ContactWrenchModel, friction_cone_edges, tangent_basis
 
 CUBE = Path(__file__).resolve().parents[1] / "meshes" / "example1_cube.obj"
 
@@ -50,8 +50,8 @@ def test_the_model_is_built_from_the_per_face_formulas_exactly():
     """The vectorized construction gives the very floats of eq. (1) face by face and of -lambda skew(s)."""
     import trimesh
 
-    from formclosure_ros.core.mesh import object_from_mesh
-    from formclosure_ros.core.wrenches import ContactWrenchModel, friction_cone_edges, skew
+    from formclosure_ros.geometry.mesh import object_from_mesh
+    from formclosure_ros.solver.wrenches import ContactWrenchModel, friction_cone_edges, skew
     obj = object_from_mesh(trimesh.creation.icosphere(subdivisions=2))
     faces = obj.faces[::37]
     model = ContactWrenchModel(faces, 0.37, 7, obj.center_of_mass, 0.61)

@@ -9,7 +9,7 @@ depends on the machine's speed.
 Exit 0 when every plan is byte-identical, 1 otherwise (the first differences printed).
 
 A checkout is a folder holding ``formclosure_ros/`` (a clone, or ``git worktree add /tmp/old REV``); its
-compiled parts (``core/_ray_lp*.so``) must be built there (``make venv`` builds this tree's). Each runs
+compiled parts (``solver/_ray_lp*.so``) must be built there (``make venv`` builds this tree's). Each runs
 in a process of its own with that folder first on ``sys.path``, with the interpreter running this script.
 """
 

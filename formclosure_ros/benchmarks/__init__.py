@@ -1,1 +1,1 @@
-"""Benchmarks that print figures (``make benchmark``); the solver never imports them."""
+"""Benchmarks that print figures (``make benchmark``); no other package imports them."""

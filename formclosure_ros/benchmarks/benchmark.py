@@ -33,11 +33,11 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from formclosure_ros.beyond.auto_faces import rank_face_sets
-from formclosure_ros.core import example1
-from formclosure_ros.core.mesh import GraspObject, load_object, object_from_mesh
-from formclosure_ros.core.options import PlanOptions
-from formclosure_ros.core.planner import GraspPlanner
+from formclosure_ros.common.options import PlanOptions
+from formclosure_ros.geometry.mesh import GraspObject, load_object, object_from_mesh
+from formclosure_ros.planning.auto_faces import rank_face_sets
+from formclosure_ros.solver import example1
+from formclosure_ros.solver.planner import GraspPlanner
 
 PAPER_FACES = list(example1.FACES)
 PAPER_RANDOM_START = example1.RANDOM_START
@@ -194,8 +194,8 @@ def _peak_memory(path: Path) -> dict:
         "import resource, sys, json\n"
         "from formclosure_ros.benchmarks.benchmark import _paper_faces, EXAMPLE1_OPTIONS, \\\n"
         "    PAPER_RANDOM_START\n"
-        "from formclosure_ros.core.mesh import load_object\n"
-        "from formclosure_ros.core.planner import GraspPlanner\n"
+        "from formclosure_ros.geometry.mesh import load_object\n"
+        "from formclosure_ros.solver.planner import GraspPlanner\n"
         "obj = load_object(sys.argv[1])\n"
         "r = GraspPlanner(obj, _paper_faces(obj), EXAMPLE1_OPTIONS).plan(PAPER_RANDOM_START)\n"
         "print(json.dumps({'peak_rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,"

@@ -24,14 +24,14 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from formclosure_ros.beyond import catalogue, grasp_db
-from formclosure_ros.beyond.catalogue_batch import run_batch
-from formclosure_ros.core.mesh import load_object
-from formclosure_ros.core.options import PlanOptions
-from formclosure_ros.core.verification import contact_problems
+from formclosure_ros.catalogue import grasp_database, grasp_rows
+from formclosure_ros.catalogue.dask_runner import run_batch
+from formclosure_ros.common.options import PlanOptions
+from formclosure_ros.geometry.mesh import load_object
+from formclosure_ros.solver.verification import contact_problems
 
 OPTIONS = PlanOptions(max_grasps=3)
-PAIRS = catalogue.combinations([4], [0.5])
+PAIRS = grasp_rows.combinations([4], [0.5])
 
 
 def generated_meshes(folder: Path, count: int, seed: int = 0) -> list[str]:
@@ -70,7 +70,7 @@ def batch_rates(paths: list[str], folder: Path) -> dict:
 
 def unverified(folder: Path) -> int:
     """Grasps of the database that the independent checks refuse when run again on the files."""
-    database = grasp_db.GraspDatabase.load(folder)
+    database = grasp_database.GraspDatabase.load(folder)
     bad = 0
     objects = {}
     for sha, key in database.keys():
@@ -96,9 +96,9 @@ def node_answers(requests: int, folder: Path) -> dict | None:
     from ament_index_python.packages import get_package_share_directory
     cube = Path(get_package_share_directory("formclosure_ros")) / "meshes" / "example1_cube.obj"
     node_options = PlanOptions()           # the installed params file's options (a test keeps them equal)
-    rows = catalogue.object_rows(str(cube), [(node_options.finger_count, node_options.friction_coefficient)],
-                                 node_options)
-    grasp_db.write_rows(folder / "node_db", rows)
+    rows = grasp_rows.object_rows(str(cube), [(node_options.finger_count, node_options.friction_coefficient)],
+                                  node_options)
+    grasp_database.write_rows(folder / "node_db", rows)
     domain = domain_id_for(os.getpid(), offset=53)
     os.environ["ROS_DOMAIN_ID"], os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = str(domain), "LOCALHOST"
     figures = {}
@@ -145,7 +145,7 @@ def measure(objects: int = 24, requests: int = 200, node: bool = True) -> dict:
 
 def print_report(figures: dict) -> None:
     b = figures["batch"]
-    print(f"\n## Grasp catalogue on Dask ({figures['objects']} meshes, 4 fingers, mu 0.5, 3 grasps each)\n")
+    print(f"\n## Grasp catalogues on Dask ({figures['objects']} meshes, 4 fingers, mu 0.5, 3 grasps each)\n")
     print("| workers | meshes/s (tasks) | tasks wall | cluster start | grasps written | failed |")
     print("| --- | --- | --- | --- | --- | --- |")
     for workers in (1, 2):

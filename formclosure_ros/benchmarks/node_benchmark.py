@@ -37,9 +37,9 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
-from formclosure_ros.core import example1
 from formclosure_ros.ros.demo import InstallSpaceError, domain_id_for, start_node, stop_process
 from formclosure_ros.ros.demo_client import wait_for_future
+from formclosure_ros.solver import example1
 
 RSS_AT = (10, 100, 500, 1000)
 

@@ -1,7 +1,7 @@
 """Benchmark of meshes of many separate pieces: ``python -m formclosure_ros.benchmarks.pieces_benchmark``
 (``--quick``: fewer, smaller cases).
 
-Prints, for the clean-up of :func:`formclosure_ros.core.surface.object_surface`:
+Prints, for the clean-up of :func:`formclosure_ros.geometry.surface.object_surface`:
 
 * the time to refuse 10,000 and 100,000 one-triangle pieces over ``max_pieces`` (256, the node's
   default), as arrays (``object_from_arrays``) and as a binary STL file (``load_object``);
@@ -26,9 +26,9 @@ import time
 import numpy as np
 import trimesh
 
-from formclosure_ros.core.budget import Budget
-from formclosure_ros.core.exceptions import InvalidInputError, PlanningStopped
-from formclosure_ros.core.mesh import load_object, object_from_arrays
+from formclosure_ros.common.budget import Budget
+from formclosure_ros.common.exceptions import InvalidInputError, PlanningStopped
+from formclosure_ros.geometry.mesh import load_object, object_from_arrays
 from formclosure_ros.ros.parameters import NodeSettings
 
 LIMIT = NodeSettings().max_pieces

@@ -8,8 +8,8 @@ Cases
   points, random aspect ratios and sizes), boxes of several aspect ratios and
   regular prisms, each at 3, 4 and 5 fingers and ``mu`` in {0.2, 0.5, 1.0}.
   The face set of a case is the best-ranked set of
-  :func:`formclosure_ros.beyond.auto_faces.rank_face_sets` that passes
-  :func:`formclosure_ros.core.certificates.infeasibility_reason` at the case's
+  :func:`formclosure_ros.planning.auto_faces.rank_face_sets` that passes
+  :func:`formclosure_ros.solver.certificates.infeasibility_reason` at the case's
   ``mu`` (what the automatic face choice would try first), except that every
   second polyhedron uses a uniformly random certified set among the same
   candidates instead, so that not every case has well-opposed faces;
@@ -33,7 +33,7 @@ Each method gets the same wall-clock budget per case:
 * ``improved``: the adaptive step from the good initial grasp, then seeded
   restarts until form closure or the budget;
 * ``sampling``: one uniform random point per face, tested with
-  :class:`formclosure_ros.core.closure.QualitativeTest`, repeated until form
+  :class:`formclosure_ros.solver.closure.QualitativeTest`, repeated until form
   closure or the budget (the sampling approach of Borst, Fischer and
   Hirzinger, 2003).
 
@@ -43,7 +43,7 @@ Ferrari-Canny epsilon of the grasp found (the same qhull call for every
 method, about 5 ms, more than most searches) is computed but timed apart.
 
 Every form closure a method reports is re-checked from the returned points
-with :func:`formclosure_ros.core.closure.positive_combination_margin` and the
+with :func:`formclosure_ros.solver.closure.positive_combination_margin` and the
 rank of the centred wrenches (a separate LP code path); a claim that fails
 the check is a refutation.
 
@@ -63,15 +63,15 @@ from typing import Callable, Sequence
 import numpy as np
 import trimesh
 
-from formclosure_ros.beyond.auto_faces import rank_face_sets
-from formclosure_ros.core.certificates import infeasibility_reason
-from formclosure_ros.core.closure import QualitativeTest, positive_combination_margin
-from formclosure_ros.core.mesh import GraspObject, object_from_mesh
-from formclosure_ros.core.options import PlanOptions
-from formclosure_ros.core.outcomes import Termination
-from formclosure_ros.core.planner import GraspPlanner, random_points_on_faces
-from formclosure_ros.core.quality import ferrari_canny_epsilon
-from formclosure_ros.core.wrenches import ContactWrenchModel
+from formclosure_ros.common.options import PlanOptions
+from formclosure_ros.common.outcomes import Termination
+from formclosure_ros.geometry.mesh import GraspObject, object_from_mesh
+from formclosure_ros.planning.auto_faces import rank_face_sets
+from formclosure_ros.solver.certificates import infeasibility_reason
+from formclosure_ros.solver.closure import QualitativeTest, positive_combination_margin
+from formclosure_ros.solver.planner import GraspPlanner, random_points_on_faces
+from formclosure_ros.solver.quality import ferrari_canny_epsilon
+from formclosure_ros.solver.wrenches import ContactWrenchModel
 
 METHOD_NAMES = ("paper", "improved", "sampling")
 KINDS = ("polyhedron", "box", "prism", "hard")
@@ -320,7 +320,7 @@ def random_fc_fraction(model: ContactWrenchModel, rng: np.random.Generator, samp
     model
         Wrench model of the face set.
     rng
-        Source of the draws (:func:`formclosure_ros.core.planner.random_points_on_faces`).
+        Source of the draws (:func:`formclosure_ros.solver.planner.random_points_on_faces`).
     samples
         Draws at most.
     test

@@ -22,14 +22,14 @@ import numpy as np
 import trimesh
 
 from formclosure_ros.benchmarks.benchmark import EXAMPLE1_OPTIONS, PAPER_FACES, _median_ms, example1_mesh
-from formclosure_ros.beyond.batch import plan_face_sets
-from formclosure_ros.beyond.request import plan_grasp
-from formclosure_ros.core import example1
-from formclosure_ros.core.closure import QualitativeTest
-from formclosure_ros.core.mesh import GraspObject, load_object, object_from_mesh
-from formclosure_ros.core.options import PlanOptions
-from formclosure_ros.core.planner import GraspPlanner, random_points_on_faces
-from formclosure_ros.core.quality import ferrari_canny_epsilon
+from formclosure_ros.common.options import PlanOptions
+from formclosure_ros.geometry.mesh import GraspObject, load_object, object_from_mesh
+from formclosure_ros.planning.face_sets import plan_face_sets
+from formclosure_ros.planning.request import plan_grasp
+from formclosure_ros.solver import example1
+from formclosure_ros.solver.closure import QualitativeTest
+from formclosure_ros.solver.planner import GraspPlanner, random_points_on_faces
+from formclosure_ros.solver.quality import ferrari_canny_epsilon
 
 FACES = PAPER_FACES
 ADAPTIVE = EXAMPLE1_OPTIONS  # Example 1 as the paper sets it, with the adaptive search
@@ -94,7 +94,7 @@ def cli_walls(cube_path: str, repeats: int = 5) -> dict:
         times = []
         for _ in range(repeats):
             t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "formclosure_ros.cli.main", *args], check=False,
+            subprocess.run([sys.executable, "-m", "formclosure_ros.cli.plan", *args], check=False,
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             times.append(time.perf_counter() - t0)
         return statistics.median(times)
@@ -103,7 +103,7 @@ def cli_walls(cube_path: str, repeats: int = 5) -> dict:
 
 _LOAD_SCRIPT = """
 import sys, time
-from formclosure_ros.core.mesh import load_object
+from formclosure_ros.geometry.mesh import load_object
 t0 = time.perf_counter()
 obj = load_object(sys.argv[1])
 elapsed = time.perf_counter() - t0

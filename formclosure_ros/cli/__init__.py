@@ -1,1 +1,1 @@
-"""The command line ``formclosure-plan`` and its figure (matplotlib, imported only for ``--plot``)."""
+"""The command lines ``formclosure-plan`` and ``formclosure-batch``, and the figure of a plan."""

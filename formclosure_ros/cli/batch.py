@@ -1,18 +1,18 @@
 """``formclosure-batch``: precompute ranked grasps for a catalogue of meshes on Dask.
 
-Each mesh is one Dask task (:func:`formclosure_ros.beyond.catalogue.object_rows`): automatic faces for
+Each mesh is one Dask task (:func:`formclosure_ros.catalogue.grasp_rows.object_rows`): automatic faces for
 every ``--fingers`` count and ``--mu``, up to ``--grasps`` ranked grasps each, every one verified by the
 independent checks before it is written.  With no ``--scheduler`` the batch runs on an embedded local
 cluster (one single-threaded worker process per core, or ``--workers N``); ``--synchronous`` runs the
 tasks one after another in this process (for debugging); ``--scheduler ADDRESS`` uses a running
 cluster, whose workers must read the mesh paths and import this package.
 
-The database (``--out DB``) is a Parquet folder (:mod:`formclosure_ros.beyond.grasp_db`); meshes whose
-hash and options are in it already are skipped, so a batch can be resumed.  One batch writes a database
-at a time (a second is refused).  A mesh that takes longer than ``--mesh-timeout`` is recorded as
-failed and the batch goes on.  Exit status: 0 when every mesh has its rows, 1 when some mesh could not
-be read or planned (its reason is in the database) or when the database could not be written (the
-batch stops; one line says how many meshes' rows were written), 2 for bad input.
+The database (``--out DB``) is a Parquet folder (:mod:`~formclosure_ros.catalogue.grasp_database`); meshes
+whose hash and options are in it already are skipped, so a batch can be resumed.  One batch writes a database
+at a time (a second is refused).  A mesh that takes longer than ``--mesh-timeout`` is recorded as failed and
+the batch goes on.  Exit status: 0 when every mesh has its rows, 1 when some mesh could not be read or
+planned (its reason is in the database) or when the database could not be written (the batch stops; one line
+says how many meshes' rows were written), 2 for bad input.
 """
 
 from __future__ import annotations
@@ -21,12 +21,12 @@ import argparse
 import os
 import sys
 
-from formclosure_ros.beyond.catalogue_batch import (LOAD_SECONDS, MANIFEST_SUFFIXES, MESH_SUFFIXES,
-                                                    PLAN_TIME_FACTOR, DatabaseWriteError, expand_inputs,
-                                                    run_batch)
-from formclosure_ros.cli.main import _add_option
-from formclosure_ros.core.exceptions import InvalidInputError
-from formclosure_ros.core.options import PLAN_OPTIONS, PlanOptions
+from formclosure_ros.catalogue.dask_runner import (LOAD_SECONDS, MANIFEST_SUFFIXES, MESH_SUFFIXES,
+                                                   PLAN_TIME_FACTOR, DatabaseWriteError, expand_inputs,
+                                                   run_batch)
+from formclosure_ros.cli.arguments import OneLineParser, UsageError, add_option
+from formclosure_ros.common.exceptions import InvalidInputError
+from formclosure_ros.common.options import PLAN_OPTIONS, PlanOptions
 
 PROG = "formclosure-batch"
 EXIT_OK, EXIT_FAILURES, EXIT_BAD_INPUT = 0, 1, 2
@@ -34,18 +34,9 @@ EXIT_OK, EXIT_FAILURES, EXIT_BAD_INPUT = 0, 1, 2
 _OWN_FLAGS = ("finger_count", "friction_coefficient", "max_grasps")
 
 
-class _UsageError(Exception):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        raise _UsageError(message)
-
-
 def build_parser() -> argparse.ArgumentParser:
     defaults = PlanOptions()
-    p = _Parser(prog=PROG, description=__doc__.split("\n\n")[0].split(": ", 1)[1])
+    p = OneLineParser(prog=PROG, description=__doc__.split("\n\n")[0].split(": ", 1)[1])
     p.add_argument("inputs", metavar="INPUT", nargs="*",
                    help="mesh files, folders (searched recursively for " + ", ".join(MESH_SUFFIXES)
                         + ") or manifests (" + ", ".join(MANIFEST_SUFFIXES) + ": one path per line)")
@@ -72,7 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "parameters)")
     for opt in PLAN_OPTIONS:
         if opt.name not in _OWN_FLAGS:
-            _add_option(options, opt)
+            add_option(options, opt)
     return p
 
 
@@ -90,8 +81,8 @@ def batch_options(args: argparse.Namespace) -> PlanOptions:
 
 def print_summary(out: str) -> int:
     if not os.path.isdir(out):
-        raise _UsageError(f"no grasp database at {out}")
-    from formclosure_ros.beyond.grasp_db import GraspDatabase
+        raise UsageError(f"no grasp database at {out}")
+    from formclosure_ros.catalogue.grasp_database import GraspDatabase
     database = GraspDatabase.load(out)
     summaries = database.summaries()
     print(f"{out}: {len(database)} rows, {len({s.mesh_sha256 for s in summaries})} meshes")
@@ -109,21 +100,21 @@ def main(argv: list[str] | None = None) -> int:
         if args.summary:
             return print_summary(args.summary)
         if not args.out:
-            raise _UsageError("give --out DB (or --summary DB)")
+            raise UsageError("give --out DB (or --summary DB)")
         if not args.inputs:
-            raise _UsageError("give at least one INPUT")
+            raise UsageError("give at least one INPUT")
         if args.workers is not None and args.workers < 1:
-            raise _UsageError("--workers must be at least 1")
+            raise UsageError("--workers must be at least 1")
         for flag, value in (("--max-triangles", args.max_triangles), ("--max-pieces", args.max_pieces)):
             if value < 1:
-                raise _UsageError(f"{flag} must be at least 1, got {value}")
+                raise UsageError(f"{flag} must be at least 1, got {value}")
         if args.mesh_timeout is not None and not args.mesh_timeout > 0:
-            raise _UsageError(f"--mesh-timeout must be positive, got {args.mesh_timeout:g}")
+            raise UsageError(f"--mesh-timeout must be positive, got {args.mesh_timeout:g}")
         if os.path.exists(args.out) and not os.path.isdir(args.out):
-            raise _UsageError(f"--out {args.out} is a file, not a database folder")
+            raise UsageError(f"--out {args.out} is a file, not a database folder")
         options = batch_options(args)
         paths = expand_inputs(args.inputs)
-        from formclosure_ros.beyond.catalogue import combinations
+        from formclosure_ros.catalogue.grasp_rows import combinations
         tty = sys.stderr.isatty()
 
         def progress(done, total, grasps, failed):
@@ -144,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{summary['no_grasp']} without a grasp; {summary['wall_s']:.1f} s, "
               f"{summary['objects_per_s']:.2f} meshes/s")
         return EXIT_FAILURES if summary["failed"] else EXIT_OK
-    except (_UsageError, InvalidInputError) as exc:
+    except (UsageError, InvalidInputError) as exc:
         print(f"{PROG}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except DatabaseWriteError as exc:  # what was written stays; a re-run plans the rest

@@ -11,10 +11,10 @@ import os
 
 import numpy as np
 
-from formclosure_ros.core.mesh import GraspObject
-from formclosure_ros.core.planner import PlanOptions
-from formclosure_ros.core.result import PlanResult
-from formclosure_ros.core.wrenches import friction_cone_edges
+from formclosure_ros.common.result import PlanResult
+from formclosure_ros.geometry.mesh import GraspObject
+from formclosure_ros.solver.planner import PlanOptions
+from formclosure_ros.solver.wrenches import friction_cone_edges
 
 #: Length of the drawn friction-cone edges, relative to the object's characteristic length.
 CONE_LENGTH = 0.25

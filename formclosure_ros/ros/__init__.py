@@ -1,1 +1,1 @@
-"""The ROS 2 adapter: the ``grasp_planner`` node, its parameters, message conversions, demo client."""
+"""The ROS 2 node ``grasp_planner``: its parts, parameters, message conversions, demo and client."""

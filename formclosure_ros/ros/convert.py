@@ -9,7 +9,7 @@ Frames and units (REP 103): the solver works in the mesh file's own frame and un
 ``object_pose``, or none) takes every point and pose of an answer to the answer's frame, which stamps
 them.  A fingertip pose's position is the fingertip's centre (the contact when ``fingertip_radius`` is
 0) and its orientation's z axis is the inward surface normal (see
-:class:`formclosure_ros.core.result.FingertipPose`).
+:class:`formclosure_ros.common.result.FingertipPose`).
 """
 
 from __future__ import annotations
@@ -23,10 +23,10 @@ from formclosure_interfaces.msg import Grasp as GraspMsg
 from formclosure_interfaces.srv import PlanGrasp
 from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion, Vector3
 
-from formclosure_ros.core.mesh import GraspObject
-from formclosure_ros.core.outcomes import PlanStatus, Termination
-from formclosure_ros.core.exceptions import InvalidInputError
-from formclosure_ros.core.result import FingertipPose, IterationRecord, PlanResult
+from formclosure_ros.common.exceptions import InvalidInputError
+from formclosure_ros.common.outcomes import PlanStatus, Termination
+from formclosure_ros.common.result import FingertipPose, IterationRecord, PlanResult
+from formclosure_ros.geometry.mesh import GraspObject
 from formclosure_ros.ros.parameters import NodeSettings, settings_with
 from formclosure_ros.ros.placement import Placement
 

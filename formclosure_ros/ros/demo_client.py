@@ -37,12 +37,12 @@ from formclosure_interfaces.srv import PlanGrasp
 from geometry_msgs.msg import Point, PoseArray, PoseStamped
 from rclpy.action import ActionClient
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from shape_msgs.msg import Mesh, MeshTriangle
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
+from shape_msgs.msg import Mesh, MeshTriangle
 
-from formclosure_ros.core import example1
 from formclosure_ros.ros.diagnostics import key_values_dict
+from formclosure_ros.solver import example1
 
 PROG = 'formclosure-demo-client'
 STATUS_NAMES = {PlanGrasp.Response.FORM_CLOSURE: 'FORM_CLOSURE', PlanGrasp.Response.NOT_FOUND: 'NOT_FOUND',

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-from formclosure_ros.core.outcomes import PlanStatus, Termination
-from formclosure_ros.core.result import IterationRecord, PlanResult
+from formclosure_ros.common.outcomes import PlanStatus, Termination
+from formclosure_ros.common.result import IterationRecord, PlanResult
 from formclosure_ros.ros.convert import termination_reason
 
 ITERATION_KEYS = ('k', 'start', 'distance_difference', 'po', 'pq', 'lp_value', 'step_size', 'qp_status',

@@ -24,11 +24,11 @@ from geometry_msgs.msg import Point, Pose, Vector3
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
-from formclosure_ros.core.mesh import GraspObject
-from formclosure_ros.core.result import PlanResult
-from formclosure_ros.core.wrenches import friction_cone_edges
+from formclosure_ros.common.result import PlanResult
+from formclosure_ros.geometry.mesh import GraspObject
 from formclosure_ros.ros.convert import point_msg, quaternion_msg
 from formclosure_ros.ros.placement import Placement
+from formclosure_ros.solver.wrenches import friction_cone_edges
 
 #: Most triangles drawn as a TRIANGLE_LIST (60,000 points: about 10 MB kept per object, 0.5 s to build
 #: once); a larger mesh file is drawn as a MESH_RESOURCE.

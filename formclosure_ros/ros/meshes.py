@@ -12,9 +12,9 @@ import urllib.parse
 import numpy as np
 from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 
-from formclosure_ros.core.budget import Budget
-from formclosure_ros.core.exceptions import InvalidInputError
-from formclosure_ros.core.mesh import GraspObject, load_object, object_from_arrays
+from formclosure_ros.common.budget import Budget
+from formclosure_ros.common.exceptions import InvalidInputError
+from formclosure_ros.geometry.mesh import GraspObject, load_object, object_from_arrays
 from formclosure_ros.ros.memory import release_free_memory
 
 
@@ -125,7 +125,7 @@ class MeshCache:
                    max_pieces: int | None = None, budget: Budget | None = None) -> GraspObject:
         """The object of an inline mesh (``(v, 3)`` vertices, ``(t, 3)`` triangles), cached by content:
         the same arrays, from any request, are one entry.  The limits and the budget are those of
-        :func:`~formclosure_ros.core.mesh.object_from_arrays`."""
+        :func:`~formclosure_ros.geometry.mesh.object_from_arrays`."""
         V = np.ascontiguousarray(vertices, dtype=float)
         T = np.ascontiguousarray(triangles, dtype=np.int64)
         digest = hashlib.sha256(V.tobytes() + b'|' + T.tobytes()).hexdigest()

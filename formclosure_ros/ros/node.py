@@ -29,7 +29,6 @@ import traceback
 import weakref
 
 import numpy as np
-
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from formclosure_interfaces.action import ComputeGrasp
@@ -46,22 +45,22 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 from visualization_msgs.msg import MarkerArray
 
-from formclosure_ros.beyond.request import plan_grasp
-from formclosure_ros.core import qp
-from formclosure_ros.core.budget import Budget
-from formclosure_ros.core.exceptions import InvalidInputError, PlanningStopped
-from formclosure_ros.core.mesh import GraspObject
-from formclosure_ros.core.outcomes import PlanStatus
-from formclosure_ros.core.planner import fingertip_pose
-from formclosure_ros.core.result import PlanResult
+from formclosure_ros.common.budget import Budget
+from formclosure_ros.common.exceptions import InvalidInputError, PlanningStopped
+from formclosure_ros.common.outcomes import PlanStatus
+from formclosure_ros.common.result import PlanResult
+from formclosure_ros.geometry.mesh import GraspObject
+from formclosure_ros.planning.request import plan_grasp
 from formclosure_ros.ros import convert, diagnostics, markers
-from formclosure_ros.ros.grasp_database import DatabaseSource
+from formclosure_ros.ros.database_source import DatabaseSource
 from formclosure_ros.ros.memory import limit_malloc_arenas, release_free_memory
 from formclosure_ros.ros.meshes import MeshCache, check_allowed, resolve_mesh_uri
-from formclosure_ros.ros.placement import Placement
-from formclosure_ros.ros.signals import ShutdownSignals
 from formclosure_ros.ros.parameters import (DOUBLE_PARAMETERS, PARAMETER_NAMES, NodeSettings,
                                             parameter_defaults, parameter_descriptor, settings_with)
+from formclosure_ros.ros.placement import Placement
+from formclosure_ros.ros.signals import ShutdownSignals
+from formclosure_ros.solver import qp
+from formclosure_ros.solver.planner import fingertip_pose
 
 NODE_NAME = 'grasp_planner'
 DIAGNOSTIC_NAME = 'grasp_planner: plan_grasp'

@@ -1,7 +1,7 @@
 """The node's parameters: the library's plan options plus the node's own, from one declaration each.
 
-Every parameter comes from an :class:`~formclosure_ros.core.options.Option`: the plan options of
-:class:`~formclosure_ros.core.options.PlanOptions` and the node's own of :class:`NodeSettings` below.  From
+Every parameter comes from an :class:`~formclosure_ros.common.options.Option`: the plan options of
+:class:`~formclosure_ros.common.options.PlanOptions` and the node's own of :class:`NodeSettings` below.  From
 them: the declared defaults, the descriptors (type, description, range, ``additional_constraints``) and
 the check of every set (:func:`settings_with`), which is the library's own check.
 """
@@ -13,10 +13,10 @@ from dataclasses import dataclass, field
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 
-from formclosure_ros.core.options import (PLAN_OPTIONS, Option, PlanOptions, declared_options, markdown_table,
-                                          option)
-from formclosure_ros.core.planner import check_finger_count
+from formclosure_ros.common.options import (PLAN_OPTIONS, Option, PlanOptions, declared_options,
+                                            markdown_table, option)
 from formclosure_ros.ros.placement import check_frame_id
+from formclosure_ros.solver.planner import check_finger_count
 
 DEFAULT_MESH_URI = 'package://formclosure_ros/meshes/example1_cube.obj'
 

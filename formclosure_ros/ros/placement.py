@@ -15,7 +15,7 @@ from functools import cached_property
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from formclosure_ros.core.exceptions import InvalidInputError
+from formclosure_ros.common.exceptions import InvalidInputError
 
 #: A pose quaternion whose norm is this close to 1 is normalized; farther, the request is refused.
 UNIT_TOLERANCE = 1e-3

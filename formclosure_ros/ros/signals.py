@@ -2,7 +2,7 @@
 
 A library may install a handler of its own in C (``sigaction``) and fail to give the process's back:
 OSQP does this around every solve, and two solves in two threads used to leave its handler in place
-for good (the solver now serialises them, :data:`formclosure_ros.core.qp.SOLVE_LOCK`).  Python cannot
+for good (the solver now serialises them, :data:`formclosure_ros.solver.qp.SOLVE_LOCK`).  Python cannot
 see such a change (``signal.getsignal`` reports what Python installed), so :class:`ShutdownSignals`
 reads the C-level handler itself and installs Python's again when another has taken its place.
 """
@@ -50,7 +50,7 @@ class ShutdownSignals:
         ``handler(signum, frame)``, as :func:`signal.signal` takes it.
     borrowed
         A lock held while a library has the handler for a moment and gives it back (OSQP's solve,
-        :data:`formclosure_ros.core.qp.SOLVE_LOCK`): its handler seen then is no takeover, so
+        :data:`formclosure_ros.solver.qp.SOLVE_LOCK`): its handler seen then is no takeover, so
         :meth:`keep` looks only while it can take that lock at once.
 
     Call :meth:`keep` often (the node's spin loop does, every wait) and :meth:`restore` at the end.

@@ -5,16 +5,16 @@ import time
 
 import numpy as np
 import trimesh
-from formclosure_interfaces.srv import PlanGrasp
 from geometry_msgs.msg import Pose, PoseStamped
 
-from formclosure_ros.beyond import catalogue, grasp_db
-from formclosure_ros.benchmarks.checks import grasp_problems
-from formclosure_ros.core.mesh import load_object
-from formclosure_ros.core.options import PlanOptions
-from formclosure_ros.core.outcomes import PlanStatus, Termination
-from formclosure_ros.core.result import PlanResult
-from formclosure_ros.ros import grasp_database
+from formclosure_interfaces.srv import PlanGrasp
+from formclosure_ros.catalogue import grasp_database, grasp_rows
+from formclosure_ros.common.options import PlanOptions
+from formclosure_ros.common.outcomes import PlanStatus, Termination
+from formclosure_ros.common.result import PlanResult
+from formclosure_ros.geometry.mesh import load_object
+from formclosure_ros.ros import database_source
+from formclosure_ros.solver.verification import grasp_problems
 
 FORM_CLOSURE = PlanGrasp.Response.FORM_CLOSURE
 
@@ -30,11 +30,11 @@ def _grasps(response):
 def _database(tmp_path, mesh_path, **options):
     """A database of one mesh, as ``formclosure-batch --fingers 4 --mu 0.1`` writes it for these options."""
     options = PlanOptions(**options)
-    rows = catalogue.object_rows(str(mesh_path), [(options.finger_count, options.friction_coefficient)],
-                                 options)
+    rows = grasp_rows.object_rows(str(mesh_path), [(options.finger_count, options.friction_coefficient)],
+                                  options)
     assert rows[0]['status'] == 'grasp'
     folder = tmp_path / 'grasps'
-    grasp_db.write_rows(folder, rows)
+    grasp_database.write_rows(folder, rows)
     return folder
 
 
@@ -48,7 +48,7 @@ def _loaded(ros, folder):
 
 
 def test_a_database_answer_is_the_fresh_plan(planner_graph, tmp_path, monkeypatch):
-    monkeypatch.setattr(grasp_database, 'RECHECK_SECONDS', 0.0)
+    monkeypatch.setattr(database_source, 'RECHECK_SECONDS', 0.0)
     mesh = tmp_path / 'cylinder.stl'
     trimesh.creation.cylinder(0.03, 0.12, sections=10).export(mesh)
     ros = planner_graph()
@@ -145,9 +145,9 @@ def test_a_slow_load_does_not_hold_up_a_request(planner_graph, tmp_path, held_pa
 def _craft(tmp_path, mesh, name, craft):
     """A database of ``mesh`` whose best row ``craft`` changed."""
     options = PlanOptions()
-    rows = catalogue.object_rows(str(mesh), [(options.finger_count, options.friction_coefficient)], options)
+    rows = grasp_rows.object_rows(str(mesh), [(options.finger_count, options.friction_coefficient)], options)
     craft(rows[0])
-    grasp_db.write_rows(tmp_path / name, rows)
+    grasp_database.write_rows(tmp_path / name, rows)
     return tmp_path / name
 
 

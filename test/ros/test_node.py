@@ -17,7 +17,6 @@ import pytest
 import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
-from formclosure_interfaces.srv import ListFaces, PlanGrasp
 from geometry_msgs.msg import Point, PoseArray
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import DescribeParameters, GetParameters
@@ -25,12 +24,13 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
 from scipy.spatial.transform import Rotation
 
-from formclosure_ros.beyond.request import plan_grasp
-from formclosure_ros.cli.main import main as cli_main
-from formclosure_ros.core.exceptions import InvalidInputError
-from formclosure_ros.core.mesh import load_object
-from formclosure_ros.core.options import PLAN_OPTIONS, PRESETS, PlanOptions
-from formclosure_ros.core.outcomes import PlanStatus, Termination
+from formclosure_interfaces.srv import ListFaces, PlanGrasp
+from formclosure_ros.cli.plan import main as cli_main
+from formclosure_ros.common.exceptions import InvalidInputError
+from formclosure_ros.common.options import PLAN_OPTIONS, PRESETS, PlanOptions
+from formclosure_ros.common.outcomes import PlanStatus, Termination
+from formclosure_ros.geometry.mesh import load_object
+from formclosure_ros.planning.request import plan_grasp
 from formclosure_ros.ros import convert
 from formclosure_ros.ros.diagnostics import key_values_dict
 from formclosure_ros.ros.meshes import MeshCache, object_bytes, resolve_mesh_uri

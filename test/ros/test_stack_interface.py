@@ -10,8 +10,6 @@ import numpy as np
 import pytest
 import trimesh
 from action_msgs.msg import GoalStatus
-from formclosure_interfaces.action import ComputeGrasp
-from formclosure_interfaces.srv import PlanGrasp
 from geometry_msgs.msg import Point
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
@@ -19,11 +17,13 @@ from scipy.spatial.transform import Rotation
 from shape_msgs.msg import Mesh, MeshTriangle
 from visualization_msgs.msg import Marker
 
-from formclosure_ros.benchmarks.checks import grasp_problems
-from formclosure_ros.beyond.ranked import distinct
-from formclosure_ros.core.options import PRESETS, PlanOptions
-from formclosure_ros.core.result import PlanResult
+from formclosure_interfaces.action import ComputeGrasp
+from formclosure_interfaces.srv import PlanGrasp
+from formclosure_ros.common.options import PRESETS, PlanOptions
+from formclosure_ros.common.result import PlanResult
+from formclosure_ros.planning.ranked import distinct
 from formclosure_ros.ros.node import DIAGNOSTICS_QOS
+from formclosure_ros.solver.verification import grasp_problems
 
 TIMEOUT = 10.0
 PAPER_FACES = [0, 1, 2, 3]

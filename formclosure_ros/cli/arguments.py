@@ -1,0 +1,70 @@
+"""The command lines' shared argument handling: one flag per plan option, errors as one line."""
+
+from __future__ import annotations
+
+import argparse
+
+from formclosure_ros.common.exceptions import InvalidInputError
+from formclosure_ros.common.options import Option
+
+
+class UsageError(Exception):
+    """A command-line error found by argparse (reported like InvalidInputError)."""
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line (no usage) and do not exit."""
+
+    def error(self, message):
+        raise UsageError(message)
+
+
+# -- argument types: argparse turns ArgumentTypeError into "argument --x: <message>" ----------------------
+def point_argument(text: str) -> tuple[float, float, float]:
+    """``X,Y,Z`` as three floats."""
+    parts = text.split(",")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 3 or len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"expected X,Y,Z (three numbers separated by commas), got {text!r}")
+    return values
+
+
+def option_type(opt: Option):
+    """The argparse ``type`` of an option: text to value, checked by the option itself."""
+    def parse(text: str):
+        if opt.type is int:
+            try:
+                value = int(text)
+            except ValueError:
+                raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+        elif opt.type is float:
+            try:
+                value = text if (opt.auto and text == "auto") else float(text)
+            except ValueError:
+                raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+        else:
+            value = text
+        try:
+            return opt.check(value)
+        except InvalidInputError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    parse.__name__ = opt.name  # argparse names the type in some messages
+    return parse
+
+
+def add_option(p: argparse.ArgumentParser, opt: Option) -> None:
+    """One flag (and its aliases) per plan option; unset flags stay unset, so presets can apply."""
+    shown = "auto" if opt.auto and opt.default == 0 else opt.default
+    unit = f" ({opt.unit})" if opt.unit else ""
+    help_text = f"{opt.doc} Allowed: {opt.range_text()}{unit}. Default: {shown}."
+    help_text = help_text.replace("%", "%%")
+    if opt.type is bool:
+        p.add_argument(*opt.flags, dest=opt.name, action=argparse.BooleanOptionalAction,
+                       default=argparse.SUPPRESS, help=help_text)
+    else:
+        metavar = "{" + ",".join(opt.choices) + "}" if opt.choices else {int: "N", float: "X"}[opt.type]
+        p.add_argument(*opt.flags, dest=opt.name, type=option_type(opt), metavar=metavar,
+                       default=argparse.SUPPRESS, help=help_text)

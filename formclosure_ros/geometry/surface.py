@@ -1,0 +1,403 @@
+"""The object's surface, from the triangles of a file: clean-up, bodies, and their union.
+
+What a manipulation stack sends is rarely one clean closed surface: convex decompositions (V-HACD,
+CoACD) hold several touching or overlapping pieces, exports repeat triangles or whole shells, and some
+triangles are degenerate.  :func:`object_surface` turns such a mesh into the surface fingertips can touch:
+
+1. vertices closer than trimesh's merge tolerance are merged;
+2. degenerate triangles (a repeated vertex, or no area) are dropped;
+3. exact duplicate triangles (the same three vertices, in either winding) are dropped, which also removes
+   a shell saved twice; the first occurrence stays, so face numbering follows the file;
+4. the bodies are found: sets of triangles connected through edges that exactly two triangles share (an
+   edge or a vertex where two pieces touch does not join them) or, when pieces touch along a plane, the
+   file's own vertex lists.  Several bodies that are all closed are replaced
+   by the boundary of their union, computed by manifold3d (through :func:`trimesh.boolean.union`): the
+   faces inside the solid, where one piece enters another, are gone, and the centre of mass is that of
+   the union.  Bodies that do not touch remain separate after the union: that is an error naming them,
+   never a grasp across two objects.  Several bodies of which some are open have no union: an error too.
+
+The work of step 4 is per body (a mesh, a watertightness test, a hull each), so the bodies are counted
+first, in one pass over the triangle adjacency: a mesh of more than ``max_pieces`` is refused before any
+of it.  The per-body loops ask a :class:`~formclosure_ros.common.budget.Budget`, when one is given, after
+each body and raise :class:`~formclosure_ros.common.exceptions.PlanningStopped` when it has expired
+(cancelled, or past its deadline); manifold3d's union is one call, not interrupted.
+
+Nothing of the input mesh is modified; the report (:class:`SurfaceReport`) says what was found and done.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import ConvexHull, QhullError
+
+from formclosure_ros.common.budget import Budget
+from formclosure_ros.common.exceptions import InvalidInputError, PlanningStopped
+from formclosure_ros.common.outcomes import Termination
+
+__all__ = ["SurfaceReport", "object_surface"]
+
+#: Bodies listed by name in an error message, at most.
+_LISTED_BODIES = 4
+#: Convex pieces closer than this, relative to the object's size, rest on each other (the parts of a
+#: convex decomposition are computed one by one and meet with gaps of about 1e-5 of the size; the CoACD
+#: test meshes are still one object at 3e-5).
+TOUCH_TOLERANCE = 1e-4
+
+
+@dataclass(frozen=True)
+class SurfaceReport:
+    """What :func:`object_surface` found in a mesh and what it did.
+
+    Attributes
+    ----------
+    triangles_in_file, triangles
+        Triangles read, and triangles of the surface used.
+    degenerate_removed, duplicates_removed
+        Triangles dropped as degenerate, and as exact duplicates of an earlier one.
+    bodies_in_file
+        Connected bodies after the clean-up (1 for an ordinary mesh).
+    union
+        True when several closed bodies were replaced by the boundary of their union.
+    watertight
+        The surface used is closed (it bounds a solid).
+    """
+
+    triangles_in_file: int
+    triangles: int
+    degenerate_removed: int
+    duplicates_removed: int
+    bodies_in_file: int
+    union: bool
+    watertight: bool
+
+    def summary(self) -> str:
+        """One line for messages, ``--list-faces`` and ``~/list_faces``."""
+        parts = [f"{self.triangles} triangles"]
+        if self.bodies_in_file > 1:
+            parts.append(f"the union of {self.bodies_in_file} closed bodies" if self.union
+                         else f"{self.bodies_in_file} bodies")
+        parts.append("closed" if self.watertight else "open (not watertight)")
+        removed = [f"{n} {what}" for n, what in ((self.duplicates_removed, "duplicate"),
+                                                 (self.degenerate_removed, "degenerate")) if n]
+        if removed:
+            parts.append(" and ".join(removed) + f" triangle(s) dropped of {self.triangles_in_file}")
+        return ", ".join(parts)
+
+    def to_dict(self) -> dict:
+        return {**self.__dict__, "summary": self.summary()}
+
+
+def object_surface(mesh: trimesh.Trimesh, where: str = "", max_pieces: int | None = None,
+                   budget: Budget | None = None) -> tuple[trimesh.Trimesh, SurfaceReport]:
+    """The graspable surface of a mesh, and what was done to get it (see the module docstring).
+
+    Parameters
+    ----------
+    mesh
+        Triangle mesh with finite vertices (as :func:`formclosure_ros.geometry.faces.check_mesh` checks).
+    where
+        Text appended to error messages, e.g. ``" (part.stl)"``.
+    max_pieces
+        Most separate pieces (bodies) the mesh may hold; None: any number.  The bodies are counted
+        before any per-body work; when the file's own vertex lists hold at most ``max_pieces`` pieces,
+        those are used as the pieces (pieces touching along a plane), as below the limit.
+    budget
+        Asked after each body of the per-body work; None: never stopped.
+
+    Raises
+    ------
+    InvalidInputError
+        For a mesh with nothing but degenerate triangles, more than ``max_pieces`` pieces, bodies that
+        do not touch, or several bodies of which some are open.
+    PlanningStopped
+        When ``budget`` expires during the per-body work.
+    """
+    surface, degenerate, duplicates = _cleaned(mesh, where)
+    labels = _bodies(surface)
+    count = int(labels.max()) + 1
+    if count == 1:
+        pieces = [surface]
+    else:
+        file_labels = _file_pieces(np.asarray(mesh.faces))
+        in_file = int(file_labels.max()) + 1
+        by_file = 1 < in_file and (max_pieces is None or in_file <= max_pieces)
+        if max_pieces is not None and count > max_pieces:
+            closed = _closed_file_pieces(mesh, file_labels, where, budget) if by_file else None
+            if closed is None:
+                shown = min(count, in_file) if in_file > max_pieces else count  # the fewer, if over the limit
+                raise InvalidInputError(f"mesh holds {shown} separate pieces, more than max_pieces = "
+                                        f"{max_pieces}{where}: give one object, or fewer pieces of it")
+            pieces = closed
+        else:
+            pieces = _pieces(surface, labels, budget)
+            if not _all_closed(pieces, budget) and by_file:
+                # Pieces that touch along a plane, triangulated differently on each side (as the parts of
+                # a convex decomposition are), share edges of three or more triangles; the file's own
+                # vertex lists (OBJ, PLY, OFF: one per piece) may still tell them apart.
+                pieces = _closed_file_pieces(mesh, file_labels, where, budget) or pieces
+    if len(pieces) > 1:
+        surface = _union(pieces, where, budget)
+    report = SurfaceReport(
+        triangles_in_file=len(mesh.faces), triangles=len(surface.faces), degenerate_removed=degenerate,
+        duplicates_removed=duplicates, bodies_in_file=len(pieces), union=len(pieces) > 1,
+        watertight=bool(surface.is_watertight))
+    return surface, report
+
+
+def _closed_file_pieces(mesh: trimesh.Trimesh, file_labels: np.ndarray, where: str,
+                        budget: Budget | None) -> list[trimesh.Trimesh] | None:
+    """The pieces of the file's own vertex lists, each cleaned, if all are closed; else None."""
+    closed = []
+    for piece in _pieces(mesh, file_labels, budget):
+        closed.append(_cleaned(piece, where)[0])
+        if not closed[-1].is_watertight:
+            return None
+    return closed
+
+
+def _all_closed(pieces: list[trimesh.Trimesh], budget: Budget | None) -> bool:
+    """Every piece is watertight."""
+    for piece in pieces:
+        _go_on(budget)
+        if not piece.is_watertight:
+            return False
+    return True
+
+
+def _go_on(budget: Budget | None) -> None:
+    """Raise PlanningStopped if ``budget`` has expired."""
+    if budget is not None and budget.expired():
+        why = budget.why()
+        hint = "" if why is Termination.CANCELLED else (
+            "; nothing of it is kept, so a request with the same time limit stops here again: give this "
+            "mesh a larger max_planning_time")
+        raise PlanningStopped(f"the mesh clean-up was stopped ({why.replace('_', ' ')}) before the "
+                              f"union of its pieces{hint}", why)
+
+
+def _cleaned(mesh: trimesh.Trimesh, where: str) -> tuple[trimesh.Trimesh, int, int]:
+    """The mesh with vertices merged and degenerate and duplicate triangles dropped; how many of each."""
+    surface = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
+    _merge_vertices(surface)  # new arrays: the input's are only read
+    T = np.asarray(surface.faces)
+    repeated = (T[:, 0] == T[:, 1]) | (T[:, 1] == T[:, 2]) | (T[:, 0] == T[:, 2])
+    degenerate = repeated | ~(surface.area_faces > 0)
+    if degenerate.all():
+        raise InvalidInputError(f"mesh has only degenerate triangles{where}")
+    kept = np.flatnonzero(~degenerate)
+    _, first = np.unique(_row_keys(np.sort(T[kept], axis=1)), return_index=True)
+    unique = kept[np.sort(first)]  # first occurrences, in file order
+    surface = trimesh.Trimesh(surface.vertices, T[unique], process=False)
+    surface.remove_unreferenced_vertices()
+    return surface, int(degenerate.sum()), len(kept) - len(unique)
+
+
+def _merge_vertices(mesh: trimesh.Trimesh) -> None:
+    """``mesh.merge_vertices()`` of a mesh made of positions and triangles only, by one sort of 64-bit keys.
+
+    As in trimesh, referenced vertices whose coordinates round to the same multiples of ``tol.merge`` are
+    one vertex, the first of them kept, numbered in the order of first occurrence; trimesh finds the
+    groups by sorting 24-byte rows, seconds for a million triangles.  Here the rows are sorted by a hash;
+    should two different rows share a hash, trimesh's own merge runs instead.
+    """
+    if mesh.visual.defined:
+        mesh.merge_vertices()
+        return
+    referenced = np.zeros(len(mesh.vertices), dtype=bool)
+    referenced[mesh.faces] = True
+    scale = 10**trimesh.util.decimal_to_digits(trimesh.tol.merge)
+    vertices = mesh.vertices.view(np.ndarray)
+    rows = np.empty(vertices.shape, dtype=np.int64)  # trimesh's (vertices * scale).round().astype(int64)
+    scaled = np.empty(len(vertices))
+    for j in range(3):
+        rows[:, j] = np.round(np.multiply(vertices[:, j], scale, out=scaled), out=scaled)
+    del scaled
+    if not referenced.all():
+        rows = rows[referenced]
+    key = np.zeros(len(rows), dtype=np.uint64)
+    for column in rows.T.view(np.uint64):
+        key ^= column
+        _mix(key)
+    order = np.argsort(key, kind="stable")
+    key = key[order]
+    first = np.empty(len(key), dtype=bool)
+    first[:1] = True
+    np.not_equal(key[1:], key[:-1], out=first[1:])
+    del key
+    same_key = ~first[1:]
+    ordered = np.empty(len(order), dtype=np.int64)
+    for column in rows.T:
+        np.take(column, order, out=ordered)
+        if np.any((ordered[1:] != ordered[:-1]) & same_key):  # two rows with one hash
+            mesh.merge_vertices()
+            return
+    del rows, ordered, same_key
+    group_first = order[first]                  # first occurrence of each group (the sort is stable)
+    rank = np.empty(len(group_first), dtype=np.int64)
+    rank[np.argsort(group_first)] = np.arange(len(group_first))
+    new_index = np.empty(len(order), dtype=np.int64)
+    new_index[order] = rank[np.cumsum(first) - 1]
+    inverse = np.zeros(len(mesh.vertices), dtype=np.int64)
+    inverse[referenced] = new_index
+    mesh.update_vertices(mask=np.nonzero(referenced)[0][np.sort(group_first)], inverse=inverse)
+
+
+def _mix(key: np.ndarray) -> None:
+    """The splitmix64 finalizer, in place on uint64 keys."""
+    key ^= key >> np.uint64(30)
+    key *= np.uint64(0xBF58476D1CE4E5B9)
+    key ^= key >> np.uint64(27)
+    key *= np.uint64(0x94D049BB133111EB)
+    key ^= key >> np.uint64(31)
+
+
+def _row_keys(rows: np.ndarray) -> np.ndarray:
+    """One int64 per row of small non-negative integers (vertex indices), equal exactly for equal rows."""
+    rows = np.asarray(rows, dtype=np.int64)
+    bits = max(int(rows.max(initial=0)).bit_length(), 1)
+    if bits * rows.shape[1] > 63:  # too many vertices to pack: compare whole rows
+        return np.unique(rows, axis=0, return_inverse=True)[1].ravel()
+    key = np.zeros(len(rows), dtype=np.int64)
+    for column in rows.T:
+        key = (key << bits) | column
+    return key
+
+
+def _pieces(mesh: trimesh.Trimesh, labels: np.ndarray, budget: Budget | None = None,
+            count: int | None = None) -> list[trimesh.Trimesh]:
+    """One mesh per label of the triangles (labels ``0 .. k - 1``; the first ``count`` of them), each with
+    its triangles in the mesh's order and its vertices in the mesh's order (as ``mesh.submesh`` makes
+    them, without its per-piece copies of normals, visuals and metadata)."""
+    V, T = mesh.vertices.view(np.ndarray), mesh.faces.view(np.ndarray)
+    order = np.argsort(labels, kind="stable")
+    ends = np.searchsorted(labels[order], np.arange(int(labels.max()) + 2 if count is None else count + 1))
+    pieces = []
+    for begin, end in zip(ends[:-1], ends[1:]):
+        _go_on(budget)
+        used, faces = np.unique(T[order[begin:end]], return_inverse=True)
+        pieces.append(trimesh.Trimesh(V[used], faces.reshape(-1, 3), process=False))
+    return pieces
+
+
+def _file_pieces(T: np.ndarray) -> np.ndarray:
+    """Piece label of each triangle by the file's own vertex indices (triangles sharing a vertex index)."""
+    n = int(T.max()) + 1
+    rows = np.repeat(np.arange(len(T)), 3)
+    graph = coo_matrix((np.ones(rows.size), (rows, T.ravel() + len(T))), shape=(len(T) + n, len(T) + n))
+    return np.unique(connected_components(graph, directed=False)[1][:len(T)], return_inverse=True)[1]
+
+
+def _bodies(mesh: trimesh.Trimesh) -> np.ndarray:
+    """Body label of each triangle: components of the graph of triangles sharing an edge that exactly two
+    triangles have (trimesh's ``face_adjacency``, kept in the mesh's cache for the faces)."""
+    pairs = np.asarray(mesh.face_adjacency, dtype=np.int64).reshape(-1, 2)
+    n = len(mesh.faces)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    return connected_components(graph, directed=False)[1]
+
+
+def _union(pieces: list[trimesh.Trimesh], where: str, budget: Budget | None = None) -> trimesh.Trimesh:
+    """The boundary of the union of closed pieces; an error when they are not one object."""
+    open_pieces = []
+    for k, piece in enumerate(pieces):
+        _go_on(budget)
+        if not piece.is_watertight:
+            open_pieces.append(k)
+    if open_pieces:
+        raise InvalidInputError(
+            f"mesh holds {len(pieces)} separate surfaces and {len(open_pieces)} of them are open (not "
+            f"watertight){where}: their union is not defined; give one closed or one open surface")
+    for k, piece in enumerate(pieces):
+        _go_on(budget)
+        trimesh.repair.fix_normals(piece)
+        if not piece.is_volume:
+            raise InvalidInputError(f"piece {k} of the mesh ({len(piece.faces)} triangles within "
+                                    f"{_bounds(piece)}) is closed but bounds no volume{where}")
+    union = trimesh.boolean.union(pieces, engine="manifold")
+    if union.body_count > 1:  # pieces that rest on each other across a small gap (a decomposition's)
+        union = trimesh.boolean.union(_closed_gaps(pieces, budget), engine="manifold")
+    if union.body_count > 1:
+        labels = _bodies(union)
+        bodies = int(labels.max()) + 1
+        parts = _pieces(union, labels, count=min(bodies, _LISTED_BODIES))  # only those listed are made
+        listed = "; ".join(f"{len(p.faces)} triangles within {_bounds(p)}" for p in parts)
+        more = f"; and {bodies - _LISTED_BODIES} more" if bodies > _LISTED_BODIES else ""
+        raise InvalidInputError(
+            f"mesh holds {bodies} bodies that do not touch{where}: {listed}{more}; "
+            "a grasp must be on one object: give one body per request")
+    return union
+
+
+def _bounds(mesh: trimesh.Trimesh) -> str:
+    low, high = mesh.bounds
+    return "[" + ", ".join(f"{a:.4g}..{b:.4g}" for a, b in zip(low, high)) + "]"
+
+
+def _closed_gaps(pieces: list[trimesh.Trimesh], budget: Budget | None = None) -> list[trimesh.Trimesh]:
+    """The pieces, each convex one extended across the gap where another piece rests against it.
+
+    A facet plane of a convex piece is a contact plane for another piece when that piece lies beyond the
+    plane and at least three of its vertices, not on one line, lie on the facet within ``TOUCH_TOLERANCE``
+    of the object's size (the cut planes of a convex decomposition; pieces that meet at a point or along
+    an edge do not rest on each other).  The piece is extended out of that facet by the gap measured
+    there and a hair more, so that the two overlap and their union is one body; the facets that nothing
+    rests on stay where they are, and the extended facet moves by the gap only (about 1e-5 of the size
+    for CoACD's pieces).
+    """
+    bounds = np.array([p.bounds for p in pieces])  # (piece, low / high, axis)
+    scale = float(np.ptp(bounds.reshape(-1, 3), axis=0).max())
+    tol = TOUCH_TOLERANCE * scale
+    # piece j is near piece k when their boxes, k's grown by tol, overlap
+    near_pairs = np.all((bounds[None, :, 0] <= bounds[:, None, 1] + tol)
+                        & (bounds[:, None, 0] - tol <= bounds[None, :, 1]), axis=2)
+    np.fill_diagonal(near_pairs, False)
+    out = []
+    for k, piece in enumerate(pieces):
+        _go_on(budget)
+        near = [pieces[j].vertices for j in np.flatnonzero(near_pairs[k])]
+        grown = _grown_at_contacts(piece, near, tol, 1e-7 * scale) if near and piece.is_convex else None
+        out.append(piece if grown is None else grown)
+    return out
+
+
+def _grown_at_contacts(piece: trimesh.Trimesh, others: list[np.ndarray], tol: float,
+                       overlap: float) -> trimesh.Trimesh | None:
+    """The convex ``piece`` extended out of its contact facets by their gaps; None if it has none."""
+    try:
+        planes = ConvexHull(piece.vertices).equations  # n . x + c <= 0 inside, unit n
+    except QhullError:
+        return None
+    push = np.zeros(len(planes))
+    for vertices in others:
+        outside = vertices @ planes[:, :3].T + planes[:, 3]  # (vertex, plane)
+        beyond = outside.min(axis=0) >= -tol                  # the other piece is past the plane
+        on_facet = (np.abs(outside) <= tol) & (outside.max(axis=1, keepdims=True) <= tol)
+        for plane in np.flatnonzero(beyond & on_facet.any(axis=0)):
+            resting = vertices[on_facet[:, plane]]
+            if len(resting) >= 3 and np.linalg.matrix_rank(resting - resting[0], tol=1e-3 * tol) >= 2:
+                push[plane] = max(push[plane], outside[on_facet[:, plane], plane].max() + overlap)
+    contact = push > 0
+    if not contact.any():
+        return None
+    V = piece.vertices
+    on_plane = np.abs(V @ planes[contact, :3].T + planes[contact, 3]) <= tol  # (vertex, contact plane)
+    vertex, plane = np.nonzero(on_plane)
+    moved = V[vertex] + push[contact][plane, None] * planes[contact][plane, :3]
+    return _hull(np.vstack([V, moved]))
+
+
+def _hull(points: np.ndarray) -> trimesh.Trimesh:
+    """The convex hull as a closed, outward-wound mesh, straight from qhull (no vertex merging)."""
+    hull = ConvexHull(points, qhull_options="Qt")
+    faces = hull.simplices.copy()
+    tri = hull.points[faces]
+    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    inward = np.einsum("ij,ij->i", normals, hull.equations[:, :3]) < 0
+    faces[inward] = faces[inward][:, ::-1]
+    used, faces = np.unique(faces, return_inverse=True)
+    return trimesh.Trimesh(hull.points[used], faces.reshape(-1, 3), process=False)

@@ -1,0 +1,92 @@
+"""One planning request, as the CLI, the node and a library user make it.
+
+:func:`plan_grasp` is the one entry point behind ``formclosure-plan`` and ``~/plan_grasp``: the faces
+given (or, with none, chosen automatically), the search, then the optional epsilon refinement, all
+within one ``max_planning_time``.  The same object, faces and options give the same grasp whichever
+way the request came.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Callable, Sequence
+
+from formclosure_ros.common.budget import Budget
+from formclosure_ros.common.exceptions import InvalidInputError
+from formclosure_ros.common.options import PlanOptions
+from formclosure_ros.common.result import PlanResult
+from formclosure_ros.geometry.mesh import GraspObject
+from formclosure_ros.planning.auto_faces import choose_and_plan
+from formclosure_ros.planning.ranked import add_distinct, more_grasps, ranked
+from formclosure_ros.planning.refine import refine_grasp
+from formclosure_ros.solver.planner import IterationCallback, cached_planner
+
+
+def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
+               options: PlanOptions = PlanOptions(), initial_points=None,
+               callback: IterationCallback | None = None, cancel: threading.Event | None = None,
+               start: float | None = None,
+               on_grasp: Callable[[PlanResult], None] | None = None) -> PlanResult:
+    """Plan a form-closure grasp.
+
+    Parameters
+    ----------
+    obj
+        The loaded object (:func:`formclosure_ros.geometry.mesh.load_object`).
+    face_indices
+        One face per finger (at least 3), or None / empty for ``options.finger_count`` faces chosen
+        automatically (:func:`~formclosure_ros.planning.auto_faces.plan_automatic_faces`).
+    options
+        :class:`~formclosure_ros.common.options.PlanOptions`.
+    initial_points
+        ``(n, 3)`` initial points, one on each given face (the paper's Approach 1), or None for the
+        "good" initial grasp of eq. (14).
+    callback
+        Called with each :class:`~formclosure_ros.common.result.IterationRecord` as soon as it is known.
+    cancel
+        Set it (from another thread) to stop the plan within an iteration: the answer is the grasp
+        found so far, or ``not_found`` with termination ``cancelled``.
+    start
+        ``time.perf_counter()`` value the request began at (default: now): ``max_planning_time`` counts
+        from it, so that what the caller did first (loading the mesh) is inside the limit.
+
+    Returns
+    -------
+    PlanResult
+
+    Raises
+    ------
+    InvalidInputError
+        For unusable faces or initial points (and initial points without faces).
+    """
+    deadline = Budget(options.max_planning_time, cancel, start)
+    wanted = options.max_grasps
+    if face_indices is None or len(face_indices) == 0:
+        if initial_points is not None:
+            raise InvalidInputError("initial_points need face_indices (one point per face, in face order): "
+                                    "without face_indices the faces are chosen automatically")
+        result, found = choose_and_plan(obj, options=options, callback=callback, deadline=deadline,
+                                        wanted=wanted, on_grasp=on_grasp)
+        if not found:
+            return result
+    else:
+        planner = cached_planner(obj, face_indices, options)
+        result = planner.plan(initial_points, callback, deadline=deadline)
+        if not result.success:
+            return result
+        if on_grasp is not None:
+            on_grasp(result)
+        found = [(result, planner)]
+    # The best grasp is refined first: the search for more never takes the budget of its refinement.
+    result, planner = found[0]
+    first = refine_grasp(planner, result, deadline, callback)
+    if on_grasp is not None and first is not result:
+        on_grasp(first)
+    if wanted == 1:
+        return ranked(first, [first], 1)
+    found = more_grasps([(first, planner), *found[1:]], wanted, deadline, callback, on_grasp)
+    refined = [found[0], *((refine_grasp(p, r, deadline, callback), p) for r, p in found[1:])]
+    kept: list = []
+    for pair in refined:
+        add_distinct(kept, pair)  # refinement may have moved two grasps together
+    return ranked(first, [r for r, _ in kept], wanted, deadline)

@@ -1,0 +1,1 @@
+"""The paper's method on one face set: wrenches, closure test, QPs, planner, certificates, epsilon."""

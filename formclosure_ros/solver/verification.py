@@ -1,0 +1,102 @@
+"""Independent checks of a claimed grasp: what the tests, the benchmarks and the grasp catalogue verify a
+grasp with (the planner never calls them).
+
+* closure: the wrenches are rebuilt from the returned points and checked with the margin LP of
+  :func:`formclosure_ros.solver.closure.positive_combination_margin` (another formulation, through SciPy),
+  with the rank of ``W - mean`` computed here;
+* the contacts are on the outer surface: a point just outside each contact (along its face's outward
+  normal, from a point moved a thousandth of the way into the contact region, so that a contact on
+  an edge of its face is probed on that face) has winding number 0 with respect to the object's closed
+  surface and one just inside has 1, by Van Oosterom and Strackee's solid angle formula, independent of
+  the face extraction and of trimesh's ray tests; an open surface bounds no solid and its winding number
+  is fractional: there a point counts as outside below 1/2;
+* the same against the triangles of the file itself (``original``: a convex decomposition's pieces, a
+  shell saved twice), so that the object model cannot vouch for itself: the winding number of the file's
+  closed pieces counts the pieces around a point, 0 just outside a true contact and at least 1 just inside;
+* no two contacts are closer than the options' ``min_contact_distance``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from formclosure_ros.common.options import PlanOptions
+from formclosure_ros.common.result import PlanResult
+from formclosure_ros.geometry.mesh import GraspObject
+from formclosure_ros.solver.closure import positive_combination_margin
+from formclosure_ros.solver.wrenches import ContactWrenchModel
+
+#: How far off the surface the inside/outside probes are, relative to the characteristic length.
+PROBE = 1e-4
+
+
+#: Point-triangle pairs per block of :func:`winding_number` (bounds its memory to about 100 MB).
+_PAIRS_PER_BLOCK = 400_000
+
+
+def winding_number(vertices: np.ndarray, triangles: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Generalized winding number of a triangle surface at ``points`` (closed: 1 inside, 0 outside)."""
+    p = np.asarray(points, dtype=float)[:, None]
+    vertices, triangles = np.asarray(vertices, dtype=float), np.asarray(triangles)
+    block = max(1, _PAIRS_PER_BLOCK // max(1, len(p)))
+    total = np.zeros(len(p))
+    for start in range(0, len(triangles), block):
+        part = triangles[start:start + block]
+        a, b, c = (vertices[part[:, k]][None] - p for k in range(3))
+        la, lb, lc = (np.linalg.norm(v, axis=2) for v in (a, b, c))
+        det = np.einsum("pti,pti->pt", a, np.cross(b, c))
+        den = (la * lb * lc + np.einsum("pti,pti->pt", a, b) * lc + np.einsum("pti,pti->pt", b, c) * la
+               + np.einsum("pti,pti->pt", c, a) * lb)
+        total += (2.0 * np.arctan2(det, den)).sum(axis=1)
+    return total / (4.0 * np.pi)
+
+
+def grasp_problems(obj: GraspObject, result: PlanResult, options: PlanOptions,
+                   original: tuple[np.ndarray, np.ndarray] | None = None) -> list[str]:
+    """What is wrong with a claimed form-closure grasp (empty: nothing found).
+
+    ``original`` is ``(vertices, triangles)`` of the file as it was read, closed pieces wound outward.
+    """
+    if not result.success:
+        return []
+    return contact_problems(obj, result.face_indices, result.contact_points, result.torque_scale, options,
+                            original)
+
+
+def contact_problems(obj: GraspObject, face_indices, contact_points, torque_scale: float,
+                     options: PlanOptions,
+                     original: tuple[np.ndarray, np.ndarray] | None = None) -> list[str]:
+    """What is wrong with contacts ``contact_points`` on faces ``face_indices`` claimed form closure
+    (empty: nothing found); see :func:`grasp_problems`."""
+    problems = []
+    points = np.asarray(contact_points, dtype=float)
+    faces = [obj.face(int(i)) for i in face_indices]
+    model = ContactWrenchModel(faces, options.friction_coefficient, options.cone_edges, obj.center_of_mass,
+                               torque_scale)
+    W = model.primitive_wrenches(points)
+    singular = np.linalg.svd(W - W.mean(axis=0), compute_uv=False)
+    if not (singular[-1] > 1e-9 * singular[0] and positive_combination_margin(W) > 0):
+        problems.append("not form closure by the margin LP")
+    step = PROBE * obj.characteristic_length
+    normals = np.array([f.normal for f in faces])
+    centres = np.array([np.mean(f.region_vertices, axis=0) for f in faces])
+    probed = points + 1e-3 * (centres - points)
+    V, T = np.asarray(obj.mesh.vertices), np.asarray(obj.mesh.faces)
+    closed = obj.report is not None and obj.report.watertight
+    outside = np.abs(winding_number(V, T, probed + step * normals)).max()
+    if outside > (1e-6 if closed else 0.5):
+        problems.append(f"a contact is inside the solid (winding number {outside:.3g} just outside)")
+    if closed:
+        inside = winding_number(V, T, probed - step * normals)
+        if np.abs(inside - 1.0).max() > 1e-6:
+            problems.append("a contact is not on the solid's surface (winding number just inside is not 1)")
+    if original is not None:
+        out = np.abs(winding_number(*original, probed + step * normals)).max()
+        inside = winding_number(*original, probed - step * normals).min()
+        if out > 0.5 or inside < 0.5:
+            problems.append(f"off the file's own surface: winding numbers {out:.3g} just outside, "
+                            f"{inside:.3g} just inside a contact")
+    gaps = np.linalg.norm(points[:, None] - points[None], axis=2)[np.triu_indices(len(points), 1)]
+    if gaps.min() < options.min_contact_distance * obj.characteristic_length:
+        problems.append(f"two contacts {gaps.min():.3g} apart, below min_contact_distance")
+    return problems
