@@ -37,8 +37,8 @@ from formclosure_ros.common.options import PLAN_OPTIONS, PRESETS, PlanOptions
 if TYPE_CHECKING:
     from formclosure_ros.common.result import PlanResult
 
-# The solver (trimesh, scipy, OSQP, HiGHS: about 0.5 s of imports) is imported when a mesh is read, so
-# that --help and bad arguments answer at once.
+# The solver (trimesh, scipy, OSQP, HiGHS: the bulk of the imports) is imported when a mesh is read, so
+# that --help and bad arguments answer without it.
 
 PROG = "formclosure-plan"
 

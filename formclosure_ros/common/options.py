@@ -214,8 +214,9 @@ class PlanOptions:
     max_fingers: int = option(
         32, "Most fingers (faces) one plan accepts, checked before any work.", low=3, high=1000)
     max_wrenches: int = option(
-        128, "Largest set of primitive wrenches (fingers x cone edges) a plan accepts: the epsilon's hull "
-        "costs about 0.5 s at 128 wrenches and 5 s at 256.", low=3, high=100_000)
+        128, "Largest set of primitive wrenches (fingers x cone edges) a plan accepts: it bounds the 6-D "
+        "hull behind epsilon, which grows faster than the wrenches and is not interruptible.", low=3,
+        high=100_000)
     min_contact_distance: float = option(
         0.02, "Smallest distance between two contacts, as a fraction of the characteristic length; a "
         "form-closure grasp with two contacts closer is not returned.", unit="characteristic length",
@@ -259,8 +260,8 @@ class PlanOptions:
         if n > self.max_wrenches:
             raise InvalidInputError(
                 f"{fingers} fingers x {self.cone_edges} cone edges = {n} primitive wrenches, more than "
-                f"max_wrenches = {self.max_wrenches} (the hull behind epsilon costs about 0.5 s at 128 and "
-                "5 s at 256): use fewer cone edges or fingers, or raise max_wrenches")
+                f"max_wrenches = {self.max_wrenches} (the limit of the 6-D hull behind epsilon, which "
+                "is not interruptible): use fewer cone edges or fingers, or raise max_wrenches")
 
     def torque_scale_for(self, length: float) -> float:
         """The torque scale in use for an object of characteristic length ``length`` (0 = ``1 / length``)."""

@@ -202,7 +202,7 @@ def _merge_vertices(mesh: trimesh.Trimesh) -> None:
 
     As in trimesh, referenced vertices whose coordinates round to the same multiples of ``tol.merge`` are
     one vertex, the first of them kept, numbered in the order of first occurrence; trimesh finds the
-    groups by sorting 24-byte rows, seconds for a million triangles.  Here the rows are sorted by a hash;
+    groups by sorting 24-byte rows, slow for a million triangles.  Here the rows are sorted by a hash;
     should two different rows share a hash, trimesh's own merge runs instead.
     """
     if mesh.visual.defined:

@@ -44,7 +44,7 @@ from formclosure_ros.solver.wrenches import ContactWrenchModel
 #: Share of the time budget the sampling may use.
 SAMPLING_SHARE = 0.3
 #: The whole-object certificate (one LP over the corner wrenches of every face) is run up to this many
-#: rows: beyond, it costs seconds (9 s for 20k faces) and is skipped, which the message says.
+#: rows: it bounds the size of that LP; beyond it the certificate is skipped, which the message says.
 WHOLE_OBJECT_ROWS = 20_000
 
 

@@ -65,8 +65,8 @@ def wait_for_future(executor, future, timeout: float) -> bool:
     """Spin ``executor`` until ``future`` is done or ``timeout`` s passed; return whether it is done.
 
     The same as ``executor.spin_until_future_complete(future, timeout)``, without its cost in rclpy
-    7.1.6: there every inner spin adds a done callback to the future and the loop spins hot (about
-    3-8 ms of client CPU per call on these machines, against 0.7 ms for this loop).
+    7.1.6: there every inner spin adds a done callback to the future and the loop spins hot (several
+    times the client CPU of this loop per call).
     """
     deadline = time.monotonic() + timeout
     while not future.done():

@@ -30,8 +30,8 @@ from formclosure_ros.ros.convert import point_msg, quaternion_msg
 from formclosure_ros.ros.placement import Placement
 from formclosure_ros.solver.wrenches import friction_cone_edges
 
-#: Most triangles drawn as a TRIANGLE_LIST (60,000 points: about 10 MB kept per object, 0.5 s to build
-#: once); a larger mesh file is drawn as a MESH_RESOURCE.
+#: Most triangles drawn as a TRIANGLE_LIST (60,000 points, kept per object and built once): it bounds the
+#: message and its build; a larger mesh file is drawn as a MESH_RESOURCE.
 MARKER_TRIANGLES = 20_000
 #: Length of the cone edges and normal arrows, as a fraction of the characteristic length.
 ARROW_LENGTH = 0.15

@@ -58,8 +58,8 @@ def resolve_mesh_uri(uri: str) -> str:
 
 @functools.lru_cache(maxsize=64)
 def _share_directory(package: str, ament_prefix_path: str) -> str:
-    """The real share directory of ``package`` under ``ament_prefix_path`` (an index lookup reads
-    files: 0.4 ms a request)."""
+    """The real share directory of ``package`` under ``ament_prefix_path`` (cached: an index lookup
+    reads files, which a request should not repeat)."""
     return os.path.realpath(get_package_share_directory(package))
 
 

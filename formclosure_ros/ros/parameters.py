@@ -44,7 +44,7 @@ class NodeSettings:
         unit='bytes', low=84, high=2 ** 40, cli=None)
     max_triangles: int = option(
         200_000, 'Most triangles of a mesh, checked before parsing a binary STL, after parsing other formats '
-        '(a process loading a 1M-triangle sphere peaks at about 860 MB).', low=1,
+        '(it bounds the memory and the uninterruptible work of one load).', low=1,
         high=100_000_000, cli=None)
     max_pieces: int = option(
         256, 'Most separate pieces (bodies) of a mesh, counted before its clean-up, whose work is per piece: '

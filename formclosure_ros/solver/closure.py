@@ -18,11 +18,11 @@ six-dimensional.  :class:`QualitativeTest` checks ``rank(W - P) = 6`` first
 call form closure a grasp whose ``|PO| / |PQ|`` is within ``boundary_tol``
 of 1.
 
-The LP is solved by a small active-set solver in C (``_ray_lp.c``, built with the package: 5-10 us
-against HiGHS's 200-300 us at 32 wrenches).  Its answer is used only when the optimal vertex is unique
-(every multiplier clearly positive) and feasible on re-check; then it is HiGHS's vertex too (to rounding).
-Ties between optimal vertices, unbounded or numerically hard LPs, and a missing build go to HiGHS, so the
-search direction of a tie is the one HiGHS picks, as before.
+The LP is solved by a small active-set solver in C (``_ray_lp.c``, built with the package; it spares
+HiGHS's per-call overhead on these small dense LPs).  Its answer is used only when the optimal vertex is
+unique (every multiplier clearly positive) and feasible on re-check; then it is HiGHS's vertex too (to
+rounding).  Ties between optimal vertices, unbounded or numerically hard LPs, and a missing build go to
+HiGHS, so the search direction of a tie is the one HiGHS picks, as before.
 """
 
 from __future__ import annotations
@@ -240,8 +240,8 @@ class QualitativeTest:
         optimal points tie, what gives HiGHS's choice among them on demand.
 
         The compiled solver first (see the module docstring); otherwise HiGHS's simplex without
-        presolve (nothing to remove in a dense LP of 6 columns: 1.4 times faster), on a model whose
-        structure is kept per shape: only the costs and the matrix change.
+        presolve (nothing to remove in a dense LP of 6 columns, so presolve is pure overhead), on a model
+        whose structure is kept per shape: only the costs and the matrix change.
         """
         if self._compiled is not None:
             x, tied = self._compiled(D, t)
@@ -307,7 +307,7 @@ _PER_THREAD = threading.local()
 
 def shared_test(boundary_tol: float = 1e-6) -> QualitativeTest:
     """This thread's :class:`QualitativeTest` of ``boundary_tol``: one HiGHS instance and one LP model
-    per shape reused by every planner of the thread (a new instance costs about 0.1 ms)."""
+    per shape reused by every planner of the thread (so a planner does not build its own)."""
     tests = _PER_THREAD.__dict__.setdefault("tests", {})
     key = float(boundary_tol)
     if key not in tests:

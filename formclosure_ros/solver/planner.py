@@ -69,7 +69,7 @@ def matrix_quaternion(m: np.ndarray) -> np.ndarray:
 
     The branch on the largest of the diagonal and the trace (Shepperd's method) is the one
     ``scipy.spatial.transform.Rotation.from_matrix`` takes, so the quaternion is the same, sign included,
-    at ~2 us instead of ~70 us.
+    without scipy's per-call overhead.
     """
     trace = m[0, 0] + m[1, 1] + m[2, 2]
     choice = int(np.argmax([m[0, 0], m[1, 1], m[2, 2], trace]))
@@ -501,7 +501,7 @@ PLANNER_CACHE_SIZE = 64
 
 def cached_planner(obj: GraspObject, face_indices: Sequence[int], options: PlanOptions) -> GraspPlanner:
     """A :class:`GraspPlanner` for these faces and options, reused when the same thread asked for it
-    before on the same object (the set-up, about 1 ms, is done once).
+    before on the same object (the set-up is done once).
 
     A plan does not depend on the planner's earlier plans (each one resets the QP workspaces and seeds
     its own generator), so a reused planner gives the answer a new one gives.  The cache is per thread

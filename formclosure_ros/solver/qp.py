@@ -131,7 +131,7 @@ class _Scaling:
 class _Workspace:
     """An OSQP workspace set up on first use after each :meth:`reset`.
 
-    ``OSQP.setup`` spends most of its 0.7 ms checking and converting the matrices in Python.  They are
+    ``OSQP.setup`` spends most of its time checking and converting the matrices in Python.  They are
     converted once here, as ``setup`` converts them (upper triangle of P, CSC, bounds clipped to
     OSQP's infinity), and each set-up makes the solver from them with the settings ``setup`` would
     make: the same solver, so the same iterates (a test compares them bit for bit).  ``FAST_SETUP =

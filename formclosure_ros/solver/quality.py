@@ -6,13 +6,13 @@ minimum is attained at a facet normal.  So epsilon is computed as ``min over the
 max_i w_i . n``: the support of the *points* in each direction, not the offset qhull reports.  That
 value is never below the true epsilon, and it is exact when every facet of ``H`` is among the normals.
 
-qhull without facet merging (``Q0``) is 3 to 5 times faster than its defaults on these sets, but it can
+qhull without facet merging (``Q0``) is faster than its defaults on these sets, but it can
 return facets that some points lie beyond (measured: 0.044 beyond, on a real mesh).  Every hull is
 therefore checked (no point beyond any facet by more than ``1e-10`` of the set's size); a hull that
 fails is recomputed with qhull's defaults (exact pre-merging), then with joggled input (``QJ``, whose
 facets are valid by construction, to about 1e-9 relative).
 
-A hull's facets grow about as N^3 (30,000 at 4 fingers x 32 cone edges, a quarter of a second), but only
+A hull's facets grow about as N^3 (30,000 at 4 fingers x 32 cone edges), but only
 the facet nearest the origin matters.  Above ``SUBSETS_ABOVE`` wrenches, epsilon is therefore found on a
 growing subset ``S``: ``epsilon(S)`` (the minimum over the facets of hull(S)) never exceeds epsilon(W),
 because hull(S) lies in hull(W), and ``min over those normals of max_{w in W} w . n`` is never below it.
@@ -33,8 +33,9 @@ FACET_TOLERANCE = 1e-10
 _ATTEMPTS = ("Q0", None, "QJ")
 #: Sets larger than this are solved on a growing subset (see the module docstring) ...
 SUBSETS_ABOVE = 28
-#: ... of this many points at first.  Medians of 40-80 random form-closure sets per size: at 4 x 8 wrenches
-#: 1.0 ms against 1.6 for the whole hull, at 5 x 8 1.7 against 2.8; at 24 the whole hull is faster.
+#: ... of this many points at first (chosen on the medians of random form-closure sets of 4 x 8 and
+#: 5 x 8 wrenches, where the subset beats the whole hull; at 24 the whole hull is faster: see
+#: docs/benchmarks.md).
 SUBSET_SIZE = 16
 #: Past this fraction of the set, the subset is dropped for the whole hull (cheaper than more rounds).
 SUBSET_LIMIT = 0.75
