@@ -304,7 +304,7 @@ def test_a_mesh_that_hangs_is_timed_out_and_the_batch_goes_on(meshes, tmp_path, 
 
     def plan(obj, faces, options, **kwargs):
         if pathlib.Path(obj.path).name == "slow.obj":
-            assert kwargs["cancel"].wait(60)      # as slow as the planner's own limit allows
+            assert kwargs["budget"].cancel.wait(60)  # as slow as the planner's own limit allows
         return real_plan(obj, faces, options, **kwargs)
 
     monkeypatch.setattr(grasp_rows, "load_object", load)

@@ -8,6 +8,7 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
+from formclosure_ros.common.budget import Budget
 from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.common.outcomes import PlanStatus, Termination
@@ -72,8 +73,8 @@ def test_example1_from_the_papers_random_grasp_paper_method(cube, paper_faces, p
 
 def test_adaptive_search_needs_fewer_iterations_than_the_paper(cube, paper_faces, paper_random_start,
                                                                paper_options, example1):
-    paper = plan_grasp(cube, paper_faces, paper_options(), paper_random_start)
-    adaptive = plan_grasp(cube, paper_faces, example1, paper_random_start)
+    paper = plan_grasp(cube, paper_faces, paper_options(), initial_points=paper_random_start)
+    adaptive = plan_grasp(cube, paper_faces, example1, initial_points=paper_random_start)
     assert adaptive.success and adaptive.iterations < 7 < paper.iterations + 1
     # Its distance difference decreases at every accepted step.
     d = adaptive.distance_history
@@ -83,13 +84,14 @@ def test_adaptive_search_needs_fewer_iterations_than_the_paper(cube, paper_faces
 def test_adaptive_search_needs_no_step_tuning(cube, paper_faces, paper_random_start, example1):
     for step in (0.01, 0.1, 1.0, 5.0, 50.0):
         options = dataclasses.replace(example1, step_size=step)
-        result = plan_grasp(cube, paper_faces, options, paper_random_start)
+        result = plan_grasp(cube, paper_faces, options, initial_points=paper_random_start)
         assert result.success, (step, result.message)
         assert result.iterations <= 8
 
 
 def test_literal_constraint11_reading_is_available(cube, paper_faces, paper_random_start, paper_options):
-    result = plan_grasp(cube, paper_faces, paper_options(constraint11="literal"), paper_random_start)
+    result = plan_grasp(cube, paper_faces, paper_options(constraint11="literal"),
+                        initial_points=paper_random_start)
     # Whatever happens, it ends with a stated reason and the points tested are on their faces.
     assert result.termination in (Termination.FORM_CLOSURE, Termination.QP_INFEASIBLE, Termination.STAGNATION,
                                   Termination.OSCILLATION, Termination.ITERATION_LIMIT)
@@ -118,8 +120,8 @@ def test_rigid_motion_moves_the_grasp_with_the_object(cube, paper_faces, paper_r
     start = np.array(paper_random_start)
     moved_start = start @ T[:3, :3].T + T[:3, 3]
     options = dataclasses.replace(example1, torque_scale=torque_scale)
-    a = plan_grasp(cube, paper_faces, options, start)
-    b = plan_grasp(moved, paper_faces, options, moved_start)
+    a = plan_grasp(cube, paper_faces, options, initial_points=start)
+    b = plan_grasp(moved, paper_faces, options, initial_points=moved_start)
     assert a.success and b.success and a.iterations == b.iterations
     np.testing.assert_allclose(a.contact_points @ T[:3, :3].T + T[:3, 3], b.contact_points, atol=1e-5)
     # The fingertip frames move with the object too.
@@ -134,8 +136,8 @@ def test_the_default_torque_scale_makes_the_grasp_scale_with_the_mesh(cube, pape
     scaled_mesh.apply_scale(1000.0)  # metres -> millimetres
     scaled = object_from_mesh(scaled_mesh)
     options = PlanOptions()  # torque_scale 0: auto
-    a = plan_grasp(cube, paper_faces, options, paper_random_start)
-    b = plan_grasp(scaled, paper_faces, options, np.array(paper_random_start) * 1000.0)
+    a = plan_grasp(cube, paper_faces, options, initial_points=paper_random_start)
+    b = plan_grasp(scaled, paper_faces, options, initial_points=np.array(paper_random_start) * 1000.0)
     assert a.success and b.success and a.iterations == b.iterations
     np.testing.assert_allclose(a.contact_points * 1000.0, b.contact_points, rtol=1e-6, atol=1e-3)
     np.testing.assert_allclose(a.distance_history, b.distance_history, rtol=1e-6, atol=1e-9)
@@ -223,9 +225,10 @@ def test_a_restart_rescues_a_bad_start(cube, paper_faces, paper_random_start, pa
     # Start the paper's fixed-step search where it fails (tiny step, few iterations) and
     # let restarts from other "good" initial grasps finish the job.
     options = paper_options(step_size=0.01, max_iterations=5)
-    alone = plan_grasp(cube, paper_faces, options, paper_random_start)
+    alone = plan_grasp(cube, paper_faces, options, initial_points=paper_random_start)
     assert not alone.success
-    rescued = plan_grasp(cube, paper_faces, dataclasses.replace(options, max_restarts=2), paper_random_start)
+    rescued = plan_grasp(cube, paper_faces, dataclasses.replace(options, max_restarts=2),
+                         initial_points=paper_random_start)
     assert rescued.success and rescued.starts_used >= 2
 
 
@@ -238,7 +241,7 @@ def test_planner_is_reusable_and_gives_the_same_answer(cube, paper_faces, paper_
 
 
 def test_closure_is_checked_on_the_returned_points(cube, paper_faces, paper_random_start, example1):
-    result = plan_grasp(cube, paper_faces, example1, paper_random_start)
+    result = plan_grasp(cube, paper_faces, example1, initial_points=paper_random_start)
     model = ContactWrenchModel([cube.face(i) for i in paper_faces], 0.1, 8, cube.center_of_mass, 1.0)
     again = QualitativeTest()(model.primitive_wrenches(result.contact_points))
     assert again.form_closure
@@ -298,9 +301,9 @@ def test_bad_faces_and_points_raise_the_documented_error(cube, paper_faces, pape
 
 def test_epsilon_refinement_raises_quality_and_keeps_form_closure(cube, paper_faces, paper_random_start,
                                                                   example1):
-    plain = plan_grasp(cube, paper_faces, example1, paper_random_start)
+    plain = plan_grasp(cube, paper_faces, example1, initial_points=paper_random_start)
     options = dataclasses.replace(example1, refine_evaluations=60, seed=3)
-    refined = plan_grasp(cube, paper_faces, options, paper_random_start)
+    refined = plan_grasp(cube, paper_faces, options, initial_points=paper_random_start)
     assert refined.success and refined.epsilon > 2 * plain.epsilon
     assert _independently_form_closure(cube, refined, options)
     _on_faces(cube, refined, 1e-9)
@@ -312,7 +315,7 @@ def test_epsilon_refinement_raises_quality_and_keeps_form_closure(cube, paper_fa
     assert last.qp_status == "epsilon refinement" and last.form_closure
     np.testing.assert_array_equal(last.points, refined.contact_points)
     assert refined.iterations == plain.iterations  # refinement is not search iterations
-    again = plan_grasp(cube, paper_faces, options, paper_random_start)
+    again = plan_grasp(cube, paper_faces, options, initial_points=paper_random_start)
     np.testing.assert_array_equal(again.contact_points, refined.contact_points)  # seeded
     # Refinement built a new result: the plain one, planned the same way, is what it was.
     assert plain.history[-1].qp_status != "epsilon refinement"
@@ -361,7 +364,8 @@ def test_a_cancelled_plan_stops_within_an_iteration(cube, paper_faces, paper_ran
     timer = threading.Timer(0.3, cancel.set)
     timer.start()
     t0 = time.perf_counter()
-    result = plan_grasp(cube, paper_faces, options, paper_random_start, cancel=cancel)
+    result = plan_grasp(cube, paper_faces, options, initial_points=paper_random_start,
+                        budget=Budget(options.max_planning_time, cancel))
     elapsed = time.perf_counter() - t0
     timer.cancel()
     assert result.status is PlanStatus.NOT_FOUND and result.termination is Termination.CANCELLED
@@ -372,7 +376,7 @@ def test_a_cancelled_plan_stops_within_an_iteration(cube, paper_faces, paper_ran
 def test_a_budget_spent_before_the_plan_says_so(cube, paper_faces):
     """The time limit counts from the request's start: a plan that begins past it tests nothing."""
     late = time.perf_counter() - 1.0
-    result = plan_grasp(cube, paper_faces, PlanOptions(max_planning_time=0.5), start=late)
+    result = plan_grasp(cube, paper_faces, PlanOptions(max_planning_time=0.5), budget=Budget(0.5, start=late))
     assert result.status is PlanStatus.NOT_FOUND and result.termination is Termination.TIME_LIMIT
     assert result.message == 'time limit before any grasp was tested' and not result.history
 
@@ -416,3 +420,14 @@ def test_the_planner_cache_does_not_keep_an_object_alive(cube_path):
     del obj
     gc.collect()
     assert alive() is None
+
+
+def test_a_request_takes_its_options_by_keyword_and_one_budget_type(cube, paper_faces, paper_random_start):
+    with pytest.raises(TypeError):
+        plan_grasp(cube, paper_faces, PlanOptions(), paper_random_start)   # initial points by keyword only
+    with pytest.raises(TypeError, match='budget must be a Budget'):
+        plan_grasp(cube, paper_faces, budget=time.perf_counter() + 5.0)   # a bare deadline is not a budget
+    cancelled = Budget(60.0)
+    cancelled.cancel.set()
+    result = plan_grasp(cube, paper_faces, initial_points=paper_random_start, budget=cancelled)
+    assert result.termination is Termination.CANCELLED and not result.success

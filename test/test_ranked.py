@@ -7,6 +7,7 @@ import pathlib
 import numpy as np
 import pytest
 
+from formclosure_ros.common.budget import Budget
 from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.geometry.mesh import load_object
 from formclosure_ros.planning.ranked import distinct
@@ -89,7 +90,9 @@ def test_a_cancelled_request_keeps_the_grasps_found_and_says_why(cube, paper_fac
         found.append(result)
         if len(found) == 2:
             cancel.set()
-    result = plan_grasp(cube, paper_faces, PlanOptions(max_grasps=50), cancel=cancel, on_grasp=on_grasp)
+    options = PlanOptions(max_grasps=50)
+    result = plan_grasp(cube, paper_faces, options, budget=Budget(options.max_planning_time, cancel),
+                        on_grasp=on_grasp)
     assert result.success and len(result.grasps) == 2
     assert result.message.endswith('2 of 50 grasps asked, ranked by epsilon (fewer: cancelled)')
     assert sorted(g.epsilon for g in result.grasps) == sorted(r.epsilon for r in found)

@@ -25,12 +25,12 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from formclosure_ros.solver.verification import grasp_problems
 from formclosure_ros.common.budget import Budget
 from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.geometry.mesh import load_object, object_from_mesh
 from formclosure_ros.planning.request import plan_grasp
 from formclosure_ros.planning.sampling import sample_face_sets
+from formclosure_ros.solver.verification import grasp_problems
 
 FINGERS = (3, 4, 5)
 FRICTIONS = (0.5, 1.0)

@@ -43,8 +43,9 @@ def _ms(fn, repeats: int) -> float:
 def example1_plans(cube: GraspObject, repeats: int) -> dict:
     """Whole plans (planner, search, epsilon, poses) of Example 1, interleaved."""
     plans = {"good_initial_ms": lambda: plan_grasp(cube, FACES, ADAPTIVE),
-             "random_adaptive_ms": lambda: plan_grasp(cube, FACES, ADAPTIVE, example1.RANDOM_START),
-             "random_paper_ms": lambda: plan_grasp(cube, FACES, PAPER, example1.RANDOM_START)}
+             "random_adaptive_ms": lambda: plan_grasp(cube, FACES, ADAPTIVE,
+                                                      initial_points=example1.RANDOM_START),
+             "random_paper_ms": lambda: plan_grasp(cube, FACES, PAPER, initial_points=example1.RANDOM_START)}
     rows = {name: [] for name in plans}
     for _ in range(3):
         for name, plan in plans.items():

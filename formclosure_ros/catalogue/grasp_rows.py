@@ -190,7 +190,7 @@ def _combination_rows(obj: GraspObject, base: dict, options: PlanOptions,
     key = _key(options)
     t0 = time.perf_counter()
     try:
-        result = plan_grasp(obj, None, options, cancel=cancel)
+        result = plan_grasp(obj, None, options, budget=Budget(options.max_planning_time, cancel))
     except InvalidInputError as exc:
         return [_row(base, **key, status="failed", reason=" ".join(str(exc).split()))]
     except Exception as exc:  # a bug or no memory: this mesh's reason, and the batch goes on

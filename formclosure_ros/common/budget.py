@@ -32,14 +32,13 @@ class Budget:
         self.cancel = cancel if cancel is not None else threading.Event()
 
     @classmethod
-    def of(cls, budget: "Budget | float | None", seconds: float) -> "Budget":
-        """``budget`` itself, a budget ending at the ``time.perf_counter()`` value it is, or ``seconds``
-        from now."""
-        if isinstance(budget, Budget):
-            return budget
+    def of(cls, budget: "Budget | None", seconds: float) -> "Budget":
+        """``budget`` itself, or (for None) a new budget of ``seconds`` from now."""
         if budget is None:
             return cls(seconds)
-        return cls(budget - time.perf_counter())
+        if not isinstance(budget, Budget):
+            raise TypeError(f"budget must be a Budget or None, got {type(budget).__name__}")
+        return budget
 
     def expired(self) -> bool:
         """The deadline has passed or the plan was cancelled."""

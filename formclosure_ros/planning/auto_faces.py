@@ -70,9 +70,9 @@ def rank_face_sets(obj: GraspObject, finger_count: int,
 
 
 def plan_automatic_faces(obj: GraspObject, finger_count: int | None = None,
-                         options: PlanOptions = PlanOptions(), callback: IterationCallback | None = None,
+                         options: PlanOptions = PlanOptions(), *, callback: IterationCallback | None = None,
                          max_sets: int = 6, max_candidate_faces: int = 12,
-                         deadline: Budget | float | None = None) -> PlanResult:
+                         budget: Budget | None = None) -> PlanResult:
     """Choose faces and plan: the best form-closure grasp over the most promising face sets.
 
     Parameters
@@ -89,9 +89,9 @@ def plan_automatic_faces(obj: GraspObject, finger_count: int | None = None,
         Face sets planned at most (after the certificates).
     max_candidate_faces
         Largest faces considered for the normal-opposition ranking.
-    deadline
-        A :class:`~formclosure_ros.common.budget.Budget` or a ``time.perf_counter()`` value at which to
-        stop (default: now plus ``max_planning_time``).
+    budget
+        The :class:`~formclosure_ros.common.budget.Budget` to stop at (default: ``max_planning_time``
+        from now).
 
     Returns
     -------
@@ -100,13 +100,14 @@ def plan_automatic_faces(obj: GraspObject, finger_count: int | None = None,
         ``iterations``, ``starts_used`` and ``history`` cover every face set planned (each record names
         its faces).
     """
-    return choose_and_plan(obj, finger_count, options, callback, max_sets, max_candidate_faces, deadline)[0]
+    return choose_and_plan(obj, finger_count, options, callback=callback, max_sets=max_sets,
+                           max_candidate_faces=max_candidate_faces, budget=budget)[0]
 
 
 def choose_and_plan(obj: GraspObject, finger_count: int | None = None,
-                    options: PlanOptions = PlanOptions(), callback: IterationCallback | None = None,
+                    options: PlanOptions = PlanOptions(), *, callback: IterationCallback | None = None,
                     max_sets: int = 6, max_candidate_faces: int = 12,
-                    deadline: Budget | float | None = None, wanted: int = 1,
+                    budget: Budget | None = None, wanted: int = 1,
                     on_grasp: Callable[[PlanResult], None] | None = None,
                     ) -> tuple[PlanResult, list[tuple[PlanResult, GraspPlanner]]]:
     """:func:`plan_automatic_faces`, and every form-closure grasp found with its planner, best epsilon
@@ -118,7 +119,7 @@ def choose_and_plan(obj: GraspObject, finger_count: int | None = None,
     finger_count = options.finger_count if finger_count is None else finger_count
     options.check_wrench_count(finger_count)
     t_start = time.perf_counter()
-    budget = Budget.of(deadline, options.max_planning_time)
+    budget = Budget.of(budget, options.max_planning_time)
     opposed = rank_face_sets(obj, finger_count, max_candidate_faces)
     rng = np.random.default_rng(options.seed)
     sampling = sample_face_sets(obj, finger_count, options, rng, budget.share(SAMPLING_SHARE))
@@ -134,9 +135,9 @@ def choose_and_plan(obj: GraspObject, finger_count: int | None = None,
         if points is None and planner.infeasibility() is not None:
             certified += 1
             continue
-        result = planner.plan(callback=callback, deadline=budget)
+        result = planner.plan(callback=callback, budget=budget)
         if not result.success and points is not None and not budget.expired():
-            result = planner.plan(points, callback=callback, deadline=budget)
+            result = planner.plan(points, callback=callback, budget=budget)
         results.append((result, planner))
         if result.success:
             found.append((result, planner))

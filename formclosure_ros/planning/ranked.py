@@ -70,7 +70,7 @@ def more_grasps(found: list[Found], wanted: int, budget: Budget, callback: Itera
             break
         planner = next(planners)
         start = random_points_on_faces(planner.faces, rngs[id(planner)])
-        result = planner.plan(start, callback, deadline=budget, restarts=0)
+        result = planner.plan(start, callback, budget=budget, restarts=0)
         if result.success and add_distinct(kept, (result, planner)) and on_grasp is not None:
             on_grasp(result)
     return kept

@@ -26,7 +26,7 @@ from formclosure_ros.solver.quality import ferrari_canny_epsilon
 from formclosure_ros.solver.wrenches import ContactWrenchModel, tangent_basis
 
 
-def refine_grasp(planner: GraspPlanner, result: PlanResult, deadline: Budget,
+def refine_grasp(planner: GraspPlanner, result: PlanResult, budget: Budget,
                  callback: IterationCallback | None = None) -> PlanResult:
     """A new result with the epsilon of ``result``'s grasp raised by :func:`raise_epsilon`.
 
@@ -41,7 +41,7 @@ def refine_grasp(planner: GraspPlanner, result: PlanResult, deadline: Budget,
         return result
     t0 = time.perf_counter()
     rng = np.random.default_rng(planner.options.seed)
-    points, epsilon, used = raise_epsilon(planner.model, result.contact_points, evaluations, rng, deadline,
+    points, epsilon, used = raise_epsilon(planner.model, result.contact_points, evaluations, rng, budget,
                                           allowed=planner.separated)
     test = planner.test(planner.model.primitive_wrenches(points))
     if not test.form_closure:  # cannot happen with epsilon > 0; never trade closure for it
@@ -60,7 +60,7 @@ def refine_grasp(planner: GraspPlanner, result: PlanResult, deadline: Budget,
 
 
 def raise_epsilon(model: ContactWrenchModel, points: np.ndarray, evaluations: int,
-                  rng: np.random.Generator, deadline: Budget,
+                  rng: np.random.Generator, budget: Budget,
                   allowed=lambda points: True) -> tuple[np.ndarray, float, int]:
     """Hill-climb the epsilon of a form-closure grasp.
 
@@ -74,7 +74,7 @@ def raise_epsilon(model: ContactWrenchModel, points: np.ndarray, evaluations: in
         Epsilon evaluations allowed (each one qhull call).
     rng
         Seeded generator: the same inputs give the same grasp.
-    deadline
+    budget
         The request's :class:`~formclosure_ros.common.budget.Budget`: the climb stops when it expires.
     allowed
         Whether a candidate grasp may be taken (the planner's ``separated``: no two contacts closer than
@@ -92,7 +92,7 @@ def raise_epsilon(model: ContactWrenchModel, points: np.ndarray, evaluations: in
     steps = 0.25 * sizes
     frames = [tangent_basis(f)[:2] for f in faces]
     failures, used = 0, 0
-    while used < evaluations and not deadline.expired() and steps.max() > 1e-9 * sizes.max():
+    while used < evaluations and not budget.expired() and steps.max() > 1e-9 * sizes.max():
         j = used % len(faces)
         t1, t2 = frames[j]
         a, b = rng.normal(size=2) * steps[j]

@@ -8,7 +8,6 @@ way the request came.
 
 from __future__ import annotations
 
-import threading
 from typing import Callable, Sequence
 
 from formclosure_ros.common.budget import Budget
@@ -23,9 +22,8 @@ from formclosure_ros.solver.planner import IterationCallback, cached_planner
 
 
 def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
-               options: PlanOptions = PlanOptions(), initial_points=None,
-               callback: IterationCallback | None = None, cancel: threading.Event | None = None,
-               start: float | None = None,
+               options: PlanOptions = PlanOptions(), *, initial_points=None, budget: Budget | None = None,
+               callback: IterationCallback | None = None,
                on_grasp: Callable[[PlanResult], None] | None = None) -> PlanResult:
     """Plan a form-closure grasp.
 
@@ -41,14 +39,16 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
     initial_points
         ``(n, 3)`` initial points, one on each given face (the paper's Approach 1), or None for the
         "good" initial grasp of eq. (14).
+    budget
+        The request's :class:`~formclosure_ros.common.budget.Budget` (default: ``max_planning_time``
+        from now).  A caller that did work first (loading the mesh) passes a budget started then, so
+        that the work is inside the limit; setting its cancel flag (from another thread) stops the plan
+        within an iteration: the answer is the grasp found so far, or ``not_found`` with termination
+        ``cancelled``.
     callback
         Called with each :class:`~formclosure_ros.common.result.IterationRecord` as soon as it is known.
-    cancel
-        Set it (from another thread) to stop the plan within an iteration: the answer is the grasp
-        found so far, or ``not_found`` with termination ``cancelled``.
-    start
-        ``time.perf_counter()`` value the request began at (default: now): ``max_planning_time`` counts
-        from it, so that what the caller did first (loading the mesh) is inside the limit.
+    on_grasp
+        Called with each form-closure grasp as soon as it is found (the node sends them as feedback).
 
     Returns
     -------
@@ -59,19 +59,19 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
     InvalidInputError
         For unusable faces or initial points (and initial points without faces).
     """
-    deadline = Budget(options.max_planning_time, cancel, start)
+    budget = Budget.of(budget, options.max_planning_time)
     wanted = options.max_grasps
     if face_indices is None or len(face_indices) == 0:
         if initial_points is not None:
             raise InvalidInputError("initial_points need face_indices (one point per face, in face order): "
                                     "without face_indices the faces are chosen automatically")
-        result, found = choose_and_plan(obj, options=options, callback=callback, deadline=deadline,
+        result, found = choose_and_plan(obj, options=options, callback=callback, budget=budget,
                                         wanted=wanted, on_grasp=on_grasp)
         if not found:
             return result
     else:
         planner = cached_planner(obj, face_indices, options)
-        result = planner.plan(initial_points, callback, deadline=deadline)
+        result = planner.plan(initial_points, callback, budget=budget)
         if not result.success:
             return result
         if on_grasp is not None:
@@ -79,14 +79,14 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
         found = [(result, planner)]
     # The best grasp is refined first: the search for more never takes the budget of its refinement.
     result, planner = found[0]
-    first = refine_grasp(planner, result, deadline, callback)
+    first = refine_grasp(planner, result, budget, callback)
     if on_grasp is not None and first is not result:
         on_grasp(first)
     if wanted == 1:
         return ranked(first, [first], 1)
-    found = more_grasps([(first, planner), *found[1:]], wanted, deadline, callback, on_grasp)
-    refined = [found[0], *((refine_grasp(p, r, deadline, callback), p) for r, p in found[1:])]
+    found = more_grasps([(first, planner), *found[1:]], wanted, budget, callback, on_grasp)
+    refined = [found[0], *((refine_grasp(p, r, budget, callback), p) for r, p in found[1:])]
     kept: list = []
     for pair in refined:
         add_distinct(kept, pair)  # refinement may have moved two grasps together
-    return ranked(first, [r for r, _ in kept], wanted, deadline)
+    return ranked(first, [r for r, _ in kept], wanted, budget)

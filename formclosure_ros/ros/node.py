@@ -266,8 +266,8 @@ class GraspPlannerNode(Node):
             if result is None:
                 publisher = _IterationPublisher(self, obj, placement, settings.plan.fingertip_radius,
                                                 hardware_id, in_flight.cancel, feedback, goal_handle)
-                result = plan_grasp(obj, settings.face_indices, settings.plan, initial_points, publisher,
-                                    in_flight.cancel, started, on_grasp=publisher.found)
+                result = plan_grasp(obj, settings.face_indices, settings.plan, initial_points=initial_points,
+                                    budget=budget, callback=publisher, on_grasp=publisher.found)
         except InvalidInputError as exc:
             result = PlanResult.invalid(' '.join(str(exc).split()))
         except PlanningStopped as exc:  # the mesh's clean-up, cancelled or out of time: nothing planned

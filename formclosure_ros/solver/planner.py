@@ -231,8 +231,8 @@ class GraspPlanner:
                                        step_size=step_size, qp_status=qp_status, points=points)
 
     # -- the plan --------------------------------------------------------------------------------
-    def plan(self, initial_points=None, callback: IterationCallback | None = None,
-             deadline: "Budget | float | None" = None, restarts: int | None = None) -> PlanResult:
+    def plan(self, initial_points=None, callback: IterationCallback | None = None, *,
+             budget: Budget | None = None, restarts: int | None = None) -> PlanResult:
         """Search for a form-closure grasp.
 
         Parameters
@@ -242,11 +242,10 @@ class GraspPlanner:
             None for the "good" initial grasp of eq. (14) (Approach 2).
         callback
             Called with each :class:`IterationRecord` as soon as it is known.
-        deadline
-            A :class:`~formclosure_ros.common.budget.Budget` (deadline and cancel
-            flag) or a ``time.perf_counter()`` value at which to stop (default:
-            now plus ``max_planning_time``); callers that share one budget pass
-            theirs.
+        budget
+            The :class:`~formclosure_ros.common.budget.Budget` (deadline and cancel
+            flag) to stop at (default: ``max_planning_time`` from now); callers
+            that share one budget pass theirs.
         restarts
             Further starts after a failed one (default: ``max_restarts``).
 
@@ -263,7 +262,7 @@ class GraspPlanner:
         user_start = None if initial_points is None else self.check_initial_points(initial_points)
         rng = np.random.default_rng(opts.seed)
         history: list[IterationRecord] = []
-        budget = Budget.of(deadline, opts.max_planning_time)
+        budget = Budget.of(budget, opts.max_planning_time)
         best: _StartOutcome | None = None
         termination, iterations, qp_solves, starts = Termination.ITERATION_LIMIT, 0, 0, 0
         for start in range((opts.max_restarts if restarts is None else restarts) + 1):

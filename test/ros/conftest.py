@@ -12,6 +12,8 @@ import time
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from formclosure_interfaces.action import ComputeGrasp
+from formclosure_interfaces.srv import ListFaces, PlanGrasp
 from geometry_msgs.msg import Point, PoseArray
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import GetParameters, SetParameters
@@ -21,8 +23,6 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from visualization_msgs.msg import MarkerArray
 
-from formclosure_interfaces.action import ComputeGrasp
-from formclosure_interfaces.srv import ListFaces, PlanGrasp
 from formclosure_ros.ros.diagnostics import key_values_dict
 from formclosure_ros.ros.node import DIAGNOSTICS_QOS, GraspPlannerNode
 

@@ -5,9 +5,9 @@ import time
 
 import numpy as np
 import trimesh
+from formclosure_interfaces.srv import PlanGrasp
 from geometry_msgs.msg import Pose, PoseStamped
 
-from formclosure_interfaces.srv import PlanGrasp
 from formclosure_ros.catalogue import grasp_database, grasp_rows
 from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.common.outcomes import PlanStatus, Termination

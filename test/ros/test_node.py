@@ -17,6 +17,7 @@ import pytest
 import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
+from formclosure_interfaces.srv import ListFaces, PlanGrasp
 from geometry_msgs.msg import Point, PoseArray
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import DescribeParameters, GetParameters
@@ -24,7 +25,6 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
 from scipy.spatial.transform import Rotation
 
-from formclosure_interfaces.srv import ListFaces, PlanGrasp
 from formclosure_ros.cli.plan import main as cli_main
 from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.common.options import PLAN_OPTIONS, PRESETS, PlanOptions

@@ -15,11 +15,11 @@ import numpy as np
 import psutil
 import pytest
 import rclpy
+from formclosure_interfaces.srv import ListFaces, PlanGrasp
 from geometry_msgs.msg import Point
 from rcl_interfaces.srv import GetParameters
 from rclpy.executors import SingleThreadedExecutor
 
-from formclosure_interfaces.srv import ListFaces, PlanGrasp
 from formclosure_ros.ros.node import REQUEST_QOS
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -198,9 +198,8 @@ def test_sigint_during_a_goal_sends_its_result_then_exits(tmp_path):
     """A goal of up to 60 s runs when SIGINT comes: its client gets the result (cancelled, the best
     grasp so far) before the node exits 0."""
     from action_msgs.msg import GoalStatus
-    from rclpy.action import ActionClient
-
     from formclosure_interfaces.action import ComputeGrasp
+    from rclpy.action import ActionClient
     with _running_node(tmp_path, 'max_planning_time:=60.0', 'search_method:=paper',
                        'max_restarts:=0') as (node, log_path, client_node, executor, plan):
         action = ActionClient(client_node, ComputeGrasp, '/grasp_planner/compute_grasp')
@@ -229,9 +228,8 @@ def test_sigint_during_a_goal_sends_its_result_then_exits(tmp_path):
 def _flood(client_node, executor, plan_clients: int, goals: int, goal_fields: dict, plan_fields: dict):
     """``plan_clients`` PlanGrasp clients and ``goals`` ComputeGrasp goals (on 5 action clients), all
     sent at once; returns the futures of the calls and of the goals' acceptance."""
-    from rclpy.action import ActionClient
-
     from formclosure_interfaces.action import ComputeGrasp
+    from rclpy.action import ActionClient
     clients = [client_node.create_client(PlanGrasp, '/grasp_planner/plan_grasp', qos_profile=REQUEST_QOS)
                for _ in range(plan_clients)]
     # A client's responses are kept as deep as its own QoS: rclpy's default (the last 10) loses some of a
@@ -328,10 +326,9 @@ def test_memory_returns_to_its_level_after_a_soak_of_goals_with_inline_meshes(tm
     resident memory stays where it was (each goal kept its mesh, about 3.5 MB, until its result expired,
     15 minutes later by rclpy's default)."""
     import trimesh
+    from formclosure_interfaces.action import ComputeGrasp
     from rclpy.action import ActionClient
     from shape_msgs.msg import Mesh, MeshTriangle
-
-    from formclosure_interfaces.action import ComputeGrasp
     box = trimesh.creation.box(extents=(0.08, 0.06, 0.1))
     for _ in range(5):
         box = box.subdivide()

@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 import trimesh
 from action_msgs.msg import GoalStatus
+from formclosure_interfaces.action import ComputeGrasp
+from formclosure_interfaces.srv import PlanGrasp
 from geometry_msgs.msg import Point
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
@@ -17,8 +19,6 @@ from scipy.spatial.transform import Rotation
 from shape_msgs.msg import Mesh, MeshTriangle
 from visualization_msgs.msg import Marker
 
-from formclosure_interfaces.action import ComputeGrasp
-from formclosure_interfaces.srv import PlanGrasp
 from formclosure_ros.common.options import PRESETS, PlanOptions
 from formclosure_ros.common.result import PlanResult
 from formclosure_ros.planning.ranked import distinct
