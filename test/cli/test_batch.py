@@ -482,7 +482,7 @@ def test_a_write_error_keeps_what_was_written_and_ends_in_one_line(meshes, tmp_p
 
 def test_a_mesh_of_more_pieces_than_max_pieces_is_failed_before_its_clean_up(tmp_path, capsys):
     """The CoACD torus holds 11 convex pieces: with --max-pieces 10 it is failed, naming the limit."""
-    torus = pathlib.Path(__file__).parent / "meshes" / "torus_coacd.obj"
+    torus = pathlib.Path(__file__).resolve().parents[1] / "meshes" / "torus_coacd.obj"
     out = str(tmp_path / "db")
     code = batch.main([str(torus), "--out", out, "--max-pieces", "10", "--synchronous", "--grasps", "1"])
     assert code == batch.EXIT_FAILURES

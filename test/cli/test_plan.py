@@ -295,5 +295,5 @@ def test_help_and_bad_arguments_do_not_import_the_solver():
             "rc = main(['meshes/example1_cube.obj', '--friction-coefficient', '-1'])\n"  # bad input
             "print(rc, sorted(m for m in ('trimesh', 'scipy', 'osqp', 'highspy') if m in sys.modules))")
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True,
-                         cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+                         cwd=os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
     assert out.stdout.split('\n')[-2] == '2 []', out.stdout + out.stderr

@@ -15,7 +15,7 @@ from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.geometry.faces import extract_faces
 from formclosure_ros.geometry.mesh import GraspObject, load_object, object_from_mesh
 
-CUBE = Path(__file__).resolve().parents[1] / "meshes" / "example1_cube.obj"
+CUBE = Path(__file__).resolve().parents[2] / "meshes" / "example1_cube.obj"
 
 
 # --------------------------------------------------------------------------- #

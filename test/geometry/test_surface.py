@@ -122,7 +122,7 @@ def test_a_truncated_binary_stl_is_refused_with_its_sizes(tmp_path):
         load_object(path)
 
 
-MESHES = Path(__file__).resolve().parent / 'meshes'
+MESHES = Path(__file__).resolve().parents[1] / 'meshes'
 
 
 def _pieces_of(soup):

@@ -14,7 +14,7 @@ from formclosure_ros.planning.ranked import distinct
 from formclosure_ros.planning.request import plan_grasp
 from formclosure_ros.solver.verification import grasp_problems
 
-MESHES = pathlib.Path(__file__).parent / 'meshes'
+MESHES = pathlib.Path(__file__).resolve().parents[1] / 'meshes'
 
 
 def _check_ranked(obj, result, options, wanted):

@@ -8,7 +8,7 @@ import pytest
 from formclosure_ros.geometry.mesh import load_object
 from formclosure_ros.solver.wrenches import ContactWrenchModel, friction_cone_edges, tangent_basis
 
-CUBE = Path(__file__).resolve().parents[1] / "meshes" / "example1_cube.obj"
+CUBE = Path(__file__).resolve().parents[2] / "meshes" / "example1_cube.obj"
 
 
 @pytest.fixture(scope="module")
