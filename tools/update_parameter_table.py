@@ -1,16 +1,6 @@
-"""Rewrite README.md's parameter table (between its ``<!-- parameters: ... -->`` markers) from the spec."""
+"""Rewrite README.md's generated tables: the name kept for ``tools/update_readme.py``, which does it all."""
 
 import pathlib
-import sys
+import runpy
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))  # this tree's package, not an installed copy
-
-from formclosure_ros.ros.parameters import readme_table  # noqa: E402
-
-README = ROOT / 'README.md'
-
-text = README.read_text()
-begin = text.index('\n', text.index('<!-- parameters: begin')) + 1
-end = text.index('<!-- parameters: end -->')
-README.write_text(text[:begin] + readme_table() + text[end:])
+runpy.run_path(str(pathlib.Path(__file__).with_name('update_readme.py')), run_name='__main__')
