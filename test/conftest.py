@@ -1,4 +1,6 @@
-"""Shared fixtures: the paper's Example 1 (its mesh, faces, random start, expected grasp and settings).
+"""Shared fixtures: the paper's Example 1 (its mesh, faces, random start, expected grasp and settings), the
+meshes of the catalogue's and formclosure-batch's tests, a time limit on blocking work, and the grasp
+database's part reads held.
 
 The node tests' fixtures (a node and a client on a private rclpy Context) are in ``test/ros/conftest.py``,
 so that the solver's tests import no ROS.
@@ -8,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import trimesh
 
 from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.geometry.mesh import load_object
@@ -51,6 +54,54 @@ def paper_options():
     def make(**overrides) -> PlanOptions:
         return PlanOptions.preset("paper", **overrides)
     return make
+
+
+@pytest.fixture(scope="module")
+def meshes(tmp_path_factory):
+    """Generated objects in metres, and one file that is not a mesh (the catalogue's and formclosure-batch's
+    tests)."""
+    folder = tmp_path_factory.mktemp("catalogue")
+    trimesh.creation.box(extents=(0.1, 0.06, 0.04)).export(folder / "box.stl")
+    trimesh.creation.cylinder(0.03, 0.12, sections=10).export(folder / "cylinder.stl")
+    trimesh.creation.icosphere(1, radius=0.05).export(folder / "sphere.obj")
+    (folder / "broken.stl").write_bytes(b"solid broken\nfacet normal 0 0 1\n")
+    return folder
+
+
+def _within(seconds, work, fifos=()):
+    """Run ``work()`` in a thread; fail if it has not returned after ``seconds`` (a read blocked on one
+    of ``fifos`` is then released by opening its write end, so that the thread ends)."""
+    import os
+    import threading
+    box = {}
+
+    def run():
+        try:
+            box["value"] = work()
+        except BaseException as exc:  # noqa: B902  (re-raised in the test's thread)
+            box["error"] = exc
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    thread.join(seconds)
+    if thread.is_alive():
+        for fifo in fifos:
+            try:
+                os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
+            except OSError:
+                pass
+        thread.join(5)
+        pytest.fail(f"still blocked after {seconds} s")
+    if "error" in box:
+        raise box["error"]
+    return box["value"]
+
+
+@pytest.fixture(scope="session")
+def within():
+    """``within(seconds, work, fifos=())``: ``work()``'s value, or the test fails when it has not returned
+    after ``seconds`` (a read blocked on one of ``fifos`` is then released, so that its thread ends)."""
+    return _within
 
 
 @pytest.fixture

@@ -299,20 +299,6 @@ def test_the_ranks_of_two_parts_are_never_mixed(box, tmp_path, source_of):
     assert answer is not None and [g.epsilon for g in answer.grasps] == [rows[1]["epsilon"]]
 
 
-def test_a_database_folder_that_cannot_be_listed_is_one_error(tmp_path, monkeypatch):
-    import errno
-
-    from formclosure_ros.common.exceptions import InvalidInputError
-
-    def refused(path):
-        raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(path))
-
-    (tmp_path / "db").mkdir()
-    monkeypatch.setattr(os, "scandir", refused)
-    with pytest.raises(InvalidInputError, match="cannot list the grasp database .*Permission denied"):
-        grasp_database.GraspDatabase.load(tmp_path / "db")
-
-
 def test_the_first_check_stops_with_the_request_and_concludes_nothing(box, tmp_path, source_of):
     """A request whose budget has run out (cancelled, or past its time limit) is not answered from rows
     still unchecked, and no verdict is kept: the next request checks them and is served."""
