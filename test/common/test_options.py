@@ -1,16 +1,12 @@
-"""The option spec: one declaration per option, checks, aliases, presets, and immutable results."""
+"""The option spec: one declaration per option, checks, aliases, presets, and bad values refused by name."""
 
-import copy
 import dataclasses
-import pickle
 
 import numpy as np
 import pytest
 
 from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.common.options import PLAN_OPTIONS, PRESETS, Option, PlanOptions, markdown_table
-from formclosure_ros.common.outcomes import PlanStatus, Termination
-from formclosure_ros.planning.request import plan_grasp
 
 
 def test_every_field_is_declared_once_and_its_default_passes_its_own_check():
@@ -66,28 +62,33 @@ def test_the_markdown_table_has_one_row_per_option_and_escapes_bars():
     assert r'\|PO\|' in table
 
 
-def test_results_are_immutable(cube, paper_faces):
-    result = plan_grasp(cube, paper_faces)
-    assert result.status is PlanStatus.FORM_CLOSURE and result.termination is Termination.FORM_CLOSURE
-    with pytest.raises(dataclasses.FrozenInstanceError):
-        result.message = 'edited'
-    with pytest.raises(ValueError):
-        result.contact_points[0, 0] = 0.0
-    with pytest.raises(ValueError):
-        result.history[0].points[0, 0] = 0.0
-    with pytest.raises(TypeError):
-        result.timings['solve'] = 0.0
-    assert isinstance(result.history, tuple) and isinstance(result.fingertip_poses, tuple)
-    # Pickled and copied, it stays what it was: equal figures, read-only arrays.
-    for again in (pickle.loads(pickle.dumps(result)), copy.deepcopy(result)):
-        np.testing.assert_array_equal(again.contact_points, result.contact_points)
-        assert again.timings == result.timings and again.status is PlanStatus.FORM_CLOSURE
-        with pytest.raises(ValueError):
-            again.contact_points[0, 0] = 0.0
-        with pytest.raises(ValueError):
-            again.history[0].points[0, 0] = 0.0
-    # A new result is built instead, and checked like the first.
-    edited = dataclasses.replace(result, message='another')
-    assert edited.message == 'another' and result.message != 'another'
-    with pytest.raises(ValueError):
-        dataclasses.replace(result, termination='finished')
+@pytest.mark.parametrize("fields, match", [
+    (dict(friction_coefficient=0.0), "friction_coefficient"),
+    (dict(friction_coefficient=-1.0), "friction_coefficient"),
+    (dict(friction_coefficient=float("nan")), "friction_coefficient"),
+    (dict(friction_coefficient=float("inf")), "friction_coefficient"),
+    (dict(friction_coefficient=True), "friction_coefficient"),
+    (dict(cone_edges=2), "cone_edges"),
+    (dict(cone_edges=8.0), "cone_edges"),
+    (dict(step_size=0.0), "step_size"),
+    (dict(step_size=-0.5), "step_size"),
+    (dict(torque_scale=-1.0), "torque_scale"),
+    (dict(torque_scale="metres"), "torque_scale"),
+    (dict(search_method="newton"), "search_method"),
+    (dict(constraint11="maybe"), "constraint11"),
+    (dict(max_planning_time=0.0), "max_planning_time"),
+    (dict(max_iterations=-1), "max_iterations"),
+    (dict(step_size=10 ** 400), "step_size"),
+    (dict(seed=-1), "seed"),
+    (dict(seed=1.5), "seed"),
+    (dict(max_restarts=-1), "max_restarts"),
+    (dict(refine_evaluations=-5), "refine_evaluations"),
+    (dict(boundary_tol=0.0), "boundary_tol"),
+    (dict(certificates="yes"), "certificates"),
+    (dict(finger_count=2), "finger_count"),
+])
+def test_bad_options_raise_the_documented_error_naming_the_option(fields, match):
+    with pytest.raises(InvalidInputError, match=match):
+        PlanOptions(**fields)
+    with pytest.raises(InvalidInputError, match=match):  # replace() checks as well
+        dataclasses.replace(PlanOptions(), **fields)

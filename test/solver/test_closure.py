@@ -1,11 +1,11 @@
-"""The qualitative test (Sec. 3.2) against independent criteria, corner cases included."""
+"""The qualitative test (Sec. 3.2) against independent criteria, corner cases included.  (The epsilon
+against qhull and the support function is in test_quality.py.)"""
 
 import numpy as np
 import pytest
 from scipy.spatial import ConvexHull, QhullError
 
 from formclosure_ros.solver.closure import QualitativeTest, positive_combination_margin, positively_spans
-from formclosure_ros.solver.quality import ferrari_canny_epsilon
 
 
 def _qhull_contains_origin(W):
@@ -122,37 +122,3 @@ def test_positively_spans_in_three_dimensions():
     assert not positively_spans(axes[:5])          # -z missing
     assert not positively_spans(np.vstack([np.eye(3), -np.ones((1, 3))])[:3])
     assert positively_spans(np.vstack([np.eye(3), -np.ones((1, 3))]))  # a simplex around 0
-
-
-def test_epsilon_against_support_function():
-    """Ferrari-Canny epsilon = min over unit u of max_i u.w_i; check both bounds."""
-    rng = np.random.default_rng(11)
-    for _ in range(20):
-        W = rng.normal(size=(40, 6))
-        eps = ferrari_canny_epsilon(W)
-        assert eps > 0
-        u = rng.normal(size=(20000, 6))
-        u /= np.linalg.norm(u, axis=1, keepdims=True)
-        support = (u @ W.T).max(axis=1)
-        assert eps <= support.min() + 1e-12       # the ball fits under every supporting plane
-        hull = ConvexHull(W)
-        k = np.argmin(-hull.equations[:, -1])
-        assert (W @ hull.equations[k, :-1]).max() == pytest.approx(eps)  # and touches one
-    assert ferrari_canny_epsilon(rng.normal(size=(40, 6)) + 10.0) == 0.0
-
-
-def test_epsilon_matches_qhull_with_default_options_on_degenerate_sets():
-    """The unmerged fast path gives qhull's default answer, ties and duplicates included."""
-    rng = np.random.default_rng(12)
-    for k in range(120):
-        W = rng.normal(size=(int(rng.integers(8, 60)), 6)) + rng.normal(size=6) * rng.uniform(0, 0.8)
-        if k % 3 == 0:
-            W = np.vstack([W, -W])      # symmetric: many facets at the same distance
-        if k % 4 == 0:
-            W = np.round(W, 1)          # duplicated and coplanar points
-        try:
-            hull = ConvexHull(W)
-            expected = max((-hull.equations[:, -1]).min(), 0.0)
-        except QhullError:
-            expected = 0.0
-        assert ferrari_canny_epsilon(W) == pytest.approx(expected, abs=1e-12)

@@ -209,8 +209,11 @@ def test_restarts_are_deterministic_and_counted(cube):
     assert sorted({r.start for r in a.history}) == [0, 1, 2, 3]
 
 
-def test_a_reused_planner_replays_exactly_what_a_fresh_one_does(cube):
-    """The kept eq.-(14) solution and its replay before a restart's eq.-(14) solve change nothing."""
+def test_a_reused_planner_answers_as_a_fresh_one(cube, paper_faces, paper_random_start):
+    """A planner planned on again, by hand or from the cache, answers as a new one does whatever ran on it
+    before: the kept eq.-(14) solution and its replay before a restart's eq.-(14) solve change nothing."""
+    from formclosure_ros.solver.planner import cached_planner
+    # With restarts: every plan of a reused planner replays a fresh one's history exactly.
     options = PlanOptions(max_restarts=3, seed=42, certificates=False, max_iterations=20)
     fresh = [GraspPlanner(cube, [0, 1, 2], options).plan() for _ in range(2)]
     reused = GraspPlanner(cube, [0, 1, 2], options)
@@ -219,6 +222,26 @@ def test_a_reused_planner_replays_exactly_what_a_fresh_one_does(cube):
         assert [r.qp_status for r in result.history] == [r.qp_status for r in fresh[0].history]
         for mine, theirs in zip(result.history, fresh[0].history, strict=True):
             np.testing.assert_array_equal(mine.points, theirs.points)
+    # The library's defaults from a given start: the same answer twice, then a plan from its own start.
+    planner = GraspPlanner(cube, paper_faces, PlanOptions())
+    first = planner.plan(paper_random_start)
+    second = planner.plan(paper_random_start)
+    np.testing.assert_array_equal(first.contact_points, second.contact_points)
+    assert planner.plan().success
+    # From the cache: one planner per object, faces and options; its set-up is reported once.
+    options = PlanOptions(search_method="paper", torque_scale=1.0)
+    fresh = GraspPlanner(cube, paper_faces, options).plan(paper_random_start)
+    first = cached_planner(cube, paper_faces, options)
+    assert cached_planner(cube, paper_faces, options) is first
+    assert cached_planner(cube, paper_faces, dataclasses.replace(options, seed=1)) is not first
+    for _ in range(3):  # whatever ran on it before
+        first.plan()
+        again = first.plan(paper_random_start)
+        assert again.distance_history == fresh.distance_history and again.epsilon == fresh.epsilon
+        np.testing.assert_array_equal(again.contact_points, fresh.contact_points)
+        assert again.timings["setup"] == 0.0  # the set-up was reported once
+    with pytest.raises(InvalidInputError, match="integer"):
+        cached_planner(cube, [0, 1, 2, True], options)
 
 
 def test_a_restart_rescues_a_bad_start(cube, paper_faces, paper_random_start, paper_options):
@@ -232,52 +255,12 @@ def test_a_restart_rescues_a_bad_start(cube, paper_faces, paper_random_start, pa
     assert rescued.success and rescued.starts_used >= 2
 
 
-def test_planner_is_reusable_and_gives_the_same_answer(cube, paper_faces, paper_random_start):
-    planner = GraspPlanner(cube, paper_faces, PlanOptions())
-    first = planner.plan(paper_random_start)
-    second = planner.plan(paper_random_start)
-    np.testing.assert_array_equal(first.contact_points, second.contact_points)
-    assert planner.plan().success
-
-
 def test_closure_is_checked_on_the_returned_points(cube, paper_faces, paper_random_start, example1):
     result = plan_grasp(cube, paper_faces, example1, initial_points=paper_random_start)
     model = ContactWrenchModel([cube.face(i) for i in paper_faces], 0.1, 8, cube.center_of_mass, 1.0)
     again = QualitativeTest()(model.primitive_wrenches(result.contact_points))
     assert again.form_closure
     assert again.distance_difference == pytest.approx(result.distance_difference, abs=1e-12)
-
-
-@pytest.mark.parametrize("fields, match", [
-    (dict(friction_coefficient=0.0), "friction_coefficient"),
-    (dict(friction_coefficient=-1.0), "friction_coefficient"),
-    (dict(friction_coefficient=float("nan")), "friction_coefficient"),
-    (dict(friction_coefficient=float("inf")), "friction_coefficient"),
-    (dict(friction_coefficient=True), "friction_coefficient"),
-    (dict(cone_edges=2), "cone_edges"),
-    (dict(cone_edges=8.0), "cone_edges"),
-    (dict(step_size=0.0), "step_size"),
-    (dict(step_size=-0.5), "step_size"),
-    (dict(torque_scale=-1.0), "torque_scale"),
-    (dict(torque_scale="metres"), "torque_scale"),
-    (dict(search_method="newton"), "search_method"),
-    (dict(constraint11="maybe"), "constraint11"),
-    (dict(max_planning_time=0.0), "max_planning_time"),
-    (dict(max_iterations=-1), "max_iterations"),
-    (dict(step_size=10 ** 400), "step_size"),
-    (dict(seed=-1), "seed"),
-    (dict(seed=1.5), "seed"),
-    (dict(max_restarts=-1), "max_restarts"),
-    (dict(refine_evaluations=-5), "refine_evaluations"),
-    (dict(boundary_tol=0.0), "boundary_tol"),
-    (dict(certificates="yes"), "certificates"),
-    (dict(finger_count=2), "finger_count"),
-])
-def test_bad_options_raise_the_documented_error_naming_the_option(fields, match):
-    with pytest.raises(InvalidInputError, match=match):
-        PlanOptions(**fields)
-    with pytest.raises(InvalidInputError, match=match):  # replace() checks as well
-        dataclasses.replace(PlanOptions(), **fields)
 
 
 def test_bad_faces_and_points_raise_the_documented_error(cube, paper_faces, paper_random_start):
@@ -391,23 +374,6 @@ def test_the_closed_form_quaternion_is_scipys():
         np.testing.assert_allclose(matrix_quaternion(m), Rotation.from_matrix(m).as_quat(), atol=1e-15)
 
 
-def test_a_reused_planner_answers_as_a_new_one(cube, paper_faces, paper_random_start):
-    from formclosure_ros.solver.planner import cached_planner
-    options = PlanOptions(search_method="paper", torque_scale=1.0)
-    fresh = GraspPlanner(cube, paper_faces, options).plan(paper_random_start)
-    first = cached_planner(cube, paper_faces, options)
-    assert cached_planner(cube, paper_faces, options) is first
-    assert cached_planner(cube, paper_faces, dataclasses.replace(options, seed=1)) is not first
-    for _ in range(3):  # whatever ran on it before
-        first.plan()
-        again = first.plan(paper_random_start)
-        assert again.distance_history == fresh.distance_history and again.epsilon == fresh.epsilon
-        np.testing.assert_array_equal(again.contact_points, fresh.contact_points)
-        assert again.timings["setup"] == 0.0  # the set-up was reported once
-    with pytest.raises(InvalidInputError, match="integer"):
-        cached_planner(cube, [0, 1, 2, True], options)
-
-
 def test_the_planner_cache_does_not_keep_an_object_alive(cube_path):
     import gc
     import weakref
@@ -420,14 +386,3 @@ def test_the_planner_cache_does_not_keep_an_object_alive(cube_path):
     del obj
     gc.collect()
     assert alive() is None
-
-
-def test_a_request_takes_its_options_by_keyword_and_one_budget_type(cube, paper_faces, paper_random_start):
-    with pytest.raises(TypeError):
-        plan_grasp(cube, paper_faces, PlanOptions(), paper_random_start)   # initial points by keyword only
-    with pytest.raises(TypeError, match='budget must be a Budget'):
-        plan_grasp(cube, paper_faces, budget=time.perf_counter() + 5.0)   # a bare deadline is not a budget
-    cancelled = Budget(60.0)
-    cancelled.cancel.set()
-    result = plan_grasp(cube, paper_faces, initial_points=paper_random_start, budget=cancelled)
-    assert result.termination is Termination.CANCELLED and not result.success

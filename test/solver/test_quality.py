@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 from scipy.spatial import ConvexHull as QhullConvexHull
+from scipy.spatial import QhullError
 
 from formclosure_ros.geometry.mesh import object_from_mesh
 from formclosure_ros.solver import quality
@@ -153,3 +154,37 @@ def test_the_growing_subset_certifies_an_origin_outside():
     assert ferrari_canny_epsilon(W - 1.001 * eps * nearest) == 0.0
     assert ferrari_canny_epsilon(W - 0.999 * eps * nearest) == pytest.approx(0.001 * eps, rel=1e-6)
     assert ferrari_canny_epsilon(W[:, [0, 1, 2, 3, 4, 4]]) == 0.0           # flat: 5-dimensional
+
+
+def test_epsilon_against_support_function():
+    """Ferrari-Canny epsilon = min over unit u of max_i u.w_i; check both bounds."""
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        W = rng.normal(size=(40, 6))
+        eps = ferrari_canny_epsilon(W)
+        assert eps > 0
+        u = rng.normal(size=(20000, 6))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        support = (u @ W.T).max(axis=1)
+        assert eps <= support.min() + 1e-12       # the ball fits under every supporting plane
+        hull = QhullConvexHull(W)
+        k = np.argmin(-hull.equations[:, -1])
+        assert (W @ hull.equations[k, :-1]).max() == pytest.approx(eps)  # and touches one
+    assert ferrari_canny_epsilon(rng.normal(size=(40, 6)) + 10.0) == 0.0
+
+
+def test_epsilon_matches_qhull_with_default_options_on_degenerate_sets():
+    """The unmerged fast path gives qhull's default answer, ties and duplicates included."""
+    rng = np.random.default_rng(12)
+    for k in range(120):
+        W = rng.normal(size=(int(rng.integers(8, 60)), 6)) + rng.normal(size=6) * rng.uniform(0, 0.8)
+        if k % 3 == 0:
+            W = np.vstack([W, -W])      # symmetric: many facets at the same distance
+        if k % 4 == 0:
+            W = np.round(W, 1)          # duplicated and coplanar points
+        try:
+            hull = QhullConvexHull(W)
+            expected = max((-hull.equations[:, -1]).min(), 0.0)
+        except QhullError:
+            expected = 0.0
+        assert ferrari_canny_epsilon(W) == pytest.approx(expected, abs=1e-12)
