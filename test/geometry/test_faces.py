@@ -1,8 +1,14 @@
-"""Tests of formclosure_ros.geometry.faces: planar faces, tolerances and contact regions."""
+"""Tests of formclosure_ros.geometry.faces: planar faces, tolerances and contact regions, the lazy face list,
+and the very faces of the eager extraction (every face built at once, before the lazy list), field by field
+and bit for bit, as hashes stored in test/data/face_extraction_hashes.json."""
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 import math
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -11,8 +17,9 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from formclosure_ros.common.exceptions import InvalidInputError
-from formclosure_ros.geometry.faces import DISTANCE_TOLERANCE, Face, extract_faces
+from formclosure_ros.geometry.faces import DISTANCE_TOLERANCE, Face, FaceList, check_mesh, extract_faces
 from formclosure_ros.geometry.mesh import GraspObject, load_object, object_from_mesh
+from formclosure_ros.planning.auto_faces import rank_face_sets
 
 CUBE = Path(__file__).resolve().parents[2] / "meshes" / "example1_cube.obj"
 
@@ -366,3 +373,205 @@ def test_angle_tolerance_acts_where_the_distance_test_cannot() -> None:
     # 2e-4 rad angle tolerance alone must still split 0.1 degree, not 0.005
     assert len(extract_faces(creased_box(0.1), scale=1e4)) == 7
     assert len(extract_faces(creased_box(0.005), scale=1e4)) == 6
+
+
+# --------------------------------------------------------------------------- #
+# the faces of the eager extraction (before faces were built lazily), as stored hashes
+
+ROOT = Path(__file__).resolve().parents[2]
+FILES = [ROOT / "meshes" / "example1_cube.obj", *sorted((ROOT / "test" / "meshes").iterdir())]
+#: The eager extraction's faces on the meshes below (see :func:`face_digest`), made once with the eager
+#: extraction itself, which these tests kept as a frozen copy until it was replaced by this file.
+HASHES = ROOT / "test" / "data" / "face_extraction_hashes.json"
+
+
+def face_digest(faces) -> dict:
+    """The faces as the eager extraction's were compared with, field by field and bit for bit: per field
+    of :class:`Face`, a SHA-256 over the faces in index order of an array's dtype, shape, flags
+    (writeable, C-contiguous) and bytes, or of a number's type and repr; and whether each face's
+    ``region_vertices`` is its ``vertices``."""
+    hashes = {field.name: hashlib.sha256() for field in dataclasses.fields(Face)}
+    shared = hashlib.sha256()
+    for face in faces:
+        for field in dataclasses.fields(Face):
+            value = getattr(face, field.name)
+            if isinstance(value, np.ndarray):
+                head = f"{value.dtype.str}|{value.shape}|{value.flags.writeable}|{value.flags.c_contiguous}|"
+                hashes[field.name].update(head.encode() + value.tobytes())
+            else:
+                hashes[field.name].update(f"{type(value).__name__}|{value!r};".encode())
+        shared.update(b"1" if face.region_vertices is face.vertices else b"0")
+    return {"faces": len(faces), "fields": {name: h.hexdigest() for name, h in hashes.items()},
+            "region_vertices is vertices": shared.hexdigest()}
+
+
+def assert_eager_faces(faces, case: str) -> None:
+    """``faces`` (in index order) are those the eager extraction gave for ``case``."""
+    want = json.loads(HASHES.read_text())["cases"][case]
+    got = face_digest(faces)
+    assert got["faces"] == want["faces"], case
+    differ = [name for name in want["fields"] if got["fields"][name] != want["fields"][name]]
+    assert not differ, (case, differ)
+    assert got["region_vertices is vertices"] == want["region_vertices is vertices"], case
+
+
+def curved_strip() -> trimesh.Trimesh:
+    """An open strip of a cylinder in steps of 1e-4 rad: adjacent triangles merge, the group curves and is
+    split again (the region growing of the extraction)."""
+    angles = np.arange(201) * 1e-4
+    ring = np.c_[np.cos(angles), np.sin(angles)]
+    vertices = np.vstack([np.c_[ring, np.zeros(len(ring))], np.c_[ring, np.ones(len(ring))]])
+    n = len(ring)
+    triangles = [t for i in range(n - 1) for t in ([i, i + n, i + 1], [i + 1, i + n, i + 1 + n])]
+    return trimesh.Trimesh(vertices, triangles, process=False)
+
+
+def square_with_sliver() -> trimesh.Trimesh:
+    """Two triangles of a square and a sliver along one edge (no face of its own)."""
+    vertices = [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0.5, -1e-9, 0]]
+    return trimesh.Trimesh(vertices, [[0, 4, 1], [0, 1, 2], [0, 2, 3]], process=False)
+
+
+def _meshes() -> dict[str, trimesh.Trimesh]:
+    fine = trimesh.creation.box((0.2, 0.1, 0.05)).subdivide().subdivide()
+    corner = trimesh.creation.box((1, 1, 1))
+    corner.apply_translation((0.5, 0.5, 0.5))
+    notched = trimesh.boolean.difference([trimesh.creation.box((2, 2, 1)), corner], engine="manifold")
+    box = trimesh.creation.box()
+    return {
+        "box": trimesh.creation.box((0.3, 0.2, 0.1)),
+        "icosphere": trimesh.creation.icosphere(subdivisions=2),
+        "cylinder": trimesh.creation.cylinder(radius=0.04, height=0.1, sections=64),
+        "uv_sphere": trimesh.creation.uv_sphere(radius=0.05, count=[24, 24]),
+        "annulus": trimesh.creation.annulus(r_min=0.02, r_max=0.05, height=0.03, sections=24),
+        "l_prism": l_prism(),
+        "notched box": notched,
+        "fine box": fine,
+        "open box": trimesh.Trimesh(box.vertices, box.faces[box.face_normals[:, 2] < 0.5], process=False),
+        "torus": trimesh.creation.torus(major_radius=0.05, minor_radius=0.02, major_sections=16,
+                                        minor_sections=8),
+    }
+
+
+MESHES = _meshes()
+
+
+@pytest.mark.parametrize("name", sorted(MESHES))
+def test_every_face_is_that_of_the_eager_extraction(name):
+    obj = object_from_mesh(MESHES[name])
+    assert isinstance(obj.faces, FaceList)
+    for i in reversed(range(len(obj.faces))):  # built in an order other than the file's
+        obj.faces[i]
+    assert_eager_faces(obj.faces, f"mesh: {name}")
+
+
+@pytest.mark.parametrize("path", FILES, ids=lambda p: p.name)
+def test_the_faces_of_mesh_files_are_those_of_the_eager_extraction(path):
+    assert_eager_faces(load_object(path).faces, f"file: {path.name}")
+
+
+@pytest.mark.parametrize("make, scale", [(curved_strip, 1.0), (square_with_sliver, 1.0)],
+                         ids=["curved strip", "sliver"])
+def test_extract_faces_regrown_and_sliver_faces_are_those_of_the_eager_extraction(make, scale):
+    mesh = make()
+    faces = extract_faces(mesh, scale)
+    assert_eager_faces(faces, f"extract_faces: {make.__name__} at {scale}")
+    if make is curved_strip:
+        assert len(faces) > 2  # split again: one face would be curved
+    else:
+        assert len(faces) == 1 and faces[0].triangles.tolist() == [1, 2]  # the sliver is in none
+
+
+def test_check_mesh_refuses_what_it_refused():
+    box = trimesh.creation.box()
+    for vertices, message in [
+        (np.vstack([box.vertices[:-1], [[np.nan, 0, 0]]]), "non-finite"),
+        (np.vstack([box.vertices[:-1], [[np.inf, 0, 0]]]), "non-finite"),
+        (np.vstack([box.vertices[:-1], [[2e9, 0, 0]]]), "beyond"),
+        (np.zeros_like(box.vertices), "zero extent"),
+    ]:
+        with pytest.raises(InvalidInputError, match=message):
+            check_mesh(trimesh.Trimesh(vertices, box.faces, process=False))
+    unused = np.vstack([box.vertices, [[np.nan, np.inf, 1e12]]])  # a vertex no triangle uses
+    check_mesh(trimesh.Trimesh(unused, box.faces, process=False))
+    with pytest.raises(InvalidInputError, match="no triangles"):
+        check_mesh(trimesh.Trimesh(box.vertices, np.zeros((0, 3), dtype=np.int64), process=False))
+
+
+# --------------------------------------------------------------------------- #
+# the lazy face list: a sequence of faces built when first asked for
+
+
+@pytest.fixture(scope="module")
+def annulus():
+    return object_from_mesh(MESHES["annulus"])
+
+
+def test_the_list_behaves_as_the_tuple_of_its_faces(annulus):
+    faces = annulus.faces
+    every = tuple(faces)
+    n = len(every)
+    assert n == len(faces) == 50 and all(f.index == i for i, f in enumerate(every))
+    assert faces[-1] is faces[n - 1] is every[-1] and faces[np.int64(3)] is every[3]
+    assert faces[1:7:2] == every[1:7:2] and faces[::-1] == every[::-1] and faces[5:2] == ()
+    assert isinstance(faces[:3], tuple)
+    assert annulus.face(4) is faces[4] and faces[7] in faces and faces.index(faces[7]) == 7
+    assert list(reversed(faces)) == list(every[::-1])
+    for bad in (n, -n - 1):
+        with pytest.raises(IndexError):
+            faces[bad]
+    for bad in (1.0, "1", None):
+        with pytest.raises(TypeError):
+            faces[bad]
+    with pytest.raises(InvalidInputError, match="out of range"):
+        annulus.face(n)
+    assert repr(faces) == "FaceList(50 faces)"
+
+
+def test_the_arrays_are_those_of_the_faces_and_read_only(annulus):
+    faces = annulus.faces
+    for name, field in [("normals", "normal"), ("offsets", "offset"), ("areas", "area"),
+                        ("centroids", "centroid")]:
+        array = getattr(faces, name)
+        assert not array.flags.writeable and len(array) == len(faces)
+        np.testing.assert_array_equal(array, np.array([getattr(f, field) for f in faces]))
+    counts = faces.region_vertex_counts
+    assert not counts.flags.writeable
+    assert counts.tolist() == [len(f.region_vertices) for f in faces]
+    assert sum(not f.convex for f in faces) == 2  # the holed caps
+
+
+def test_faces_are_built_only_when_asked_for(tmp_path):
+    path = tmp_path / "sphere.stl"
+    trimesh.creation.uv_sphere(count=[32, 32]).export(path)
+    obj = load_object(path)
+    assert len(obj.faces) > 900 and not obj.faces._built
+    obj.faces.normals, obj.faces.areas, obj.faces.region_vertex_counts
+    assert not obj.faces._built  # every face of a sphere is convex: none built for the counts
+    sets = rank_face_sets(obj, 4, max_candidate_faces=12)
+    built = sorted(obj.faces._built)
+    largest = sorted(obj.faces, key=lambda f: (-f.area, f.index))[:12]
+    assert sets and built == sorted(f.index for f in largest)
+
+
+def test_extract_faces_keeps_its_own_copy_of_the_mesh():
+    mesh = trimesh.creation.annulus(r_min=0.02, r_max=0.05, height=0.03, sections=24)
+    faces = extract_faces(mesh, 0.05)
+    mesh.vertices[:] = 0.0  # an edit after extraction
+    assert_eager_faces(faces, "extract_faces: annulus at 0.05")
+
+
+def test_threads_share_one_face_per_index():
+    obj = object_from_mesh(MESHES["torus"])
+    got: list[list[Face]] = []
+
+    def read():
+        got.append([obj.faces[i] for i in range(len(obj.faces))])
+
+    threads = [threading.Thread(target=read) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for faces in got:
+        assert all(a is b for a, b in zip(faces, obj.faces))

@@ -1,4 +1,5 @@
-"""Tests of formclosure_ros.geometry.mesh: loading meshes, bad files and the centre of mass."""
+"""Tests of formclosure_ros.geometry.mesh: loading meshes, bad files, the centre of mass, binary STL read as
+trimesh reads it, the characteristic length."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import pytest
 import trimesh
 
 from formclosure_ros.common.exceptions import InvalidInputError
+from formclosure_ros.geometry import mesh as mesh_module
 from formclosure_ros.geometry.faces import extract_faces
 from formclosure_ros.geometry.mesh import GraspObject, load_object, object_from_mesh
 
@@ -179,3 +181,23 @@ def test_a_file_of_ten_thousand_separate_triangles_is_refused_before_its_clean_u
     elapsed = time.perf_counter() - began
     print(f"10,000 one-triangle pieces ({ext}) refused in {elapsed:.3f} s")
     assert elapsed < 5.0  # a loose guard against per-piece work before the count
+
+
+def test_a_binary_stl_is_read_as_trimesh_reads_it(tmp_path):
+    path = tmp_path / "sphere.stl"
+    trimesh.creation.uv_sphere(count=[20, 20]).export(path)
+    data = path.read_bytes()
+    assert mesh_module._check_binary_stl(str(path), data, None)
+    fast = mesh_module._parse_binary_stl(data)
+    slow = trimesh.load(path, file_type="stl", force="mesh", process=False)
+    assert fast.vertices.tobytes() == slow.vertices.tobytes() and fast.faces.tobytes() == slow.faces.tobytes()
+    empty = data[:80] + (0).to_bytes(4, "little")
+    assert mesh_module._parse_binary_stl(empty) is None  # left to trimesh.load and its messages
+
+
+def test_the_characteristic_length_is_that_of_the_used_vertices():
+    mesh = trimesh.Trimesh(np.vstack([trimesh.creation.box().vertices, [[9, 9, 9]]]),
+                           trimesh.creation.box().faces, process=False)
+    center = np.array([0.1, 0.0, -0.2])
+    want = float(np.linalg.norm(mesh.vertices[np.unique(mesh.faces)] - center, axis=1).max())
+    assert mesh_module._characteristic_length(mesh, center) == want

@@ -1,4 +1,5 @@
-"""The object model: the surface of what is in the file (duplicates, degenerate triangles, several bodies)."""
+"""The object model: the surface of what is in the file (duplicates, degenerate triangles, several bodies),
+and the load path's vertex merging and bodies as trimesh's own steps give them."""
 
 import threading
 import time
@@ -14,6 +15,7 @@ from formclosure_ros.common.budget import Budget
 from formclosure_ros.common.exceptions import InvalidInputError, PlanningStopped
 from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.common.outcomes import Termination
+from formclosure_ros.geometry import surface as surface_module
 from formclosure_ros.geometry.mesh import load_object, object_from_arrays, object_from_mesh
 from formclosure_ros.planning.request import plan_grasp
 from formclosure_ros.solver import verification
@@ -283,3 +285,72 @@ def test_the_clean_up_of_many_pieces_stops_at_its_deadline():
         object_from_mesh(_boxes_in_a_row(3), budget=Budget(0.0))
     assert stopped.value.termination is Termination.TIME_LIMIT
     assert object_from_mesh(_boxes_in_a_row(3), budget=Budget(60.0)).report.bodies_in_file == 3
+
+
+# --------------------------------------------------------------------------- #
+# the load path: the same surface as trimesh's own steps
+
+FILES = [MESHES.parents[1] / "meshes" / "example1_cube.obj", *sorted(MESHES.iterdir())]
+
+
+def _trimesh_merged(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    merged = trimesh.Trimesh(mesh.vertices.copy(), mesh.faces.copy(), process=False)
+    merged.merge_vertices()
+    return merged
+
+
+def _near_duplicates() -> trimesh.Trimesh:
+    rng = np.random.default_rng(3)
+    points = rng.random((300, 3))
+    vertices = np.vstack([points, points + 4e-9, points + 6e-9, points - 1e-8, rng.random((50, 3))])
+    return trimesh.Trimesh(vertices, rng.integers(0, len(vertices) - 50, (900, 3)), process=False)
+
+
+def _soup(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    return trimesh.Trimesh(mesh.triangles.reshape(-1, 3), np.arange(3 * len(mesh.faces)).reshape(-1, 3),
+                           process=False)
+
+
+@pytest.mark.parametrize("make", [
+    lambda: _soup(trimesh.creation.uv_sphere(count=[16, 16])),
+    lambda: _soup(trimesh.creation.icosphere(2).apply_scale(1e6).apply_translation((3e8, -2e8, 1e7))),
+    _near_duplicates,
+    lambda: trimesh.load(MESHES / "torus_coacd.stl", force="mesh", process=False),
+], ids=["sphere soup", "far and large", "near duplicates", "coacd stl"])
+def test_vertex_merging_is_trimeshs(make, monkeypatch):
+    mesh = make()
+    want = _trimesh_merged(mesh)
+    for colliding in (False, True):
+        if colliding:  # every key equal: trimesh's own merge takes over
+            monkeypatch.setattr(surface_module, "_mix", lambda key: key.fill(0))
+        got = trimesh.Trimesh(mesh.vertices.copy(), mesh.faces.copy(), process=False)
+        surface_module._merge_vertices(got)
+        assert got.vertices.tobytes() == want.vertices.tobytes()
+        assert got.faces.tobytes() == want.faces.tobytes()
+
+
+def test_the_callers_mesh_is_left_as_it_was():
+    mesh = _soup(trimesh.creation.icosphere(2))
+    vertices, triangles = mesh.vertices.copy(), mesh.faces.copy()
+    obj = object_from_mesh(mesh)
+    assert len(obj.faces) == 320
+    np.testing.assert_array_equal(mesh.vertices, vertices)
+    np.testing.assert_array_equal(mesh.faces, triangles)
+
+
+def _eager_bodies(T: np.ndarray) -> np.ndarray:
+    edges = np.sort(T[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    _, edge, count = np.unique(surface_module._row_keys(edges), return_inverse=True, return_counts=True)
+    edge = edge.ravel()
+    owner = np.repeat(np.arange(len(T)), 3)
+    order = np.argsort(edge, kind="stable")
+    pairs = owner[order][count[edge[order]] == 2].reshape(-1, 2)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(T), len(T)))
+    return connected_components(graph, directed=False)[1]
+
+
+@pytest.mark.parametrize("path", FILES, ids=lambda p: p.name)
+def test_bodies_are_those_of_the_edge_count(path):
+    raw = trimesh.load(path, force="mesh", process=False)
+    surface = surface_module._cleaned(raw, "")[0]
+    np.testing.assert_array_equal(surface_module._bodies(surface), _eager_bodies(np.asarray(surface.faces)))
