@@ -13,6 +13,7 @@ answers from the database.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import statistics
@@ -85,12 +86,10 @@ def unverified(folder: Path) -> int:
 def node_answers(requests: int, folder: Path) -> dict | None:
     """Round trip of the installed node from the database and planned (None without an install space)."""
     try:
-        import rclpy
         from formclosure_interfaces.srv import PlanGrasp
-        from rclpy.executors import SingleThreadedExecutor
 
-        from formclosure_ros.ros.demo import domain_id_for, start_node, stop_process
         from formclosure_ros.ros.demo_client import wait_for_future
+        from formclosure_ros.ros.process import domain_id_for, running_node
     except ImportError:
         return None
     from ament_index_python.packages import get_package_share_directory
@@ -100,36 +99,26 @@ def node_answers(requests: int, folder: Path) -> dict | None:
                                   node_options)
     grasp_database.write_rows(folder / "node_db", rows)
     domain = domain_id_for(os.getpid(), offset=53)
-    os.environ["ROS_DOMAIN_ID"], os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = str(domain), "LOCALHOST"
     figures = {}
-    with tempfile.TemporaryFile("w+") as log:
-        for label, extra in (("planned", []), ("database", ["-p", f"grasp_database:={folder / 'node_db'}"])):
-            node = start_node(domain, log, extra)
-            context = rclpy.Context()
-            rclpy.init(context=context, domain_id=domain)
-            client_node = rclpy.create_node("catalogue_benchmark_client", context=context)
-            executor = SingleThreadedExecutor(context=context)
-            executor.add_node(client_node)
-            try:
-                client = client_node.create_client(PlanGrasp, "/grasp_planner/plan_grasp")
-                if not client.wait_for_service(timeout_sec=30):
-                    return None
-                times, messages = [], set()
-                for k in range(requests + 5):
-                    t0 = time.perf_counter()
-                    future = client.call_async(PlanGrasp.Request())
-                    wait_for_future(executor, future, 30)
-                    if k >= 5:
-                        times.append(time.perf_counter() - t0)
-                        messages.add("database" in future.result().message)
-                figures[label] = {"median_ms": 1e3 * statistics.median(times),
-                                  "p95_ms": 1e3 * sorted(times)[int(0.95 * (len(times) - 1))],
-                                  "from_database": messages == {True}}
-            finally:
-                executor.shutdown()
-                client_node.destroy_node()
-                rclpy.shutdown(context=context)
-                stop_process(node)
+    for label, overrides in (("planned", []), ("database", [f"grasp_database:={folder / 'node_db'}"])):
+        stack = contextlib.ExitStack()
+        try:
+            node = stack.enter_context(running_node(overrides=overrides, domain_id=domain,
+                                                    client_name="catalogue_benchmark_client"))
+        except RuntimeError:  # no install space, or the node did not come up
+            return None
+        with stack:
+            times, messages = [], set()
+            for k in range(requests + 5):
+                t0 = time.perf_counter()
+                future = node.plan.call_async(PlanGrasp.Request())
+                wait_for_future(node.executor, future, 30)
+                if k >= 5:
+                    times.append(time.perf_counter() - t0)
+                    messages.add("database" in future.result().message)
+        figures[label] = {"median_ms": 1e3 * statistics.median(times),
+                          "p95_ms": 1e3 * sorted(times)[int(0.95 * (len(times) - 1))],
+                          "from_database": messages == {True}}
     return figures
 
 

@@ -26,18 +26,16 @@ import json
 import os
 import statistics
 import sys
-import tempfile
 import time
 
 import psutil
-import rclpy
 from formclosure_interfaces.srv import ListFaces, PlanGrasp
 from geometry_msgs.msg import Point
 from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
-from formclosure_ros.ros.demo import InstallSpaceError, domain_id_for, start_node, stop_process
+from formclosure_ros.ros.process import InstallSpaceError, domain_id_for, running_node, stop_process
 from formclosure_ros.ros.demo_client import wait_for_future
 from formclosure_ros.solver import example1
 
@@ -75,32 +73,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run(args) -> dict:
-    domain_id = domain_id_for(os.getpid(), offset=37)
-    os.environ['ROS_DOMAIN_ID'] = str(domain_id)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    with tempfile.TemporaryFile('w+') as log:
-        node = start_node(domain_id, log)
-        context = rclpy.Context()
-        rclpy.init(context=context, domain_id=domain_id)
-        client_node = rclpy.create_node('node_benchmark_client', context=context)
-        executor = make_executor(args.client_executor, context)
-        executor.add_node(client_node)
-        try:
-            client = client_node.create_client(PlanGrasp, '/grasp_planner/plan_grasp')
-            if not client.wait_for_service(timeout_sec=args.timeout):
-                log.seek(0)
-                raise RuntimeError('the node did not offer /grasp_planner/plan_grasp in time; its log:\n'
-                                   + log.read())
-            figures = measure(client, executor, psutil.Process(node.pid), args)
-            figures['list_faces_during_plan_ms'] = list_faces_during_plan(client_node, client, executor, args)
-            return figures
-        finally:
-            executor.shutdown()
-            client_node.destroy_node()
-            rclpy.shutdown(context=context)
-            node_rc = stop_process(node)
-            if node_rc != 0:
-                print(f'node_benchmark: the node exited with code {node_rc}', file=sys.stderr)
+    def executor(context):
+        return make_executor(args.client_executor, context)
+
+    with running_node(domain_id=domain_id_for(os.getpid(), offset=37), executor=executor,
+                      client_name='node_benchmark_client', start_timeout=args.timeout) as node:
+        figures = measure(node.plan, node.executor, psutil.Process(node.process.pid), args)
+        figures['list_faces_during_plan_ms'] = list_faces_during_plan(node.client_node, node.plan,
+                                                                      node.executor, args)
+        node_rc = stop_process(node.process)
+    if node_rc != 0:
+        print(f'node_benchmark: the node exited with code {node_rc}', file=sys.stderr)
+    return figures
 
 
 def make_executor(kind: str, context):

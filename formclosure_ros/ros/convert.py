@@ -205,6 +205,22 @@ def feedback_msg(record: IterationRecord, best_epsilon: float, poses: PoseArray)
         best_epsilon=finite(best_epsilon), fingertip_poses=poses)
 
 
+class Answer:
+    """A request's outcome, ready to fill a PlanGrasp response or a ComputeGrasp result."""
+
+    __slots__ = ('result', 'placement', 'stamp', 'planning_time', 'poses')
+
+    def __init__(self, result: PlanResult, placement: Placement, stamp, planning_time: float,
+                 poses: PoseArray | None = None) -> None:
+        self.result, self.placement, self.stamp, self.planning_time = result, placement, stamp, planning_time
+        self.poses = poses
+
+    def fill(self, message):
+        """``message`` (a PlanGrasp response or a ComputeGrasp result), filled."""
+        return fill_plan_response(message, self.result, self.placement, self.stamp, self.planning_time,
+                                  self.poses)
+
+
 def fill_faces_response(response, obj: GraspObject):
     """Fill a ListFaces response from an object: its faces and what the clean-up found and did."""
     faces = list(obj.faces)

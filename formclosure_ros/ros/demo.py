@@ -11,7 +11,8 @@
 3. stops the node (SIGINT, then SIGKILL if it does not exit in time).
 
 Exit status: 0 only if the client's plans and goals went as expected (see ``formclosure-demo-client``),
-1 otherwise, 2 if the install space is missing.
+1 otherwise, 2 if the install space is missing or the node did not come up.  The node is run by
+:func:`formclosure_ros.ros.process.running_node`.
 Needs ``make build`` and ``source install/setup.bash`` (``make demo`` does both).
 """
 
@@ -19,84 +20,14 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
-import signal
 import subprocess
 import sys
-import tempfile
 
-from ament_index_python.packages import PackageNotFoundError, get_package_prefix, get_package_share_directory
+from formclosure_ros.ros.process import (NODE_EXECUTABLE, InstallSpaceError, domain_id_for,
+                                         installed_executable, installed_params_file, ros_environment,
+                                         running_node, stop_process)
 
-PACKAGE = 'formclosure_ros'
-NODE_EXECUTABLE = 'grasp_planner_node'
 CLIENT_EXECUTABLE = 'formclosure-demo-client'
-
-
-class InstallSpaceError(RuntimeError):
-    """The package is not built or its install space is not sourced."""
-
-
-def installed_executable(name: str) -> str:
-    """Path of a console script of the installed package (``<prefix>/lib/formclosure_ros/<name>``).
-
-    Falls back to ``PATH``; raises InstallSpaceError when neither has it.
-    """
-    try:
-        candidate = os.path.join(get_package_prefix(PACKAGE), 'lib', PACKAGE, name)
-    except (PackageNotFoundError, ValueError):
-        candidate = ''
-    if candidate and os.access(candidate, os.X_OK):
-        return candidate
-    found = shutil.which(name)
-    if found:
-        return found
-    raise InstallSpaceError(f'{name} not found: run `make build` and `source install/setup.bash`')
-
-
-def installed_params_file() -> str:
-    """The installed ``share/formclosure_ros/config/grasp_planner.yaml``."""
-    try:
-        path = os.path.join(get_package_share_directory(PACKAGE), 'config', 'grasp_planner.yaml')
-    except (PackageNotFoundError, ValueError):
-        raise InstallSpaceError(f'package {PACKAGE} is not in the ament index: run `make build` and '
-                                '`source install/setup.bash`') from None
-    if not os.path.isfile(path):
-        raise InstallSpaceError(f'{path} is missing: run `make build`')
-    return path
-
-
-def domain_id_for(pid: int, offset: int = 0) -> int:
-    """A ROS domain id in 1..100 (below the ports Linux hands out as ephemeral) derived from a pid."""
-    return 1 + (pid + offset) % 100
-
-
-def ros_environment(domain_id: int) -> dict:
-    """This process's environment on an isolated domain, discovery on this machine only."""
-    env = dict(os.environ)
-    env['ROS_DOMAIN_ID'] = str(domain_id)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env.pop('ROS_STATIC_PEERS', None)
-    env['PYTHONUNBUFFERED'] = '1'
-    return env
-
-
-def start_node(domain_id: int, log, extra_ros_args=()) -> subprocess.Popen:
-    """Start the installed node with the installed params file; its output goes to ``log``."""
-    command = [installed_executable(NODE_EXECUTABLE), '--ros-args', '--params-file', installed_params_file(),
-               *extra_ros_args]
-    return subprocess.Popen(command, env=ros_environment(domain_id), stdout=log, stderr=subprocess.STDOUT,
-                            stdin=subprocess.DEVNULL)
-
-
-def stop_process(proc: subprocess.Popen, timeout: float = 10.0) -> int:
-    """SIGINT, wait up to ``timeout`` s, then SIGKILL; return the exit code (negative if killed)."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            return proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-    return proc.wait()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -113,21 +44,18 @@ def main(argv=None) -> int:
     try:
         client = installed_executable(CLIENT_EXECUTABLE)
         params = installed_params_file()
-        with tempfile.NamedTemporaryFile('w+', prefix='grasp_planner_node.', suffix='.log') as log:
-            print(f'demo: ROS_DOMAIN_ID={domain_id}, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST')
-            print(f'demo: starting {installed_executable(NODE_EXECUTABLE)} --ros-args --params-file {params}')
-            node = start_node(domain_id, log)
-            try:
-                print(f'demo: running {client} (a separate process)\n', flush=True)
-                client_rc = _run_client(client, domain_id, args.timeout)
-            finally:
-                node_rc = stop_process(node)
-            log.seek(0)
-            print('\ndemo: the node\'s log:')
-            print(''.join('  | ' + line for line in log.readlines()), end='')
-    except InstallSpaceError as exc:
+        print(f'demo: ROS_DOMAIN_ID={domain_id}, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST')
+        print(f'demo: starting {installed_executable(NODE_EXECUTABLE)} --ros-args --params-file {params}')
+        with running_node(domain_id=domain_id, client_name='demo_watch', start_timeout=args.timeout) as node:
+            print(f'demo: running {client} (a separate process)\n', flush=True)
+            client_rc = _run_client(client, domain_id, args.timeout)
+            node_rc = stop_process(node.process)
+            log = node.log()
+    except (InstallSpaceError, RuntimeError) as exc:
         print(f'demo: error: {exc}', file=sys.stderr)
         return 2
+    print('\ndemo: the node\'s log:')
+    print(''.join('  | ' + line for line in log.splitlines(keepends=True)), end='')
     print(f'demo: node stopped with SIGINT (exit code {node_rc}); client exit code {client_rc}')
     ok = client_rc == 0
     print('demo: ' + ('the plans and the ranked goal found form-closure grasps, the long goal was cancelled'

@@ -3,16 +3,23 @@
 Every parameter comes from an :class:`~formclosure_ros.common.options.Option`: the plan options of
 :class:`~formclosure_ros.common.options.PlanOptions` and the node's own of :class:`NodeSettings` below.  From
 them: the declared defaults, the descriptors (type, description, range, ``additional_constraints``) and
-the check of every set (:func:`settings_with`), which is the library's own check.
+the check of every set (:func:`settings_with`), which is the library's own check.  On the node,
+:class:`NodeParameters` declares them and keeps the checked snapshot every request reads.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import threading
 from dataclasses import dataclass, field
+from typing import Callable
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,
+                                SetParametersResult)
+from rclpy.node import Node
+from rclpy.parameter import Parameter
 
+from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.common.options import (PLAN_OPTIONS, Option, PlanOptions, declared_options,
                                             markdown_table, option)
 from formclosure_ros.ros.placement import check_frame_id
@@ -133,6 +140,109 @@ def settings_with(settings: NodeSettings, changes: dict) -> NodeSettings:
     node = {k: v for k, v in changes.items() if k in _NODE_NAMES}
     plan = {k: v for k, v in changes.items() if k not in _NODE_NAMES}
     return dataclasses.replace(settings, **node, plan=PlanOptions.from_mapping(plan, base=settings.plan))
+
+
+#: Array types an empty list may arrive as (an empty list carries no element type).
+EMPTY_ARRAY_TYPES = (Parameter.Type.BYTE_ARRAY, Parameter.Type.BOOL_ARRAY, Parameter.Type.DOUBLE_ARRAY,
+                     Parameter.Type.STRING_ARRAY)
+
+
+class NodeParameters:
+    """Declares every parameter on ``node`` with its descriptor and keeps one checked snapshot of them.
+
+    Every set, overrides at start-up (``--params-file``, ``-p``) included, is coerced (an integer for a
+    double, any empty array for ``face_indices``), checked as the library checks its options, and
+    refused with the reason when unusable.
+
+    Parameters
+    ----------
+    node
+        The node to declare them on.
+    check_mesh
+        Raises InvalidInputError for a ``mesh_path`` that cannot be resolved (a set at run time is
+        refused; at start-up the reason is logged: requests may name a mesh).
+    on_database
+        Called with the new ``grasp_database`` folder when it is set (to start reading it).
+    """
+
+    def __init__(self, node: Node, check_mesh: Callable[[str], object],
+                 on_database: Callable[[str], object]) -> None:
+        self._node = node
+        self._check_mesh = check_mesh
+        self._on_database = on_database
+        self._settings = NodeSettings()
+        self._lock = threading.Lock()
+        self._declaring = False
+        self._untyped_empty_faces = False
+        node.add_pre_set_parameters_callback(self._coerce)
+        node.add_on_set_parameters_callback(self._validate)
+        node.add_post_set_parameters_callback(self._store)
+        self._declare()
+
+    def settings(self) -> NodeSettings:
+        """One consistent snapshot of all parameters (an immutable object)."""
+        with self._lock:
+            return self._settings
+
+    def _declare(self) -> None:
+        self._declaring = True
+        self._untyped_empty_faces = False
+        try:
+            for name, default in parameter_defaults().items():
+                descriptor = parameter_descriptor(name)
+                # An empty list has no element type: declare the array's type, the value follows below.
+                typed = Parameter.Type(descriptor.type) if default == [] else default
+                self._node.declare_parameter(name, typed, descriptor)
+        finally:
+            self._declaring = False
+        if self._untyped_empty_faces:
+            # No value yet, or an empty YAML list (face_indices: []), which arrives untyped: store [].
+            self._node.set_parameters([Parameter('face_indices', Parameter.Type.INTEGER_ARRAY, [])])
+
+    def _coerce(self, parameters: list[Parameter]) -> list[Parameter]:
+        """``ros2 param set /grasp_planner step_size 1`` sends an integer, and ``... face_indices "[]"``
+        an empty bool array."""
+        return [_coerced(p) for p in parameters]
+
+    def _validate(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Refuse, with the reason, a set of values that would make the settings unusable."""
+        changes = {p.name: p.value for p in parameters if p.name in PARAMETER_NAMES}
+        if self._declaring and changes.get('face_indices', ()) is None:
+            self._untyped_empty_faces = True
+            changes['face_indices'] = ()
+        try:
+            candidate = settings_with(self.settings(), changes)
+            if 'mesh_path' in changes:
+                if self._declaring:
+                    self._warn_unresolvable(candidate.mesh_path)
+                else:
+                    self._check_mesh(candidate.mesh_path)
+        except (InvalidInputError, TypeError, ValueError) as exc:  # never let a set take the node down
+            return SetParametersResult(successful=False, reason=f'{", ".join(changes)}: {exc}')
+        return SetParametersResult(successful=True)
+
+    def _warn_unresolvable(self, uri: str) -> None:
+        try:
+            self._check_mesh(uri)
+        except InvalidInputError as exc:
+            self._node.get_logger().warning(f'mesh_path: {exc}')
+
+    def _store(self, parameters: list[Parameter]) -> None:
+        changes = {p.name: p.value for p in parameters if p.name in PARAMETER_NAMES}
+        if changes.get('face_indices', ()) is None:
+            changes['face_indices'] = ()  # the untyped empty list of a YAML file, retyped just after
+        with self._lock:
+            self._settings = settings_with(self._settings, changes)
+        if changes.get('grasp_database'):
+            self._on_database(changes['grasp_database'])  # read in the background from now
+
+
+def _coerced(p: Parameter) -> Parameter:
+    if p.name in DOUBLE_PARAMETERS and p.type_ == Parameter.Type.INTEGER:
+        return Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+    if p.name == 'face_indices' and p.type_ in EMPTY_ARRAY_TYPES and len(p.value) == 0:
+        return Parameter(p.name, Parameter.Type.INTEGER_ARRAY, [])
+    return p
 
 
 def readme_table() -> str:

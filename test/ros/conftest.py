@@ -24,7 +24,8 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from visualization_msgs.msg import MarkerArray
 
 from formclosure_ros.ros.diagnostics import key_values_dict
-from formclosure_ros.ros.node import DIAGNOSTICS_QOS, GraspPlannerNode
+from formclosure_ros.ros.node import GraspPlannerNode
+from formclosure_ros.ros.publishers import DIAGNOSTICS_QOS
 
 #: A domain of this test process only (the cross-process test derives another one).
 DOMAIN_ID = 1 + os.getpid() % 100

@@ -40,7 +40,7 @@ def _database(tmp_path, mesh_path, **options):
 
 def _loaded(ros, folder):
     """Wait until the node's source of the database at ``folder`` has read what is there now."""
-    source = ros.node._database(str(folder))
+    source = ros.node.objects.database(str(folder))
     assert source.wait(10.0)
     source.refresh()
     assert source.wait(10.0)
@@ -132,10 +132,10 @@ def test_a_slow_load_does_not_hold_up_a_request(planner_graph, tmp_path, held_pa
     assert ros.set_parameter('grasp_database', str(folder)).successful  # starts the load, held in read_part
     try:
         planned = ros.plan()
-        assert started.wait(5.0) and ros.node._database(str(folder)).loading
+        assert started.wait(5.0) and ros.node.objects.database(str(folder)).loading
         assert planned.status == FORM_CLOSURE and 'grasp database' not in planned.message
         again = ros.plan()
-        assert ros.node._database(str(folder)).loading and 'grasp database' not in again.message
+        assert ros.node.objects.database(str(folder)).loading and 'grasp database' not in again.message
     finally:
         release.set()
     _loaded(ros, folder)
@@ -192,7 +192,7 @@ def test_the_database_is_read_from_start_up_and_closed_with_the_node(planner_gra
     folder = _database(tmp_path, mesh)
     ros = planner_graph(overrides=[Parameter('mesh_path', value=str(mesh)),
                                    Parameter('grasp_database', value=str(folder))])
-    source = ros.node._grasp_database
+    source = ros.node.objects.current_database
     assert source is not None and source.path == str(folder)    # made at start-up, not by a request
     assert source.wait(10.0) and len(source) > 0
     answer = ros.plan()

@@ -34,8 +34,8 @@ from formclosure_ros.planning.request import plan_grasp
 from formclosure_ros.ros import convert
 from formclosure_ros.ros.diagnostics import key_values_dict
 from formclosure_ros.ros.meshes import MeshCache, object_bytes, resolve_mesh_uri
-from formclosure_ros.ros.node import POSES_QOS
 from formclosure_ros.ros.parameters import NODE_OPTIONS, PARAMETERS, parameter_defaults, readme_table
+from formclosure_ros.ros.publishers import POSES_QOS
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 CUBE_NORMALS = [(1, 0, 0), (0, 1, 0), (0, 0, 1), (0, -1, 0), (-1, 0, 0), (0, 0, -1)]
@@ -397,7 +397,7 @@ def test_an_unexpected_exception_is_answered_and_logged(ros):
     def broken_loader(path, **limits):
         raise RuntimeError('disk on fire')
 
-    ros.node.meshes = MeshCache(loader=broken_loader)
+    ros.node.objects.meshes = MeshCache(loader=broken_loader)
     response = ros.plan()
     assert response.status == NOT_FOUND and not response.success
     assert 'disk on fire' in response.message and response.termination_reason == 'error'
@@ -405,7 +405,7 @@ def test_an_unexpected_exception_is_answered_and_logged(ros):
     assert _statuses(ros.diagnostics)[0].level == DiagnosticStatus.ERROR
     faces = ros.list_faces()
     assert not faces.success and 'disk on fire' in faces.message
-    ros.node.meshes = MeshCache()
+    ros.node.objects.meshes = MeshCache()
     assert ros.plan().success
 
 

@@ -14,13 +14,12 @@ import time
 import numpy as np
 import psutil
 import pytest
-import rclpy
 from formclosure_interfaces.srv import ListFaces, PlanGrasp
 from geometry_msgs.msg import Point
 from rcl_interfaces.srv import GetParameters
-from rclpy.executors import SingleThreadedExecutor
 
 from formclosure_ros.ros.node import REQUEST_QOS
+from formclosure_ros.ros.process import running_node
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 INSTALL = ROOT / 'install' / 'formclosure_ros'
@@ -46,13 +45,6 @@ def _skip_reason():
 pytestmark = pytest.mark.skipif(_skip_reason() is not None, reason=_skip_reason() or '')
 
 
-def _environment():
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
-    env.pop('ROS_STATIC_PEERS', None)
-    return env
-
-
 def _call(executor, client, request):
     future = client.call_async(request)
     executor.spin_until_future_complete(future, timeout_sec=CALL_TIMEOUT)
@@ -62,34 +54,13 @@ def _call(executor, client, request):
 
 @contextlib.contextmanager
 def _running_node(tmp_path, *overrides):
-    """The installed node as a process (params file, then ``-p`` overrides) and a client on a private
-    Context, once ``~/plan_grasp`` is up; everything is stopped on the way out."""
-    log_path = tmp_path / 'node.log'
-    with open(log_path, 'w') as log:
-        command = [str(NODE), '--ros-args', '--params-file', str(PARAMS)]
-        for override in overrides:
-            command += ['-p', override]
-        node = subprocess.Popen(command, env=_environment(), stdout=log, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL)
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=DOMAIN_ID)
-    client_node = rclpy.create_node('process_test_client', context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(client_node)
-    try:
-        plan = client_node.create_client(PlanGrasp, '/grasp_planner/plan_grasp')
-        deadline = time.monotonic() + START_TIMEOUT
-        while not plan.wait_for_service(timeout_sec=0.5):
-            assert node.poll() is None, 'the node exited early:\n' + log_path.read_text()
-            assert time.monotonic() < deadline, 'no service within the timeout:\n' + log_path.read_text()
-        yield node, log_path, client_node, executor, plan
-    finally:
-        executor.shutdown()
-        client_node.destroy_node()
-        rclpy.shutdown(context=context)
-        if node.poll() is None:
-            node.kill()
-            node.wait(timeout=STOP_TIMEOUT)
+    """The installed node (params file, then ``-p`` overrides) and a client on a private Context, once
+    ``~/plan_grasp`` is up (:func:`~formclosure_ros.ros.process.running_node`): ``(process, log path,
+    client node, executor, plan client)``."""
+    with running_node(overrides=overrides, domain_id=DOMAIN_ID, log_path=tmp_path / 'node.log',
+                      client_name='process_test_client', start_timeout=START_TIMEOUT,
+                      stop_timeout=STOP_TIMEOUT) as node:
+        yield node.process, node.log_path, node.client_node, node.executor, node.plan
 
 
 def test_installed_node_answers_and_stops_cleanly_on_sigint(tmp_path):

@@ -22,7 +22,7 @@ from visualization_msgs.msg import Marker
 from formclosure_ros.common.options import PRESETS, PlanOptions
 from formclosure_ros.common.result import PlanResult
 from formclosure_ros.planning.ranked import distinct
-from formclosure_ros.ros.node import DIAGNOSTICS_QOS
+from formclosure_ros.ros.publishers import DIAGNOSTICS_QOS
 from formclosure_ros.solver.verification import grasp_problems
 
 TIMEOUT = 10.0
