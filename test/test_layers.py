@@ -102,3 +102,70 @@ def test_the_public_api_is_importable_from_the_package():
         assert defined_in.split('.')[1] in ('common', 'geometry', 'solver', 'planning'), name
     with pytest.raises(AttributeError):
         formclosure_ros.no_such_name
+
+
+def _package_modules():
+    """Every module of the package, by name, with its path."""
+    return {_module_name(p): p for p in PACKAGE.rglob('*.py')}
+
+
+def _imported_modules(path, modules):
+    """The package's modules a file imports, anywhere in it (``from pkg import module`` included)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names if a.name in modules}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.module.startswith('formclosure_ros'):
+            for alias in node.names:
+                child = f'{node.module}.{alias.name}'
+                found.add(child if child in modules else node.module)
+    return found & set(modules)
+
+
+def test_no_module_imports_itself_through_others():
+    """No import circle, lazy imports in functions included: the graph of module imports is acyclic."""
+    modules = _package_modules()
+    graph = {name: _imported_modules(path, modules) - {name} for name, path in modules.items()}
+    done, on_path, circles = set(), [], []
+
+    def visit(name):
+        if name in on_path:
+            circles.append(on_path[on_path.index(name):] + [name])
+            return
+        if name in done:
+            return
+        on_path.append(name)
+        for other in sorted(graph[name]):
+            visit(other)
+        on_path.pop()
+        done.add(name)
+
+    for name in sorted(graph):
+        visit(name)
+    assert not circles, circles
+
+
+def test_no_private_name_is_imported_from_another_module():
+    wrong = []
+    for name, path in _package_modules().items():
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            if isinstance(node, ast.ImportFrom) and (node.module or '').startswith('formclosure_ros'):
+                wrong += [f'{name}: {node.module}.{a.name}' for a in node.names
+                          if a.name.startswith('_') and not a.name.startswith('__')]
+    assert not wrong, wrong
+
+
+def test_no_module_only_passes_on_what_another_defines():
+    """A shim (imports and ``__all__``, nothing of its own) hides where a name lives: none is kept."""
+    shims = []
+    for name, path in _package_modules().items():
+        if path.name == '__init__.py':
+            continue
+        body = [n for n in ast.parse(path.read_text()).body
+                if not (isinstance(n, ast.Expr) and isinstance(n.value, ast.Constant))]  # the docstring
+        own = [n for n in body if not isinstance(n, (ast.Import, ast.ImportFrom))
+               and not (isinstance(n, ast.Assign)
+                        and [getattr(t, 'id', '') for t in n.targets] == ['__all__'])]
+        if not own:
+            shims.append(name)
+    assert not shims, shims

@@ -23,62 +23,23 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
+from formclosure_ros.benchmarks.measure import (EXAMPLE1_OPTIONS, PAPER_FACES, PAPER_RANDOM_START,
+                                                example1_mesh, median_ms, median_plan_ms, paper_faces)
 from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.geometry.mesh import GraspObject, load_object, object_from_mesh
 from formclosure_ros.planning.auto_faces import rank_face_sets
-from formclosure_ros.solver import example1
 from formclosure_ros.solver.planner import GraspPlanner
 
-PAPER_FACES = list(example1.FACES)
-PAPER_RANDOM_START = example1.RANDOM_START
-#: Example 1 as the paper sets it, with the adaptive search: the figures of the README's tables.
-EXAMPLE1_OPTIONS = PlanOptions.preset("paper", search_method="adaptive")
 PAPER_TABLE1 = {"approach1": {"time_s": 3.89, "iterations": 7},
                 "approach2": {"time_s": 0.21, "iterations": 1}}
-
-
-def _median_plan_ms(fn, repeats: int) -> dict:
-    """Medians of a plan: wall clock (planner construction and epsilon included), the result's
-    ``solve`` (epsilon excluded) and ``quality`` (the epsilon alone), in ms; and the last result."""
-    results, walls = [], []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        results.append(fn())
-        walls.append(time.perf_counter() - t0)
-    med = statistics.median
-    return {"wall_ms": 1e3 * med(walls),
-            "solve_ms": 1e3 * med(r.timings.get("solve", 0.0) for r in results),
-            "quality_ms": 1e3 * med(r.timings.get("quality", 0.0) for r in results),
-            "result": results[-1]}
-
-
-def _median_ms(fn, repeats: int) -> tuple[float, object]:
-    out, times = None, []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times), out
-
-
-def example1_mesh() -> Path:
-    """The installed Example 1 cube (``share/formclosure_ros/meshes``, found through the ament index)."""
-    from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-    try:
-        return Path(get_package_share_directory("formclosure_ros")) / "meshes" / "example1_cube.obj"
-    except PackageNotFoundError:
-        raise SystemExit("formclosure_ros is not in the ament index: source install/setup.bash "
-                         "(make benchmark does) or pass --mesh") from None
 
 
 def example1(obj: GraspObject, repeats: int) -> dict:
@@ -87,7 +48,7 @@ def example1(obj: GraspObject, repeats: int) -> dict:
     for method in ("paper", "adaptive"):
         options = PlanOptions.preset("paper", search_method=method)
         for approach, start in (("approach1", PAPER_RANDOM_START), ("approach2", None)):
-            m = _median_plan_ms(lambda: GraspPlanner(obj, PAPER_FACES, options).plan(start), repeats)
+            m = median_plan_ms(lambda: GraspPlanner(obj, PAPER_FACES, options).plan(start), repeats)
             result = m.pop("result")
             rows[f"{method}/{approach}"] = {
                 "method": method, "approach": approach, **m,
@@ -110,11 +71,11 @@ def one_iteration(obj: GraspObject, repeats: int) -> dict:
         return planner.test(planner.model.primitive_wrenches(new))
 
     parts = {
-        "qp_ms": _median_ms(lambda: planner.step_qp.solve(points, test.direction, 0.5), repeats)[0],
-        "lp_ms": _median_ms(lambda: planner.test(planner.model.primitive_wrenches(points)), repeats)[0],
-        "snap_ms": _median_ms(lambda: planner.snap(points), repeats)[0],
+        "qp_ms": median_ms(lambda: planner.step_qp.solve(points, test.direction, 0.5), repeats)[0],
+        "lp_ms": median_ms(lambda: planner.test(planner.model.primitive_wrenches(points)), repeats)[0],
+        "snap_ms": median_ms(lambda: planner.snap(points), repeats)[0],
     }
-    return {"n_wrenches": planner.model.n_wrenches, "iteration_ms": _median_ms(step, repeats)[0], **parts}
+    return {"n_wrenches": planner.model.n_wrenches, "iteration_ms": median_ms(step, repeats)[0], **parts}
 
 
 def fingers_and_edges(obj: GraspObject, repeats: int) -> dict:
@@ -125,7 +86,7 @@ def fingers_and_edges(obj: GraspObject, repeats: int) -> dict:
     for n in range(3, 9):
         faces = list(rank_face_sets(poly, n, max_candidate_faces=10)[0])
         options = PlanOptions(friction_coefficient=0.5, torque_scale="auto", max_restarts=4)
-        m = _median_plan_ms(lambda: GraspPlanner(poly, faces, options).plan(), repeats)
+        m = median_plan_ms(lambda: GraspPlanner(poly, faces, options).plan(), repeats)
         result = m.pop("result")
         per_iter = 1e3 * result.timings.get("search", 0.0) / max(result.iterations, 1)
         fingers.append({"fingers": n, **m, "iterations": result.iterations,
@@ -133,7 +94,7 @@ def fingers_and_edges(obj: GraspObject, repeats: int) -> dict:
     edges = []
     for m in (4, 8, 16, 32):
         options = dataclasses.replace(EXAMPLE1_OPTIONS, cone_edges=m)
-        t = _median_plan_ms(lambda: GraspPlanner(obj, PAPER_FACES, options).plan(PAPER_RANDOM_START), repeats)
+        t = median_plan_ms(lambda: GraspPlanner(obj, PAPER_FACES, options).plan(PAPER_RANDOM_START), repeats)
         result = t.pop("result")
         edges.append({"cone_edges": m, "n_wrenches": 4 * m, **t, "iterations": result.iterations,
                       "form_closure": result.success})
@@ -171,9 +132,9 @@ def mesh_sizes(repeats: int, largest: int) -> dict:
             mesh = gridded_cube(n)
             path = Path(tmp) / f"box_{len(mesh.faces)}.stl"
             mesh.export(path)
-            load_ms, obj = _median_ms(lambda: load_object(path), max(1, repeats // 4))
-            faces = _paper_faces(obj)
-            solve_ms, result = _median_ms(
+            load_ms, obj = median_ms(lambda: load_object(path), max(1, repeats // 4))
+            faces = paper_faces(obj)
+            solve_ms, result = median_ms(
                 lambda: GraspPlanner(obj, faces, EXAMPLE1_OPTIONS).plan(PAPER_RANDOM_START), repeats)
             rows.append({"triangles": len(mesh.faces), "faces": len(obj.faces), "load_and_faces_ms": load_ms,
                          "solve_ms": solve_ms, "iterations": result.iterations,
@@ -182,22 +143,16 @@ def mesh_sizes(repeats: int, largest: int) -> dict:
     return {"rows": rows, "peak_memory": memory}
 
 
-def _paper_faces(obj) -> list[int]:
-    """Indices of the faces x = +2, y = +2, z = +2, y = -2 of a (subdivided) cube."""
-    wanted = [(1, 0, 0), (0, 1, 0), (0, 0, 1), (0, -1, 0)]
-    return [next(f.index for f in obj.faces if np.allclose(f.normal, w, atol=1e-6)) for w in wanted]
-
-
 def _peak_memory(path: Path) -> dict:
     """Peak RSS of a fresh process that imports the solver, loads ``path`` and plans on it."""
     code = (
         "import resource, sys, json\n"
-        "from formclosure_ros.benchmarks.benchmark import _paper_faces, EXAMPLE1_OPTIONS, \\\n"
+        "from formclosure_ros.benchmarks.measure import paper_faces, EXAMPLE1_OPTIONS, \\\n"
         "    PAPER_RANDOM_START\n"
         "from formclosure_ros.geometry.mesh import load_object\n"
         "from formclosure_ros.solver.planner import GraspPlanner\n"
         "obj = load_object(sys.argv[1])\n"
-        "r = GraspPlanner(obj, _paper_faces(obj), EXAMPLE1_OPTIONS).plan(PAPER_RANDOM_START)\n"
+        "r = GraspPlanner(obj, paper_faces(obj), EXAMPLE1_OPTIONS).plan(PAPER_RANDOM_START)\n"
         "print(json.dumps({'peak_rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,"
         " 'triangles': len(obj.mesh.faces), 'form_closure': r.success}))\n"
     )

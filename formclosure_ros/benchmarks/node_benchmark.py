@@ -35,8 +35,8 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
-from formclosure_ros.ros.process import InstallSpaceError, domain_id_for, running_node, stop_process
 from formclosure_ros.ros.demo_client import wait_for_future
+from formclosure_ros.ros.process import InstallSpaceError, domain_id_for, running_node, stop_process
 from formclosure_ros.solver import example1
 
 RSS_AT = (10, 100, 500, 1000)

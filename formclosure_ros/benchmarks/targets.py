@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from formclosure_ros.benchmarks.benchmark import EXAMPLE1_OPTIONS, PAPER_FACES, _median_ms, example1_mesh
+from formclosure_ros.benchmarks.measure import EXAMPLE1_OPTIONS, PAPER_FACES, example1_mesh, median_ms
 from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.geometry.mesh import GraspObject, load_object, object_from_mesh
 from formclosure_ros.planning.face_sets import plan_face_sets
@@ -37,7 +37,7 @@ PAPER = PlanOptions.preset("paper")
 
 
 def _ms(fn, repeats: int) -> float:
-    return _median_ms(fn, repeats)[0]
+    return median_ms(fn, repeats)[0]
 
 
 def example1_plans(cube: GraspObject, repeats: int) -> dict:
