@@ -53,6 +53,10 @@ def _declared(*tags):
     return {el.text.strip() for tag in tags for el in root.iter(tag)}
 
 
+#: The tests' own helper modules (e.g. ``test/ros/node_testing.py``), imported by name from their folder.
+TEST_MODULES = frozenset(p.stem for p in (ROOT / 'test').rglob('*.py'))
+
+
 def _third_party_imports(paths):
     """Map each top-level non-stdlib module imported by ``paths`` to the files importing it."""
     found = {}
@@ -67,7 +71,7 @@ def _third_party_imports(paths):
                 continue
             for name in names:
                 top = name.split('.')[0]
-                if top in (PACKAGE, '__future__') or top in sys.stdlib_module_names:
+                if top in (PACKAGE, '__future__') or top in sys.stdlib_module_names or top in TEST_MODULES:
                     continue
                 found.setdefault(top, set()).add(str(path.relative_to(ROOT)))
     return found

@@ -6,34 +6,11 @@
 the session by a fixture, not at import).
 """
 
-import os
-import time
-
 import pytest
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
-from formclosure_interfaces.action import ComputeGrasp
-from formclosure_interfaces.srv import ListFaces, PlanGrasp
-from geometry_msgs.msg import Point, PoseArray
-from rcl_interfaces.msg import Parameter as ParameterMsg
-from rcl_interfaces.srv import GetParameters, SetParameters
-from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from visualization_msgs.msg import MarkerArray
 
-from formclosure_ros.ros.diagnostics import key_values_dict
-from formclosure_ros.ros.node import GraspPlannerNode
-from formclosure_ros.ros.publishers import DIAGNOSTICS_QOS
-
-#: A domain of this test process only (the cross-process test derives another one).
-DOMAIN_ID = 1 + os.getpid() % 100
-SERVICE = '/grasp_planner/'
-TIMEOUT = 10.0
-#: Deeper than the node's depth 1, so that a burst of iterations is not overwritten on the reader's side.
-POSES_READER_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
+from node_testing import DOMAIN_ID, Graph
 
 
 @pytest.fixture(scope='session', autouse=True)
@@ -43,117 +20,6 @@ def local_discovery():
         patch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
         patch.delenv('ROS_STATIC_PEERS', raising=False)
         yield
-
-
-def plan_request(points=None, type_=PlanGrasp.Request, **fields):
-    """A PlanGrasp request (or, with ``type_=ComputeGrasp.Goal``, a goal) of these fields."""
-    request = type_(**fields)
-    if points is not None:
-        request.initial_points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in points]
-    return request
-
-
-class Graph:
-    """The node under test, a client node and what the client received, on one executor."""
-
-    def __init__(self, context, executor, overrides=(), subscribe=True):
-        self.context, self.executor = context, executor
-        self.node = GraspPlannerNode(context=context, parameter_overrides=list(overrides))
-        self.client_node = rclpy.create_node('test_client', context=context)
-        self.nodes = [self.node, self.client_node]
-        for node in self.nodes:
-            executor.add_node(node)
-        self.poses, self.diagnostics, self.markers = [], [], []
-        self.clients = {}
-        self._action = None
-        if subscribe:
-            self.client_node.create_subscription(MarkerArray, SERVICE + 'markers', self.markers.append,
-                                                 POSES_READER_QOS)
-            self.client_node.create_subscription(PoseArray, SERVICE + 'fingertip_poses', self.poses.append,
-                                                 POSES_READER_QOS)
-            self.client_node.create_subscription(DiagnosticArray, SERVICE + 'iteration_diagnostics',
-                                                 self.diagnostics.append, DIAGNOSTICS_QOS)
-
-    def client(self, srv_type, name):
-        if name not in self.clients:
-            self.clients[name] = self.client_node.create_client(srv_type, SERVICE + name)
-            assert self.clients[name].wait_for_service(timeout_sec=TIMEOUT), name
-        return self.clients[name]
-
-    def call(self, srv_type, name, request, timeout=TIMEOUT):
-        future = self.client(srv_type, name).call_async(request)
-        self.executor.spin_until_future_complete(future, timeout_sec=timeout)
-        assert future.done(), f'{name} did not answer within {timeout} s'
-        return future.result()
-
-    def plan(self, **fields):
-        """Call ~/plan_grasp with a request of these fields (``points``: the initial points)."""
-        return self.call(PlanGrasp, 'plan_grasp', plan_request(**fields))
-
-    def plan_async(self, **fields):
-        return self.client(PlanGrasp, 'plan_grasp').call_async(plan_request(**fields))
-
-    def action_client(self) -> ActionClient:
-        if self._action is None:
-            self._action = ActionClient(self.client_node, ComputeGrasp, SERVICE + 'compute_grasp')
-            assert self._action.wait_for_server(timeout_sec=TIMEOUT), 'no compute_grasp action server'
-        return self._action
-
-    def send_goal(self, feedback=None, **fields):
-        """Send a ComputeGrasp goal of these fields; returns its goal handle (accepted or not)."""
-        future = self.action_client().send_goal_async(plan_request(type_=ComputeGrasp.Goal, **fields),
-                                                      feedback_callback=feedback)
-        self.executor.spin_until_future_complete(future, timeout_sec=TIMEOUT)
-        assert future.done(), 'the goal was neither accepted nor rejected in time'
-        return future.result()
-
-    def goal_result(self, goal_handle, timeout=TIMEOUT):
-        """(status, result) of an accepted goal, waited for."""
-        future = goal_handle.get_result_async()
-        self.executor.spin_until_future_complete(future, timeout_sec=timeout)
-        assert future.done(), f'no goal result within {timeout} s'
-        return future.result().status, future.result().result
-
-    def list_faces(self, mesh_path=''):
-        return self.call(ListFaces, 'list_faces', ListFaces.Request(mesh_path=mesh_path))
-
-    def set_parameter(self, name, value, type_=None):
-        """Set one parameter through the node's set_parameters service (as ``ros2 param set`` does)."""
-        param = Parameter(name, type_, value) if type_ is not None else Parameter(name, value=value)
-        request = SetParameters.Request(parameters=[param.to_parameter_msg()])
-        return self.call(SetParameters, 'set_parameters', request).results[0]
-
-    def get_parameter(self, name):
-        response = self.call(GetParameters, 'get_parameters', GetParameters.Request(names=[name]))
-        return Parameter.from_parameter_msg(ParameterMsg(name=name, value=response.values[0])).value
-
-    def spin_until(self, predicate, timeout=2.0):
-        deadline = time.monotonic() + timeout
-        while not predicate() and time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.02)
-        return predicate()
-
-    def drain(self):
-        """Spin until the final diagnostics message of the last plan has arrived."""
-        def final_seen():
-            return any(key_values_dict(a.status[0]).get('final') == 'true' for a in self.diagnostics)
-        assert self.spin_until(final_seen), f'no final diagnostics message among {len(self.diagnostics)}'
-        self.executor.spin_once(timeout_sec=0.05)  # nothing more should come
-
-    def clear(self):
-        self.poses.clear()
-        self.diagnostics.clear()
-
-    def destroy(self):
-        try:
-            self.node.cancel_plans()  # goals and plans still running stop within an iteration
-            self.executor.shutdown(timeout_sec=TIMEOUT)  # first: no callback runs on a destroyed node
-            if self._action is not None:
-                self._action.destroy()
-            for node in self.nodes:
-                node.destroy_node()
-        finally:
-            rclpy.shutdown(context=self.context)
 
 
 @pytest.fixture

@@ -37,18 +37,11 @@ from formclosure_ros.ros.meshes import MeshCache, object_bytes, resolve_mesh_uri
 from formclosure_ros.ros.parameters import NODE_OPTIONS, PARAMETERS, parameter_defaults, readme_table
 from formclosure_ros.ros.publishers import POSES_QOS
 
+from node_testing import (FORM_CLOSURE, INFEASIBLE, INVALID_REQUEST, NOT_FOUND, PAPER_FACES, PAPER_PARAMETERS,
+                          SERVICE, TIMEOUT, positions)
+
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 CUBE_NORMALS = [(1, 0, 0), (0, 1, 0), (0, 0, 1), (0, -1, 0), (-1, 0, 0), (0, 0, -1)]
-SERVICE = '/grasp_planner/'
-TIMEOUT = 10.0
-PAPER_FACES = [0, 1, 2, 3]
-#: The paper preset as node parameters.
-PAPER_PARAMETERS = [Parameter(name, value=value) for name, value in PRESETS['paper'].items()]
-
-FORM_CLOSURE = PlanGrasp.Response.FORM_CLOSURE
-NOT_FOUND = PlanGrasp.Response.NOT_FOUND
-INVALID_REQUEST = PlanGrasp.Response.INVALID_REQUEST
-INFEASIBLE = PlanGrasp.Response.INFEASIBLE
 
 
 def _statuses(diagnostics):
@@ -64,10 +57,6 @@ def _iteration_and_final(harness):
     return iterations, finals
 
 
-def _positions(pose_array):
-    return np.array([(p.position.x, p.position.y, p.position.z) for p in pose_array.poses])
-
-
 # -- the paper's Example 1 ---------------------------------------------------------------------------------
 
 # -- the paper's Example 1 and the defaults ----------------------------------------------------------------
@@ -76,7 +65,7 @@ def test_example1_on_the_papers_faces_with_the_default_parameters(ros, cube, pap
     response = ros.plan(face_indices=PAPER_FACES)
     assert response.success and response.status == FORM_CLOSURE, response.message
     assert response.termination_reason == 'form_closure'
-    np.testing.assert_allclose(_positions(response.fingertip_poses), paper_points, atol=1e-3)
+    np.testing.assert_allclose(positions(response.fingertip_poses), paper_points, atol=1e-3)
     assert response.fingertip_poses.header.frame_id == 'grasped_object'
     assert list(response.face_indices) == PAPER_FACES
     assert response.iterations == 0 and response.starts_used == 1
@@ -98,13 +87,13 @@ def test_example1_on_the_papers_faces_with_the_default_parameters(ros, cube, pap
     assert finals[0][0].name == 'grasp_planner: plan_grasp'
     assert finals[0][0].hardware_id.endswith('share/formclosure_ros/meshes/example1_cube.obj')
     assert ros.spin_until(lambda: len(ros.poses) == len(response.distance_history) + 1)
-    np.testing.assert_allclose(_positions(ros.poses[-1]), _positions(response.fingertip_poses))
+    np.testing.assert_allclose(positions(ros.poses[-1]), positions(response.fingertip_poses))
 
     # Transient local: a subscriber created after the plan still receives the last grasp.
     late = []
     ros.client_node.create_subscription(PoseArray, SERVICE + 'fingertip_poses', late.append, POSES_QOS)
     assert ros.spin_until(lambda: len(late) == 1)
-    np.testing.assert_allclose(_positions(late[0]), _positions(response.fingertip_poses))
+    np.testing.assert_allclose(positions(late[0]), positions(response.fingertip_poses))
     assert late[0].header.frame_id == 'grasped_object'
 
 
@@ -135,7 +124,7 @@ def test_example1_from_the_papers_random_points_with_the_paper_preset(planner_gr
     assert finals[0][0].level == DiagnosticStatus.OK
     # One PoseArray per iteration, then the final grasp; the first is the given start.
     assert graph.spin_until(lambda: len(graph.poses) == len(response.distance_history) + 1)
-    np.testing.assert_allclose(_positions(graph.poses[0]), paper_random_start, atol=1e-9)
+    np.testing.assert_allclose(positions(graph.poses[0]), paper_random_start, atol=1e-9)
     assert all(p.header.frame_id == 'cube_link' for p in graph.poses)
 
 
@@ -148,7 +137,7 @@ def test_library_cli_and_node_give_the_same_grasp_with_no_overrides(ros, cube_pa
     assert library.success and cli['form_closure'] and node.success, node.message
     assert list(library.face_indices) == cli['face_indices'] == list(node.face_indices)
     np.testing.assert_allclose(cli['contact_points'], library.contact_points, atol=1e-12)
-    np.testing.assert_allclose(_positions(node.fingertip_poses), library.contact_points, atol=1e-12)
+    np.testing.assert_allclose(positions(node.fingertip_poses), library.contact_points, atol=1e-12)
     assert cli['epsilon'] == pytest.approx(library.epsilon) == pytest.approx(node.epsilon)
     assert 'chosen automatically' in node.message
 

@@ -21,13 +21,13 @@ from rcl_interfaces.srv import GetParameters
 from formclosure_ros.ros.node import REQUEST_QOS
 from formclosure_ros.ros.process import running_node
 
+from node_testing import PAPER_POINTS, PAPER_RANDOM_START
+
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 INSTALL = ROOT / 'install' / 'formclosure_ros'
 NODE = INSTALL / 'lib' / 'formclosure_ros' / 'grasp_planner_node'
 PARAMS = INSTALL / 'share' / 'formclosure_ros' / 'config' / 'grasp_planner.yaml'
 DOMAIN_ID = 1 + (os.getpid() + 50) % 100  # not the in-process tests' domain
-PAPER_POINTS = [(2.0, 0.0, 0.0), (0.0, 2.0, 0.0), (0.0, 0.0, 2.0), (0.0, -2.0, 0.0)]
-PAPER_RANDOM_START = [(2.0, 1.9, -1.8), (-1.9, 2.0, -1.8), (1.5, 1.8, 2.0), (1.9, -2.0, 1.9)]
 START_TIMEOUT = 30.0
 CALL_TIMEOUT = 10.0
 STOP_TIMEOUT = 15.0

@@ -19,27 +19,16 @@ from scipy.spatial.transform import Rotation
 from shape_msgs.msg import Mesh, MeshTriangle
 from visualization_msgs.msg import Marker
 
-from formclosure_ros.common.options import PRESETS, PlanOptions
+from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.common.result import PlanResult
 from formclosure_ros.planning.ranked import distinct
 from formclosure_ros.ros.publishers import DIAGNOSTICS_QOS
 from formclosure_ros.solver.verification import grasp_problems
 
-TIMEOUT = 10.0
-PAPER_FACES = [0, 1, 2, 3]
-PAPER_PARAMETERS = [Parameter(name, value=value) for name, value in PRESETS['paper'].items()]
-FORM_CLOSURE = PlanGrasp.Response.FORM_CLOSURE
-INVALID_REQUEST = PlanGrasp.Response.INVALID_REQUEST
+from node_testing import FORM_CLOSURE, INVALID_REQUEST, PAPER_FACES, PAPER_PARAMETERS, TIMEOUT, positions, xyz
+
 #: A plan that runs to its time limit: the paper's random start with a tiny fixed step.
 LONG_PLAN = dict(face_indices=PAPER_FACES, step_size=1e-4, max_iterations=1_000_000)
-
-
-def _xyz(points):
-    return np.array([(p.x, p.y, p.z) for p in points]).reshape(-1, 3)
-
-
-def _positions(pose_array):
-    return _xyz([p.position for p in pose_array.poses])
 
 
 def _quaternions(pose_array):
@@ -79,13 +68,13 @@ def test_a_goal_gets_feedback_each_iteration_and_the_result_of_the_service(plann
     assert all(f.fingertip_poses.header.frame_id == 'grasped_object' for f in feedback)
     assert feedback[-1].closure_status == 'form_closure'
     assert all(f.closure_status in ('outside', 'near_boundary', 'degenerate') for f in feedback[:-1])
-    np.testing.assert_allclose(_positions(feedback[-1].fingertip_poses), _positions(result.fingertip_poses))
+    np.testing.assert_allclose(positions(feedback[-1].fingertip_poses), positions(result.fingertip_poses))
     assert all(math.isclose(f.po - f.pq, f.distance_difference, abs_tol=1e-9) for f in feedback)
     # the result is what the service answers to the same request
     answer = graph.plan(face_indices=PAPER_FACES, points=paper_random_start)
     assert answer.status == result.status and answer.iterations == result.iterations
     assert answer.epsilon == result.epsilon
-    np.testing.assert_allclose(_positions(answer.fingertip_poses), _positions(result.fingertip_poses))
+    np.testing.assert_allclose(positions(answer.fingertip_poses), positions(result.fingertip_poses))
 
 
 def test_best_epsilon_in_the_feedback_grows_with_the_grasps_found(planner_graph):
@@ -154,10 +143,10 @@ def test_max_grasps_gives_distinct_ranked_independently_verified_grasps(ros, cub
     assert epsilons == sorted(epsilons, reverse=True) and '4 of 4 grasps asked' in response.message
     best = response.grasps[0]
     assert best.face_indices.tolist() == response.face_indices.tolist() and best.epsilon == response.epsilon
-    np.testing.assert_allclose(_xyz(best.contact_points), _xyz(response.contact_points))
+    np.testing.assert_allclose(xyz(best.contact_points), xyz(response.contact_points))
     options = PlanOptions()
     as_results = [PlanResult('form_closure', '', 'form_closure', face_indices=g.face_indices,
-                             contact_points=_xyz(g.contact_points), epsilon=g.epsilon,
+                             contact_points=xyz(g.contact_points), epsilon=g.epsilon,
                              torque_scale=response.torque_scale) for g in response.grasps]
     for k, a in enumerate(as_results):
         assert grasp_problems(cube, a, options) == [], k
@@ -182,20 +171,20 @@ def test_markers_show_the_object_and_the_grasp_after_a_deleteall(ros, cube):
     assert sorted(by_ns) == ['contacts', 'friction_cones', 'labels', 'normals', 'object']
     (shape,) = by_ns['object']
     assert shape.type == Marker.TRIANGLE_LIST and len(shape.points) == 3 * len(cube.mesh.faces)
-    contacts = _xyz([m.pose.position for m in by_ns['contacts']])
-    np.testing.assert_allclose(contacts, _xyz(response.contact_points))
+    contacts = xyz([m.pose.position for m in by_ns['contacts']])
+    np.testing.assert_allclose(contacts, xyz(response.contact_points))
     assert [m.id for m in by_ns['contacts']] == [0, 1, 2, 3]
     assert len({(m.color.r, m.color.g, m.color.b) for m in by_ns['contacts']}) == 4  # a colour per finger
     for j, cone in enumerate(by_ns['friction_cones']):
         assert cone.type == Marker.LINE_LIST and len(cone.points) == 2 * 8  # m = 8 edges from the contact
-        ends = _xyz(cone.points)
+        ends = xyz(cone.points)
         np.testing.assert_allclose(ends[0::2], np.repeat(contacts[j:j + 1], 8, axis=0))
         outward = ends[1::2] - contacts[j]
         normal = np.asarray(cube.face(PAPER_FACES[j]).normal)
         cosines = outward @ normal / np.linalg.norm(outward, axis=1)
         np.testing.assert_allclose(cosines, 1 / math.sqrt(1 + 0.1 ** 2))  # the cone of mu = 0.1, outside
     for j, arrow in enumerate(by_ns['normals']):
-        tail, tip = _xyz(arrow.points)
+        tail, tip = xyz(arrow.points)
         np.testing.assert_allclose(tip, contacts[j])  # pointing inward, ending at the contact
         np.testing.assert_allclose((tip - tail) / np.linalg.norm(tip - tail), -np.asarray(
             cube.face(PAPER_FACES[j]).normal), atol=1e-12)
@@ -231,8 +220,8 @@ def test_an_object_pose_moves_a_known_grasp_exactly(ros, paper_points, paper_ran
     placed = ros.plan(face_indices=PAPER_FACES, object_pose=pose)
     assert plain.success and placed.success and placed.epsilon == plain.epsilon
     expected = rotation.apply(np.asarray(paper_points, dtype=float)) + translation
-    np.testing.assert_allclose(_xyz(placed.contact_points), expected, atol=1e-12)
-    np.testing.assert_allclose(_positions(placed.fingertip_poses), expected, atol=1e-12)
+    np.testing.assert_allclose(xyz(placed.contact_points), expected, atol=1e-12)
+    np.testing.assert_allclose(positions(placed.fingertip_poses), expected, atol=1e-12)
     assert placed.fingertip_poses.header.frame_id == 'world'
     assert _same_rotation(_quaternions(placed.fingertip_poses),
                           (rotation * Rotation.from_quat(_quaternions(plain.fingertip_poses))).as_quat())
@@ -242,8 +231,8 @@ def test_an_object_pose_moves_a_known_grasp_exactly(ros, paper_points, paper_ran
     unplaced = ros.plan(face_indices=PAPER_FACES, points=paper_random_start)
     from_start = ros.plan(face_indices=PAPER_FACES, points=start, object_pose=pose)
     assert from_start.success and from_start.iterations == unplaced.iterations
-    np.testing.assert_allclose(_xyz(from_start.contact_points),
-                               rotation.apply(_xyz(unplaced.contact_points)) + translation, atol=1e-9)
+    np.testing.assert_allclose(xyz(from_start.contact_points),
+                               rotation.apply(xyz(unplaced.contact_points)) + translation, atol=1e-9)
     ros.drain()
     assert ros.markers[-1].markers[1].header.frame_id == 'world'
 
@@ -264,17 +253,17 @@ def test_fingertip_poses_are_the_centres_of_round_fingertips(planner_graph, cube
     graph = planner_graph(overrides=[Parameter('fingertip_radius', value=0.3)])
     response = graph.plan(face_indices=PAPER_FACES)
     assert response.success
-    np.testing.assert_allclose(_xyz(response.contact_points), paper_points, atol=1e-12)  # closure: surface
+    np.testing.assert_allclose(xyz(response.contact_points), paper_points, atol=1e-12)  # closure: surface
     normals = np.array([cube.face(i).normal for i in PAPER_FACES])
-    np.testing.assert_allclose(_positions(response.fingertip_poses), np.asarray(paper_points) + 0.3 * normals,
+    np.testing.assert_allclose(positions(response.fingertip_poses), np.asarray(paper_points) + 0.3 * normals,
                                atol=1e-12)
     graph.drain()
     tips = [m for m in graph.markers[-1].markers if m.ns == 'contacts']
     assert [m.scale.x for m in tips] == [pytest.approx(0.6)] * 4  # the fingertip, on its centre
     centres = np.asarray(paper_points) + 0.3 * normals
-    np.testing.assert_allclose(_xyz([m.pose.position for m in tips]), centres, atol=1e-12)
+    np.testing.assert_allclose(xyz([m.pose.position for m in tips]), centres, atol=1e-12)
     iteration_poses = graph.poses[-1]  # the topic's poses are centres too
-    np.testing.assert_allclose(_positions(iteration_poses), np.asarray(paper_points) + 0.3 * normals,
+    np.testing.assert_allclose(positions(iteration_poses), np.asarray(paper_points) + 0.3 * normals,
                                atol=1e-12)
 
 
@@ -294,7 +283,7 @@ def test_an_inline_mesh_answers_as_its_file_does(ros, cube_path, tmp_path):
         assert from_file.success and from_message.success, from_message.message
         assert from_message.face_indices.tolist() == from_file.face_indices.tolist()
         assert from_message.epsilon == from_file.epsilon and from_message.iterations == from_file.iterations
-        np.testing.assert_array_equal(_xyz(from_message.contact_points), _xyz(from_file.contact_points))
+        np.testing.assert_array_equal(xyz(from_message.contact_points), xyz(from_file.contact_points))
         assert len(from_message.grasps) == len(from_file.grasps)
     loads = ros.node.meshes.loads
     again = _mesh_msg(mesh.vertices, mesh.faces)  # the same content in a new message: from the cache

@@ -5,7 +5,6 @@ import time
 
 import numpy as np
 import trimesh
-from formclosure_interfaces.srv import PlanGrasp
 from geometry_msgs.msg import Pose, PoseStamped
 
 from formclosure_ros.catalogue import grasp_database, grasp_rows
@@ -16,15 +15,11 @@ from formclosure_ros.geometry.mesh import load_object
 from formclosure_ros.ros import database_source
 from formclosure_ros.solver.verification import grasp_problems
 
-FORM_CLOSURE = PlanGrasp.Response.FORM_CLOSURE
-
-
-def _xyz(points):
-    return np.array([(p.x, p.y, p.z) for p in points])
+from node_testing import FORM_CLOSURE, xyz
 
 
 def _grasps(response):
-    return [(list(g.face_indices), _xyz(g.contact_points).tolist(), g.epsilon) for g in response.grasps]
+    return [(list(g.face_indices), xyz(g.contact_points).tolist(), g.epsilon) for g in response.grasps]
 
 
 def _database(tmp_path, mesh_path, **options):
@@ -63,7 +58,7 @@ def test_a_database_answer_is_the_fresh_plan(planner_graph, tmp_path, monkeypatc
     assert served.status == FORM_CLOSURE and 'from the grasp database' in served.message, served.message
     assert _grasps(served) == _grasps(fresh)
     assert list(served.face_indices) == list(fresh.face_indices) and served.epsilon == fresh.epsilon
-    np.testing.assert_array_equal(_xyz(served.contact_points), _xyz(fresh.contact_points))
+    np.testing.assert_array_equal(xyz(served.contact_points), xyz(fresh.contact_points))
 
     def poses(response):
         return [(p.position.x, p.position.y, p.position.z, p.orientation.x, p.orientation.y,
@@ -92,8 +87,8 @@ def test_a_database_answer_follows_the_object_pose(planner_graph, tmp_path):
     assert 'from the grasp database' in placed.message and placed.fingertip_poses.header.frame_id == 'world'
     local = ros.plan()
     assert 'from the grasp database' in local.message
-    turned = _xyz(local.contact_points) @ np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1.0]]).T + [0.6, 0, 0]
-    np.testing.assert_allclose(_xyz(placed.contact_points), turned, atol=1e-12)
+    turned = xyz(local.contact_points) @ np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1.0]]).T + [0.6, 0, 0]
+    np.testing.assert_allclose(xyz(placed.contact_points), turned, atol=1e-12)
 
 
 def test_a_mesh_rewritten_in_place_is_not_answered_from_the_old_rows(planner_graph, tmp_path):
@@ -175,7 +170,7 @@ def test_crafted_rows_are_never_served(planner_graph, tmp_path):
         assert answer.status == FORM_CLOSURE and 'grasp database' not in answer.message, answer.message
         claimed = PlanResult(PlanStatus.FORM_CLOSURE, '', Termination.FORM_CLOSURE,
                              face_indices=tuple(answer.face_indices),
-                             contact_points=_xyz(answer.contact_points),
+                             contact_points=xyz(answer.contact_points),
                              torque_scale=PlanOptions().torque_scale_for(obj.characteristic_length))
         assert grasp_problems(obj, claimed, PlanOptions()) == []
         assert answer.epsilon < 1.0

@@ -1,6 +1,6 @@
 """The Parquet grasp database: written parts read back, queries, summaries, one plan's rows per mesh and
 options, unreadable parts and folders refused.  (The node's checks of the rows it serves are in
-``test/test_grasp_db_checks.py``.)"""
+``test/ros/test_database_source_checks.py``.)"""
 
 import os
 
