@@ -1,1 +1,1 @@
-"""The ROS 2 node ``grasp_planner``: its parts, parameters, message conversions, demo and client."""
+"""The ROS 2 node ``grasp_planner``: its parts, parameters, messages, the process harness, demo, client."""

@@ -2,8 +2,8 @@
 size of what it holds, not of the largest loads it ever did.
 
 CPython frees a loaded mesh's arrays and objects to glibc's malloc, which keeps much of it (one arena per
-thread of the executor, fragmented by the many small face objects): measured on the node, a stream of
-82k-triangle meshes with a 128 MiB cache grew it from 375 to 800 MB.  Fewer arenas and a
+thread of the executor, fragmented by the many small face objects), so that a stream of large meshes
+grows the node far beyond its cache (measured in ``docs/benchmarks.md``).  Fewer arenas and a
 ``malloc_trim`` after each load hand it back (the same remedy as Dask's workers).  Elsewhere than on
 glibc both calls do nothing.
 """

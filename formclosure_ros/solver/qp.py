@@ -58,7 +58,7 @@ class QPSolution:
 def _coo_csc(vals, rows, cols, shape) -> sp.csc_matrix:
     """``sp.csc_matrix((vals, (rows, cols)), shape)`` for distinct entries, without scipy's COO round trip.
 
-    The same arrays (entries in column order, rows sorted, explicit zeros kept) at a tenth of the cost.
+    The same arrays (entries in column order, rows sorted, explicit zeros kept), built directly.
     """
     rows, cols = np.asarray(rows, dtype=np.int32), np.asarray(cols, dtype=np.int32)
     order = np.lexsort((rows, cols))
