@@ -1,10 +1,11 @@
-"""What the ROS tests share: the names, statuses and Example 1's data, the client side of a node under test
-(:class:`Graph`), and small conversions of messages to arrays.
+"""What the ROS tests share: the repository's root, the names, statuses and Example 1's data, the client side
+of a node under test (:class:`Graph`), and small conversions between messages and arrays.
 
 The fixtures that make a :class:`Graph` on a private rclpy Context are in ``conftest.py``.
 """
 
 import os
+import pathlib
 import time
 
 import numpy as np
@@ -18,6 +19,7 @@ from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.action import ActionClient
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from shape_msgs.msg import Mesh, MeshTriangle
 from visualization_msgs.msg import MarkerArray
 
 from formclosure_ros.common.options import PRESETS
@@ -26,6 +28,8 @@ from formclosure_ros.ros.node import GraspPlannerNode
 from formclosure_ros.ros.publishers import DIAGNOSTICS_QOS
 from formclosure_ros.solver import example1
 
+#: The repository's root.
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 #: A domain of this test process only (the process tests derive another one).
 DOMAIN_ID = 1 + os.getpid() % 100
 SERVICE = '/grasp_planner/'
@@ -54,6 +58,12 @@ def xyz(points):
 def positions(pose_array):
     """``(n, 3)`` array of a PoseArray's positions."""
     return xyz([p.position for p in pose_array.poses])
+
+
+def mesh_msg(vertices, triangles) -> Mesh:
+    """An inline mesh (``shape_msgs/Mesh``) of these vertices and triangles."""
+    return Mesh(vertices=[Point(x=float(x), y=float(y), z=float(z)) for x, y, z in vertices],
+                triangles=[MeshTriangle(vertex_indices=[int(i) for i in t]) for t in triangles])
 
 
 def plan_request(points=None, type_=PlanGrasp.Request, **fields):

@@ -1,4 +1,5 @@
-"""The grasp_planner node in this process: services, topics, parameters, bad requests, concurrency, cache.
+"""The grasp_planner node as a whole, in this process: Example 1, the library, the CLI and the node agreeing,
+request overrides, bad requests, list_faces, ranked grasps, concurrency and shutdown.
 
 Launch-free and mock-free on the ROS side (shaped like rclpy's own test_client.py): each test gets a
 private rclpy.Context, the node and a client node on one executor (the ``planner_graph`` and ``ros``
@@ -9,38 +10,32 @@ destroyed in the fixture's teardown.
 import json
 import math
 import os
-import pathlib
-import shutil
 
 import numpy as np
 import pytest
 import rclpy
-import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
 from formclosure_interfaces.srv import ListFaces, PlanGrasp
-from geometry_msgs.msg import Point, PoseArray
-from rcl_interfaces.msg import ParameterType
-from rcl_interfaces.srv import DescribeParameters, GetParameters
+from geometry_msgs.msg import PoseArray
+from rcl_interfaces.srv import GetParameters
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
 from scipy.spatial.transform import Rotation
 
 from formclosure_ros.cli.plan import main as cli_main
-from formclosure_ros.common.exceptions import InvalidInputError
-from formclosure_ros.common.options import PLAN_OPTIONS, PRESETS, PlanOptions
-from formclosure_ros.common.outcomes import PlanStatus, Termination
+from formclosure_ros.common.options import PlanOptions
+from formclosure_ros.common.result import PlanResult
 from formclosure_ros.geometry.mesh import load_object
+from formclosure_ros.planning.ranked import distinct
 from formclosure_ros.planning.request import plan_grasp
-from formclosure_ros.ros import convert
 from formclosure_ros.ros.diagnostics import key_values_dict
-from formclosure_ros.ros.meshes import MeshCache, object_bytes, resolve_mesh_uri
-from formclosure_ros.ros.parameters import NODE_OPTIONS, PARAMETERS, parameter_defaults, readme_table
+from formclosure_ros.ros.meshes import MeshCache
 from formclosure_ros.ros.publishers import POSES_QOS
+from formclosure_ros.solver.verification import grasp_problems
 
 from node_testing import (FORM_CLOSURE, INFEASIBLE, INVALID_REQUEST, NOT_FOUND, PAPER_FACES, PAPER_PARAMETERS,
-                          SERVICE, TIMEOUT, positions)
+                          ROOT, SERVICE, TIMEOUT, positions, xyz)
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
 CUBE_NORMALS = [(1, 0, 0), (0, 1, 0), (0, 0, 1), (0, -1, 0), (-1, 0, 0), (0, 0, -1)]
 
 
@@ -56,8 +51,6 @@ def _iteration_and_final(harness):
     finals = [(s, v) for s, v in zip(statuses, values) if v['final'] == 'true']
     return iterations, finals
 
-
-# -- the paper's Example 1 ---------------------------------------------------------------------------------
 
 # -- the paper's Example 1 and the defaults ----------------------------------------------------------------
 
@@ -168,125 +161,7 @@ def test_request_fields_override_the_parameters(ros, paper_random_start):
     assert finals[-1][0].level == DiagnosticStatus.WARN
 
 
-def test_parameters_good_values_are_accepted_and_used(ros, cube, cube_path, paper_random_start):
-    assert ros.set_parameter('torque_scale', 2.0).successful
-    assert ros.plan(face_indices=PAPER_FACES).torque_scale == 2.0
-    assert ros.set_parameter('torque_scale', 0.0).successful       # 0 = auto: 1 / characteristic length
-    response = ros.plan(face_indices=PAPER_FACES)
-    assert response.success
-    assert response.torque_scale == pytest.approx(1.0 / cube.characteristic_length)
-
-    first = ros.plan(face_indices=PAPER_FACES, points=paper_random_start)
-    assert ros.set_parameter('refine_evaluations', 40).successful   # raise epsilon after form closure
-    refined = ros.plan(face_indices=PAPER_FACES, points=paper_random_start)
-    assert refined.success and refined.epsilon > first.epsilon > 0
-    assert ros.set_parameter('refine_evaluations', 0).successful
-
-    assert ros.set_parameter('certificates', False).successful
-    assert ros.plan(face_indices=[0, 1, 2], max_iterations=3).status == NOT_FOUND  # searched, not certified
-    assert ros.set_parameter('certificates', True).successful
-    assert ros.plan(face_indices=[0, 1, 2]).status == INFEASIBLE
-    assert ros.set_parameter('constraint11', 'literal').successful
-    assert ros.node.settings().plan.constraint11 == 'literal'
-
-    assert ros.set_parameter('step_size', 1, Parameter.Type.INTEGER).successful  # an integer for a double
-    assert ros.get_parameter('step_size') == 1.0
-    assert ros.set_parameter('mesh_path', 'file://' + str(cube_path)).successful
-    assert ros.set_parameter('frame_id', 'object').successful
-    response = ros.plan()
-    assert response.success and response.fingertip_poses.header.frame_id == 'object'
-    assert ros.node.settings().mesh_path == 'file://' + str(cube_path)
-
-    # An empty integer array keeps its type over the wire (automatic faces).
-    assert ros.set_parameter('face_indices', [], Parameter.Type.INTEGER_ARRAY).successful
-    assert list(ros.get_parameter('face_indices')) == []
-    assert ros.node.settings().face_indices == ()
-    # `ros2 param set /grasp_planner face_indices "[]"` sends an empty *bool* array: accepted as well.
-    assert ros.set_parameter('face_indices', PAPER_FACES).successful
-    assert ros.set_parameter('face_indices', [], Parameter.Type.BOOL_ARRAY).successful
-    assert ros.node.settings().face_indices == ()
-    response = ros.call(GetParameters, 'get_parameters', GetParameters.Request(names=['face_indices']))
-    assert response.values[0].type == ParameterType.PARAMETER_INTEGER_ARRAY
-    assert not ros.set_parameter('face_indices', [True], Parameter.Type.BOOL_ARRAY).successful
-
-
-@pytest.mark.parametrize('name, value, words', [
-    ('friction_coefficient', -1.0, 'friction'),
-    ('friction_coefficient', 0.0, 'friction_coefficient'),
-    ('friction_coefficient', math.nan, 'friction'),
-    ('cone_edges', 2, 'cone_edges'),
-    ('step_size', 0.0, 'step_size'),
-    ('step_size', math.inf, 'step_size'),
-    ('max_iterations', -1, 'max_iterations'),
-    ('mesh_path', 'file://[unclosed/x.obj', 'mesh_path'),
-    ('max_planning_time', 0.0, 'max_planning_time'),
-    ('torque_scale', -1.0, 'torque'),
-    ('search_method', 'x', 'search_method'),
-    ('constraint11', 'maybe', 'constraint11'),
-    ('stall_window', 1, 'stall_window'),
-    ('boundary_tol', 0.0, 'boundary_tol'),
-    ('certificates', 'yes', 'type'),
-    ('mesh_path', '', 'mesh_path'),
-    ('mesh_path', 'package://no_such_package_here/cube.obj', 'no_such_package_here'),
-    ('mesh_path', 'http://example.com/cube.obj', 'scheme'),
-    ('face_indices', [0, 1], 'at least 3'),
-    ('face_indices', [0, 1, -2], 'face_indices'),
-    ('finger_count', 2, 'finger_count'),
-    ('max_restarts', -1, 'max_restarts'),
-    ('seed', -1, 'seed'),
-    ('refine_evaluations', -1, 'refine_evaluations'),
-    ('frame_id', '', 'frame_id'),
-    ('cone_edges', 'eight', 'type'),
-])
-def test_parameters_bad_values_are_refused_and_the_old_value_stays(ros, name, value, words):
-    before = ros.get_parameter(name)
-    result = ros.set_parameter(name, value)
-    assert not result.successful
-    assert words in result.reason, result.reason
-    assert ros.get_parameter(name) == before
-    assert ros.plan().success  # the node still plans with its old settings
-
-
-def test_parameters_are_the_option_spec_and_match_the_yaml(ros):
-    with open(ROOT / 'config' / 'grasp_planner.yaml') as f:
-        yaml_values = yaml.safe_load(f)['grasp_planner']['ros__parameters']
-    assert yaml_values == parameter_defaults()
-    # Every plan option of the library is a parameter, with the library's default.
-    assert [o.name for o in PARAMETERS] == [o.name for o in NODE_OPTIONS + PLAN_OPTIONS]
-    assert {o.name: o.default for o in PLAN_OPTIONS}.items() <= parameter_defaults().items()
-    names = list(yaml_values)
-    response = ros.call(DescribeParameters, 'describe_parameters', DescribeParameters.Request(names=names))
-    for opt, descriptor in zip(PARAMETERS, response.descriptors):
-        assert descriptor.name == opt.name
-        assert descriptor.read_only == (opt.name in ('max_concurrent_goals', 'goal_result_timeout')), opt.name
-        assert descriptor.description.startswith(opt.doc)
-        assert descriptor.additional_constraints == opt.range_text()
-        value = ros.get_parameter(opt.name)
-        assert (list(value) if opt.name == 'face_indices' else value) == yaml_values[opt.name], opt.name
-    by_name = {d.name: d for d in response.descriptors}
-    assert by_name['face_indices'].type == ParameterType.PARAMETER_INTEGER_ARRAY
-    assert by_name['certificates'].type == ParameterType.PARAMETER_BOOL
-    assert by_name['friction_coefficient'].floating_point_range[0].to_value == 10.0
-    assert by_name['cone_edges'].integer_range[0].from_value == 3
-    refused = ros.set_parameter('max_concurrent_goals', 4)  # sizes the executor: start-up only
-    assert not refused.successful and 'read-only' in refused.reason
-
-
-def test_the_paper_preset_file_is_the_preset():
-    with open(ROOT / 'config' / 'paper_preset.yaml') as f:
-        values = yaml.safe_load(f)['grasp_planner']['ros__parameters']
-    assert values == PRESETS['paper']
-
-
-def test_the_readme_parameter_table_is_the_spec():
-    text = (ROOT / 'README.md').read_text()
-    begin = text.index('<!-- parameters: begin')
-    table = text[text.index('\n', begin) + 1:text.index('<!-- parameters: end -->')]
-    assert table == readme_table(), 'README.md is stale: paste `python -m formclosure_ros.ros.parameters`'
-    assert all(f'| `{o.name}` |' in table for o in PARAMETERS)
-
-
-# -- bad requests ------------------------------------------------------------------------------------------
+# -- bad requests and other outcomes -----------------------------------------------------------------------
 
 ON_FACES = [(2.0, 0, 0), (0, 2.0, 0), (0, 0, 2.0), (0, -2.0, 0)]
 # request fields -> text the message must contain; {tmp} is a scratch directory.
@@ -358,15 +233,6 @@ def test_a_bad_request_is_answered_and_the_next_one_served(ros, tmp_path, case):
     assert ros.plan().status == FORM_CLOSURE
 
 
-def test_an_empty_yaml_list_means_automatic_faces(planner_graph):
-    # rcl's YAML parser gives an empty list ("face_indices: []") as an untyped, unset value.
-    graph = planner_graph(overrides=[Parameter('face_indices', Parameter.Type.NOT_SET)])
-    assert graph.node.settings().face_indices == ()
-    response = graph.call(GetParameters, 'get_parameters', GetParameters.Request(names=['face_indices']))
-    assert response.values[0].type == ParameterType.PARAMETER_INTEGER_ARRAY
-    assert list(response.values[0].integer_array_value) == []
-
-
 def test_automatic_faces(ros):
     assert ros.set_parameter('finger_count', 3).successful
     assert ros.set_parameter('friction_coefficient', 0.3).successful
@@ -413,14 +279,6 @@ def test_infeasible_faces(ros):
     assert len(ros.poses) == len(response.distance_history)  # no final PoseArray: no grasp
 
 
-def test_every_outcome_has_its_srv_constant():
-    assert set(convert.STATUS_CODES) == set(PlanStatus)
-    assert len(set(convert.STATUS_CODES.values())) == len(PlanStatus)
-    spelled = {convert.SRV_TERMINATION.get(t, str(t)) for t in Termination}
-    assert 'invalid_request' in spelled and 'invalid_input' not in spelled
-    assert len(spelled) == len(Termination)
-
-
 # -- list_faces --------------------------------------------------------------------------------------------
 
 def test_list_faces_of_the_cube(ros, cube_path):
@@ -463,7 +321,29 @@ def test_list_faces_of_a_missing_file(ros, tmp_path):
     assert ros.list_faces().success
 
 
-# -- concurrency -------------------------------------------------------------------------------------------
+# -- ranked grasps -----------------------------------------------------------------------------------------
+
+def test_max_grasps_gives_distinct_ranked_independently_verified_grasps(ros, cube, cube_path):
+    response = ros.plan(max_grasps=4)
+    assert response.status == FORM_CLOSURE and len(response.grasps) == 4, response.message
+    epsilons = [g.epsilon for g in response.grasps]
+    assert epsilons == sorted(epsilons, reverse=True) and '4 of 4 grasps asked' in response.message
+    best = response.grasps[0]
+    assert best.face_indices.tolist() == response.face_indices.tolist() and best.epsilon == response.epsilon
+    np.testing.assert_allclose(xyz(best.contact_points), xyz(response.contact_points))
+    options = PlanOptions()
+    as_results = [PlanResult('form_closure', '', 'form_closure', face_indices=g.face_indices,
+                             contact_points=xyz(g.contact_points), epsilon=g.epsilon,
+                             torque_scale=response.torque_scale) for g in response.grasps]
+    for k, a in enumerate(as_results):
+        assert grasp_problems(cube, a, options) == [], k
+        for b in as_results[k + 1:]:
+            assert distinct(a, b, options.min_contact_distance * cube.characteristic_length)
+    assert all(g.fingertip_poses.header.frame_id == 'grasped_object' for g in response.grasps)
+    assert len(ros.plan().grasps) == 1  # the parameter: one
+
+
+# -- concurrency and shutdown ------------------------------------------------------------------------------
 
 def test_a_long_plan_does_not_freeze_the_node(planner_graph, paper_random_start):
     graph = planner_graph(MultiThreadedExecutor, overrides=[
@@ -484,175 +364,6 @@ def test_a_long_plan_does_not_freeze_the_node(planner_graph, paper_random_start)
     assert response.status == NOT_FOUND and response.termination_reason == 'time_limit'
     assert response.fingertip_poses.header.frame_id == 'grasped_object'
     assert response.planning_time >= 2.0  # a time-limited plan cannot end before its limit
-
-
-def test_the_time_limit_covers_loading_the_mesh(planner_graph, tmp_path):
-    import trimesh
-    path = tmp_path / 'sphere.stl'
-    trimesh.creation.icosphere(subdivisions=5, radius=0.1).export(path)  # 20480 triangles: ~0.3 s to load
-    graph = planner_graph(overrides=[Parameter('max_planning_time', value=0.05)], subscribe=False)
-    late = graph.plan(mesh_path=str(path))
-    assert (late.status, late.termination_reason) == (NOT_FOUND, 'time_limit'), late.message
-    assert late.planning_time > 0.05 and late.epsilon == 0.0
-    assert graph.set_parameter('max_planning_time', 5.0).successful
-    assert graph.plan(mesh_path=str(path)).success  # now cached: the whole limit is the plan's
-
-
-def _long_plan_request(points) -> PlanGrasp.Request:
-    """Example 1 from the paper's random start with a tiny fixed step: runs to its time limit."""
-    request = PlanGrasp.Request(face_indices=PAPER_FACES, step_size=1e-4, max_iterations=1_000_000)
-    request.initial_points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in points]
-    return request
-
-
-def test_a_plan_whose_clients_have_all_gone_is_stopped(planner_graph, paper_random_start):
-    """The only client of a 60 s plan leaves: the plan stops within the watch period, and the node
-    serves the next request at once."""
-    graph = planner_graph(MultiThreadedExecutor, overrides=[
-        *PAPER_PARAMETERS, Parameter('max_planning_time', value=60.0)], subscribe=False)
-    leaving = rclpy.create_node('leaving_client', context=graph.context)
-    graph.executor.add_node(leaving)
-    client = leaving.create_client(PlanGrasp, '/grasp_planner/plan_grasp')
-    assert client.wait_for_service(timeout_sec=TIMEOUT)
-    client.call_async(_long_plan_request(paper_random_start))
-    assert graph.spin_until(lambda: graph.node.plans_in_flight() == 1, timeout=TIMEOUT)
-    assert not graph.spin_until(lambda: graph.node.plans_in_flight() == 0, timeout=1.0)  # it is running
-    graph.executor.remove_node(leaving)
-    leaving.destroy_node()
-    assert graph.spin_until(lambda: graph.node.plans_in_flight() == 0, timeout=TIMEOUT), \
-        'the plan kept running after its client had gone'
-    assert graph.plan(face_indices=PAPER_FACES).success
-
-
-def test_a_plan_is_not_stopped_while_a_client_that_may_have_sent_it_stays(planner_graph, paper_random_start):
-    graph = planner_graph(MultiThreadedExecutor, overrides=[
-        *PAPER_PARAMETERS, Parameter('max_planning_time', value=1.5)], subscribe=False)
-    staying = graph.client(PlanGrasp, 'plan_grasp')  # a second client of the service, present throughout
-    leaving = rclpy.create_node('leaving_client', context=graph.context)
-    client = leaving.create_client(PlanGrasp, '/grasp_planner/plan_grasp')
-    assert client.wait_for_service(timeout_sec=TIMEOUT) and staying.service_is_ready()
-    plan = staying.call_async(_long_plan_request(paper_random_start))
-    assert graph.spin_until(lambda: graph.node.plans_in_flight() == 1, timeout=TIMEOUT)
-    leaving.destroy_node()
-    graph.executor.spin_until_future_complete(plan, timeout_sec=TIMEOUT)
-    assert plan.result().termination_reason == 'time_limit'  # answered, not stopped
-
-
-# -- mesh cache --------------------------------------------------------------------------------------------
-
-def test_a_mesh_used_again_is_not_loaded_again(ros, tmp_path, cube_path):
-    mesh = tmp_path / 'cube.obj'
-    shutil.copy(cube_path, mesh)
-    cache = ros.node.meshes
-    loads = cache.loads
-    assert ros.plan(mesh_path=str(mesh)).success
-    assert ros.plan(mesh_path=str(mesh)).success
-    assert ros.list_faces(str(mesh)).success
-    assert cache.loads == loads + 1 and cache.hits >= 2
-    st = mesh.stat()
-    os.utime(mesh, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000_000))  # "touched": a new mtime
-    assert ros.plan(mesh_path=str(mesh)).success
-    assert cache.loads == loads + 2
-    assert sum(1 for key in cache._entries if key[0] == os.path.realpath(mesh)) == 1  # old version dropped
-
-
-def test_the_mesh_cache_is_bounded_by_memory(tmp_path):
-    import trimesh
-    paths = []
-    for i in range(4):
-        paths.append(str(tmp_path / f'm{i}.stl'))
-        trimesh.creation.icosphere(3).export(paths[-1])            # 1280 triangles each
-    one = object_bytes(load_object(paths[0]))
-    cache = MeshCache(capacity_bytes=int(2.5 * one))
-    for p in paths[:2]:
-        cache.get(p)
-    cache.get(paths[0])          # most recently used now
-    cache.get(paths[2])          # evicts paths[1]: three would not fit
-    assert len(cache) == 2 and cache.loads == 3 and cache.bytes <= cache.capacity_bytes
-    cache.get(paths[0])
-    assert cache.hits == 2
-    cache.get(paths[1])          # loaded again
-    assert cache.loads == 4
-    tiny = MeshCache(capacity_bytes=one // 2)
-    tiny.get(paths[3])
-    assert len(tiny) == 0 and tiny.bytes == 0  # larger than the whole cache: not kept
-    with pytest.raises(InvalidInputError, match='not found'):
-        MeshCache().get(str(tmp_path / 'nothing.obj'))
-
-
-@pytest.mark.parametrize('make', [
-    lambda trimesh: trimesh.creation.uv_sphere(radius=0.1, count=[64, 64]),          # curved: a face each
-    lambda trimesh: trimesh.creation.annulus(r_min=0.02, r_max=0.05, height=0.03, sections=500),
-    lambda trimesh: trimesh.creation.box((1, 2, 3)).subdivide().subdivide().subdivide().subdivide(),
-], ids=['sphere', 'annulus', 'fine box'])
-def test_the_cache_estimate_is_the_memory_an_object_holds(tmp_path, make):
-    """The cache's figure of an object is within 25 % of what tracemalloc finds it holds (shapes and
-    sizes other than those the constants were measured on)."""
-    import gc
-    import tracemalloc
-
-    import trimesh
-    path = tmp_path / 'object.stl'
-    make(trimesh).export(path)
-    gc.collect()
-    tracemalloc.start()
-    try:
-        obj = load_object(path)
-        gc.collect()
-        held, _ = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
-    assert 0.75 * held < object_bytes(obj) < 1.25 * held, (held, object_bytes(obj))
-
-
-def test_meshes_come_only_from_the_allowed_directories(ros, tmp_path, cube_path):
-    inside = tmp_path / 'allowed'
-    inside.mkdir()
-    shutil.copy(cube_path, inside / 'cube.obj')
-    (tmp_path / 'elsewhere.obj').symlink_to(inside / 'cube.obj')  # a link into it is its real path
-    assert ros.set_parameter('mesh_directories', str(inside)).successful
-    assert ros.plan(mesh_path=str(inside / 'cube.obj')).success
-    assert ros.plan(mesh_path=str(tmp_path / 'elsewhere.obj')).success
-    refused = ros.plan(mesh_path=str(cube_path))
-    assert refused.status == INVALID_REQUEST and 'mesh_directories' in refused.message
-    assert not ros.list_faces(str(cube_path)).success
-    assert ros.set_parameter('mesh_directories', '').successful
-    assert ros.plan(mesh_path=str(cube_path)).success
-
-
-def test_a_replaced_file_with_its_old_mtime_is_loaded_again(ros, tmp_path, cube_path):
-    """cp -p / rsync -t keep the mtime and the size; the key has the inode and the ctime too."""
-    import trimesh
-    mesh = tmp_path / 'part.stl'
-    trimesh.creation.box(extents=(1.0, 1.0, 1.0)).export(mesh)
-    first = ros.list_faces(str(mesh))
-    st = mesh.stat()
-    other = tmp_path / 'other.stl'
-    trimesh.creation.box(extents=(3.0, 1.0, 1.0)).export(other)   # same size, other geometry
-    assert other.stat().st_size == st.st_size
-    os.replace(other, mesh)
-    os.utime(mesh, ns=(st.st_atime_ns, st.st_mtime_ns))
-    second = ros.list_faces(str(mesh))
-    assert sorted(first.areas) != sorted(second.areas)  # not the stale object
-
-
-# -- conversions -------------------------------------------------------------------------------------------
-
-def test_mesh_uris_resolve():
-    share = resolve_mesh_uri('package://formclosure_ros/meshes/example1_cube.obj')
-    assert os.path.isfile(share)
-    assert resolve_mesh_uri('file:///tmp/a%20b.obj') == '/tmp/a b.obj'
-    assert resolve_mesh_uri('file://localhost/tmp/x.obj') == '/tmp/x.obj'
-    assert resolve_mesh_uri('meshes/x.obj') == 'meshes/x.obj'
-    for bad in ('', '  ', 'package://formclosure_ros', 'package://no_such_package_here/x.obj',
-                'ftp://host/x.obj', 'file://otherhost/x.obj'):
-        with pytest.raises(InvalidInputError):
-            resolve_mesh_uri(bad)
-
-
-def test_non_finite_floats_do_not_reach_the_response():
-    assert convert.finite(math.nan) == 0.0 and convert.finite(-math.inf) == 0.0
-    assert convert.finite(1.5) == 1.5
 
 
 def test_eight_clients_at_once_are_all_answered(planner_graph, tmp_path):
@@ -683,30 +394,6 @@ def test_eight_clients_at_once_are_all_answered(planner_graph, tmp_path):
             assert response.status == INVALID_REQUEST and 'junk.stl' in response.message
         else:
             assert response.success and len(response.indices) == 6
-
-
-def test_a_mesh_of_many_pieces_is_refused_or_stopped_and_never_cached(ros, tmp_path):
-    """More than max_pieces: INVALID_REQUEST naming the limit; a clean-up of pieces past the time limit:
-    NOT_FOUND, time_limit, and not cached (the next request loads the mesh again)."""
-    import trimesh
-    apart = tmp_path / 'apart.stl'
-    trimesh.util.concatenate([trimesh.creation.box(bounds=[[3 * k, 0, 0], [3 * k + 1, 1, 1]])
-                              for k in range(3)]).export(apart)
-    assert ros.set_parameter('max_pieces', 2).successful
-    refused = ros.plan(mesh_path=str(apart))
-    assert refused.status == INVALID_REQUEST and 'apart.stl' in refused.message, refused.message
-    assert '3 separate pieces, more than max_pieces = 2' in refused.message
-    overlapping = tmp_path / 'overlapping.stl'
-    trimesh.util.concatenate([trimesh.creation.box(bounds=[[0, 0, 0], [4, 1, 1]]),
-                              trimesh.creation.box(bounds=[[0, 0, 0], [1, 4, 1]])]).export(overlapping)
-    entries, loads = len(ros.node.meshes), ros.node.meshes.loads
-    assert ros.set_parameter('max_planning_time', 1e-6).successful
-    late = ros.plan(mesh_path=str(overlapping))
-    assert (late.status, late.termination_reason) == (NOT_FOUND, 'time_limit'), late.message
-    assert 'clean-up' in late.message and len(ros.node.meshes) == entries
-    assert ros.set_parameter('max_planning_time', 5.0).successful
-    assert ros.plan(mesh_path=str(overlapping), friction_coefficient=0.5).success
-    assert ros.node.meshes.loads == loads + 1 and len(ros.node.meshes) == entries + 1
 
 
 def test_shutdown_stops_list_faces_in_a_mesh_clean_up(ros, tmp_path):

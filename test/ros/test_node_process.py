@@ -21,9 +21,8 @@ from rcl_interfaces.srv import GetParameters
 from formclosure_ros.ros.node import REQUEST_QOS
 from formclosure_ros.ros.process import running_node
 
-from node_testing import PAPER_POINTS, PAPER_RANDOM_START
+from node_testing import PAPER_POINTS, PAPER_RANDOM_START, ROOT
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
 INSTALL = ROOT / 'install' / 'formclosure_ros'
 NODE = INSTALL / 'lib' / 'formclosure_ros' / 'grasp_planner_node'
 PARAMS = INSTALL / 'share' / 'formclosure_ros' / 'config' / 'grasp_planner.yaml'
