@@ -48,6 +48,8 @@ PAPER_FACES = list(example1.FACES)
 PAPER_RANDOM_START = [tuple(p) for p in example1.RANDOM_START]
 PAPER_POINTS = [(2.0, 0.0, 0.0), (0.0, 2.0, 0.0), (0.0, 0.0, 2.0), (0.0, -2.0, 0.0)]
 PAPER_PARAMETERS = [Parameter(name, value=value) for name, value in PRESETS['paper'].items()]
+#: A plan that runs to its time limit: Example 1 with a tiny fixed step (from the paper's random start).
+LONG_PLAN = dict(face_indices=PAPER_FACES, step_size=1e-4, max_iterations=1_000_000)
 
 
 def xyz(points):

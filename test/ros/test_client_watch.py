@@ -4,18 +4,10 @@ left does not.
 
 import rclpy
 from formclosure_interfaces.srv import PlanGrasp
-from geometry_msgs.msg import Point
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
 
-from node_testing import PAPER_FACES, PAPER_PARAMETERS, TIMEOUT
-
-
-def _long_plan_request(points) -> PlanGrasp.Request:
-    """Example 1 from the paper's random start with a tiny fixed step: runs to its time limit."""
-    request = PlanGrasp.Request(face_indices=PAPER_FACES, step_size=1e-4, max_iterations=1_000_000)
-    request.initial_points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in points]
-    return request
+from node_testing import LONG_PLAN, PAPER_FACES, PAPER_PARAMETERS, TIMEOUT, plan_request
 
 
 def test_a_plan_whose_clients_have_all_gone_is_stopped(planner_graph, paper_random_start):
@@ -27,7 +19,7 @@ def test_a_plan_whose_clients_have_all_gone_is_stopped(planner_graph, paper_rand
     graph.executor.add_node(leaving)
     client = leaving.create_client(PlanGrasp, '/grasp_planner/plan_grasp')
     assert client.wait_for_service(timeout_sec=TIMEOUT)
-    client.call_async(_long_plan_request(paper_random_start))
+    client.call_async(plan_request(paper_random_start, **LONG_PLAN))
     assert graph.spin_until(lambda: graph.node.plans_in_flight() == 1, timeout=TIMEOUT)
     assert not graph.spin_until(lambda: graph.node.plans_in_flight() == 0, timeout=1.0)  # it is running
     graph.executor.remove_node(leaving)
@@ -44,7 +36,7 @@ def test_a_plan_is_not_stopped_while_a_client_that_may_have_sent_it_stays(planne
     leaving = rclpy.create_node('leaving_client', context=graph.context)
     client = leaving.create_client(PlanGrasp, '/grasp_planner/plan_grasp')
     assert client.wait_for_service(timeout_sec=TIMEOUT) and staying.service_is_ready()
-    plan = staying.call_async(_long_plan_request(paper_random_start))
+    plan = staying.call_async(plan_request(paper_random_start, **LONG_PLAN))
     assert graph.spin_until(lambda: graph.node.plans_in_flight() == 1, timeout=TIMEOUT)
     leaving.destroy_node()
     graph.executor.spin_until_future_complete(plan, timeout_sec=TIMEOUT)

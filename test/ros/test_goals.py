@@ -14,10 +14,7 @@ from rclpy.parameter import Parameter
 
 from formclosure_ros.ros.publishers import DIAGNOSTICS_QOS
 
-from node_testing import FORM_CLOSURE, PAPER_FACES, PAPER_PARAMETERS, TIMEOUT, mesh_msg, positions
-
-#: A plan that runs to its time limit: the paper's random start with a tiny fixed step.
-LONG_PLAN = dict(face_indices=PAPER_FACES, step_size=1e-4, max_iterations=1_000_000)
+from node_testing import FORM_CLOSURE, LONG_PLAN, PAPER_FACES, PAPER_PARAMETERS, TIMEOUT, mesh_msg, positions
 
 
 def _feedback_topic(graph):
