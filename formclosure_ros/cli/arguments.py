@@ -3,9 +3,24 @@
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 
 from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.common.options import Option
+
+
+#: What a process killed by SIGPIPE returns to the shell (128 + 13): the reader of our output went away.
+EXIT_BROKEN_PIPE = 141
+
+
+def broken_pipe() -> int:
+    """After a BrokenPipeError (the reader left, ``| head``): nothing more is written to the closed pipe
+    at exit, and no traceback; returns :data:`EXIT_BROKEN_PIPE`."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
+    return EXIT_BROKEN_PIPE
 
 
 class UsageError(Exception):

@@ -24,7 +24,7 @@ import sys
 from formclosure_ros.catalogue.dask_runner import (LOAD_SECONDS, MANIFEST_SUFFIXES, MESH_SUFFIXES,
                                                    PLAN_TIME_FACTOR, DatabaseWriteError, expand_inputs,
                                                    run_batch)
-from formclosure_ros.cli.arguments import OneLineParser, UsageError, add_option
+from formclosure_ros.cli.arguments import OneLineParser, UsageError, add_option, broken_pipe
 from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.common.options import PLAN_OPTIONS, PlanOptions
 
@@ -138,6 +138,8 @@ def main(argv: list[str] | None = None) -> int:
     except (UsageError, InvalidInputError) as exc:
         print(f"{PROG}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except BrokenPipeError:
+        return broken_pipe()
     except DatabaseWriteError as exc:  # what was written stays; a re-run plans the rest
         if sys.stderr.isatty():
             print(file=sys.stderr)  # after the progress line

@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from formclosure_ros.cli.arguments import OneLineParser, UsageError, add_option, point_argument
+from formclosure_ros.cli.arguments import OneLineParser, UsageError, add_option, broken_pipe, point_argument
 from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.common.options import PLAN_OPTIONS, PRESETS, PlanOptions
 
@@ -45,8 +45,6 @@ PROG = "formclosure-plan"
 EXIT_FORM_CLOSURE = 0
 EXIT_NO_FORM_CLOSURE = 1
 EXIT_BAD_INPUT = 2
-#: What a process killed by SIGPIPE returns to the shell (128 + 13): the reader of our output went away.
-EXIT_BROKEN_PIPE = 141
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -113,11 +111,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{PROG}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except BrokenPipeError:
-        # The reader left (``| head``): no traceback, and nothing more written to the closed pipe at exit.
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
-        os.close(devnull)
-        return EXIT_BROKEN_PIPE
+        return broken_pipe()
     except SystemExit as exc:  # --help
         return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
 
