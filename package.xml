@@ -31,6 +31,10 @@
   <exec_depend>python3-highspy-pip</exec_depend>
   <!-- used through trimesh.boolean (engine="manifold"), not imported by name -->
   <exec_depend>python3-manifold3d-pip</exec_depend>
+  <!-- the generalized winding number of a triangle soup (geometry/solid.py) -->
+  <exec_depend>python3-libigl-pip</exec_depend>
+  <!-- trimesh.proximity's triangle index (geometry/surface.py: do the parts of a soup touch) -->
+  <exec_depend>python3-rtree</exec_depend>
   <!-- used by trimesh: fix_normals (winding of closed meshes), text decoding of ASCII mesh files -->
   <exec_depend>python3-networkx</exec_depend>
   <exec_depend>python3-charset-normalizer</exec_depend>

@@ -30,11 +30,13 @@ MODULE_TO_KEY = {
     'dask': 'python3-dask',
     'distributed': 'python3-distributed',
     'pyarrow': 'python3-pyarrow-pip',
+    'igl': 'python3-libigl-pip',
 }
 #: Run dependencies that a library of ours loads for us, not imported by name: key -> what loads it.
 INDIRECT = {'python3-manifold3d-pip': 'trimesh.boolean.union(engine="manifold") in geometry/surface.py',
             'python3-networkx': 'trimesh.repair.fix_normals in geometry/mesh.py and geometry/surface.py',
-            'python3-charset-normalizer': "trimesh's parsers of text mesh files (ASCII STL, OBJ)"}
+            'python3-charset-normalizer': "trimesh's parsers of text mesh files (ASCII STL, OBJ)",
+            'python3-rtree': 'trimesh.proximity.closest_point in geometry/surface.py'}
 PIP_NAMES = {'matplotlib': 'matplotlib', 'psutil': 'psutil', 'yaml': 'pyyaml', 'pytest': 'pytest'}
 
 

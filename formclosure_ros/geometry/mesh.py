@@ -53,6 +53,7 @@ from formclosure_ros.common.budget import Budget
 from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.common.files import NotRegularFileError, one_line, open_regular
 from formclosure_ros.geometry.faces import Face, FaceList, check_mesh, frozen_array, segment_faces
+from formclosure_ros.geometry.solid import solid_center_of_mass
 from formclosure_ros.geometry.surface import SurfaceReport, object_surface
 
 __all__ = [
@@ -204,8 +205,9 @@ def load_object(path: str | os.PathLike[str], max_bytes: int | None = None,
         raise InvalidInputError(f"mesh file {name} has {len(mesh.faces)} triangles, more than "
                                 f"max_triangles = {max_triangles}")
     where = f" ({name})"
-    mesh, report = _surface(mesh, where, max_pieces, budget)  # the file's own mesh is not kept
-    return _object_from_surface(mesh, report, where, name)
+    surface = _surface(mesh, where, max_pieces, budget)  # the file's own mesh is not kept
+    del mesh
+    return _object_from_surface(*surface, where, name)
 
 
 def object_from_arrays(vertices, triangles, max_triangles: int | None = None,
@@ -310,15 +312,17 @@ def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None, name: str |
 
 
 def _surface(mesh: trimesh.Trimesh, where: str, max_pieces: int | None = None,
-             budget: Budget | None = None) -> tuple[trimesh.Trimesh, SurfaceReport]:
-    """The checked mesh's graspable surface (a new mesh) and its report."""
+             budget: Budget | None = None
+             ) -> tuple[trimesh.Trimesh, trimesh.Trimesh | None, SurfaceReport]:
+    """The checked mesh's surface (a new mesh), the part of it a fingertip can touch, and its report."""
     check_mesh(mesh, where)
     return object_surface(mesh, where, max_pieces, budget)
 
 
-def _object_from_surface(mesh: trimesh.Trimesh, report: SurfaceReport, where: str,
-                         path: str | None) -> GraspObject:
-    """The grasp object of a surface made by :func:`_surface` (outward winding, frame, size and faces)."""
+def _object_from_surface(mesh: trimesh.Trimesh, graspable: trimesh.Trimesh | None,
+                         report: SurfaceReport, where: str, path: str | None) -> GraspObject:
+    """The grasp object of a surface made by :func:`_surface` (outward winding, frame, size and faces,
+    the faces from the part a fingertip can touch)."""
     if mesh.is_watertight and (
         not mesh.is_winding_consistent or mesh.body_count > 1 or mesh.volume < 0
     ):
@@ -326,9 +330,10 @@ def _object_from_surface(mesh: trimesh.Trimesh, report: SurfaceReport, where: st
         trimesh.repair.fix_normals(mesh, multibody=True)
     if len(mesh.faces) >= COLLECT_TRIANGLES:
         gc.collect()
-    center, source = _center_of_mass(mesh, where)
+    center, source = _center_of_mass(mesh, report, where)
     length = _characteristic_length(mesh, center)
-    faces = segment_faces(mesh, length, where, copy=False)  # check_mesh of the input holds for its surface
+    # check_mesh of the input holds for its surface
+    faces = segment_faces(mesh if graspable is None else graspable, length, where, copy=False)
     return GraspObject(mesh, faces, frozen_array(center), source, length, path, report)
 
 
@@ -363,8 +368,11 @@ def _parse_binary_stl(data: bytes) -> trimesh.Trimesh | None:
     return trimesh.Trimesh(vertices=loaded["vertices"], faces=loaded["faces"], process=False)
 
 
-def _center_of_mass(mesh: trimesh.Trimesh, where: str) -> tuple[np.ndarray, str]:
+def _center_of_mass(mesh: trimesh.Trimesh, report: SurfaceReport | None,
+                    where: str) -> tuple[np.ndarray, str]:
     """Volume centre of mass if the mesh bounds a solid, else the surface centroid."""
+    if report is not None and report.solid == "winding":
+        return solid_center_of_mass(mesh.vertices, mesh.faces, where)
     if mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 1e-12 * mesh.scale**3:
         return np.asarray(mesh.center_mass, dtype=float), "volume"
     areas = mesh.area_faces

@@ -14,7 +14,12 @@ triangles are degenerate.  :func:`object_surface` turns such a mesh into the sur
    by the boundary of their union, computed by manifold3d (through :func:`trimesh.boolean.union`): the
    faces inside the solid, where one piece enters another, are gone, and the centre of mass is that of
    the union.  Bodies that do not touch remain separate after the union: that is an error naming them,
-   never a grasp across two objects.  Several bodies of which some are open have no union: an error too.
+   never a grasp across two objects.  The part of the union a fingertip can touch leaves out the seams
+   where pieces touch (a piece on both sides, by the pieces' winding number);
+5. several bodies of which some are open bound the solid of their generalized winding number
+   (:mod:`formclosure_ros.geometry.solid`): its boundary, wound outward, is the surface; internal faces
+   are dropped, and pieces that enclose nothing or lie inside are left out, named in the report.  Parts
+   that do not come within ``TOUCH_TOLERANCE`` of each other are refused as bodies that do not touch.
 
 The work of step 4 is per body (a mesh, a watertightness test, a hull each), so the bodies are counted
 first, in one pass over the triangle adjacency: a mesh of more than ``max_pieces`` is refused before any
@@ -38,6 +43,7 @@ from scipy.spatial import ConvexHull, QhullError
 from formclosure_ros.common.budget import Budget
 from formclosure_ros.common.exceptions import InvalidInputError, PlanningStopped
 from formclosure_ros.common.outcomes import Termination
+from formclosure_ros.geometry.solid import PROBE, Side, WindingSolid, exposure, near_other_pieces
 
 __all__ = ["SurfaceReport", "object_surface"]
 
@@ -64,7 +70,22 @@ class SurfaceReport:
     union
         True when several closed bodies were replaced by the boundary of their union.
     watertight
-        The surface used is closed (it bounds a solid).
+        The surface used is closed in the strict sense (every edge shared by two triangles).
+    solid
+        How the solid is defined: ``"closed"`` (one closed surface), ``"union"`` (the union of closed
+        bodies), ``"winding"`` (the generalized winding number of several surfaces, some open:
+        :mod:`formclosure_ros.geometry.solid`) or ``"open"`` (one open surface: no solid; torques are
+        about its surface centroid).
+    not_graspable
+        Triangles of the surface no fingertip can touch, left out of the faces: in a seam where pieces
+        touch, or inside the solid (internal faces).
+    partly_graspable
+        Triangles partly covered by another piece: only their exposed part is in the faces.
+    flipped
+        Triangles whose file winding was inward (turned outward).
+    left_out
+        The pieces of the file that are not part of the object, each named (triangles and bounding box)
+        with the reason.
     """
 
     triangles_in_file: int
@@ -74,27 +95,75 @@ class SurfaceReport:
     bodies_in_file: int
     union: bool
     watertight: bool
+    solid: str = "closed"
+    not_graspable: int = 0
+    partly_graspable: int = 0
+    flipped: int = 0
+    left_out: tuple[str, ...] = ()
+
+    @property
+    def bounds_solid(self) -> bool:
+        """The surface bounds a solid (torques are about its centre of mass)."""
+        return self.solid != "open"
 
     def summary(self) -> str:
         """One line for messages, ``--list-faces`` and ``~/list_faces``."""
         parts = [f"{self.triangles} triangles"]
-        if self.bodies_in_file > 1:
+        if self.solid == "winding":
+            parts.append(f"the solid of {self.bodies_in_file} surfaces (some open) by their winding number")
+        elif self.bodies_in_file > 1:
             parts.append(f"the union of {self.bodies_in_file} closed bodies" if self.union
                          else f"{self.bodies_in_file} bodies")
-        parts.append("closed" if self.watertight else "open (not watertight)")
+        if self.solid != "winding":
+            parts.append("closed" if self.watertight else "open (not watertight)")
+        if self.flipped:
+            parts.append(f"{self.flipped} triangle(s) turned outward")
+        if self.not_graspable or self.partly_graspable:
+            parts.append(f"{self.not_graspable} triangle(s) not graspable (seams, internal faces)"
+                         + (f", {self.partly_graspable} partly" if self.partly_graspable else ""))
+        if self.left_out:
+            parts.append(f"{len(self.left_out)} piece(s) left out")
         removed = [f"{n} {what}" for n, what in ((self.duplicates_removed, "duplicate"),
                                                  (self.degenerate_removed, "degenerate")) if n]
         if removed:
             parts.append(" and ".join(removed) + f" triangle(s) dropped of {self.triangles_in_file}")
         return ", ".join(parts)
 
+    def notes(self) -> list[str]:
+        """What a reply must say about the object, one short sentence each (empty for a plain closed
+        surface): an open surface, pieces joined, parts not graspable, pieces left out."""
+        notes = []
+        if self.solid == "open":
+            notes.append("the surface is open: torques are about its surface centroid, not a centre of mass")
+        elif self.solid == "union":
+            notes.append(f"{self.bodies_in_file} closed pieces were joined (their union)")
+        elif self.solid == "winding":
+            notes.append(f"{self.bodies_in_file} surfaces, some open, were joined by their winding number")
+        if self.not_graspable or self.partly_graspable:
+            notes.append(f"{self.not_graspable + self.partly_graspable} triangle(s) in seams or inside the "
+                         "solid are not graspable")
+        notes += [f"left out: {what}" for what in self.left_out]
+        return notes
+
     def to_dict(self) -> dict:
-        return {**self.__dict__, "summary": self.summary()}
+        return {**self.__dict__, "left_out": list(self.left_out), "summary": self.summary(),
+                "notes": self.notes()}
 
 
 def object_surface(mesh: trimesh.Trimesh, where: str = "", max_pieces: int | None = None,
-                   budget: Budget | None = None) -> tuple[trimesh.Trimesh, SurfaceReport]:
-    """The graspable surface of a mesh, and what was done to get it (see the module docstring).
+                   budget: Budget | None = None
+                   ) -> tuple[trimesh.Trimesh, trimesh.Trimesh | None, SurfaceReport]:
+    """The surface of the object a mesh holds, the part of it a fingertip can touch, and what was done
+    to get them (see the module docstring).
+
+    Returns
+    -------
+    surface : trimesh.Trimesh
+        The boundary of the solid (or the one open surface), wound outward where a solid is defined.
+    graspable : trimesh.Trimesh or None
+        The part of ``surface`` a fingertip can touch, where it is not all of it (None): seams between
+        touching pieces and faces inside the solid are left out, partly covered triangles clipped.
+    report : SurfaceReport
 
     Parameters
     ----------
@@ -112,8 +181,8 @@ def object_surface(mesh: trimesh.Trimesh, where: str = "", max_pieces: int | Non
     Raises
     ------
     InvalidInputError
-        For a mesh with nothing but degenerate triangles, more than ``max_pieces`` pieces, bodies that
-        do not touch, or several bodies of which some are open.
+        For a mesh with nothing but degenerate triangles, more than ``max_pieces`` pieces, closed bodies
+        that do not touch, or surfaces that enclose no solid.
     PlanningStopped
         When ``budget`` expires during the per-body work.
     """
@@ -140,13 +209,175 @@ def object_surface(mesh: trimesh.Trimesh, where: str = "", max_pieces: int | Non
                 # a convex decomposition are), share edges of three or more triangles; the file's own
                 # vertex lists (OBJ, PLY, OFF: one per piece) may still tell them apart.
                 pieces = _closed_file_pieces(mesh, file_labels, where, budget) or pieces
-    if len(pieces) > 1:
-        surface = _union(pieces, where, budget)
+    graspable, found = None, {"solid": "closed" if surface.is_watertight else "open"}
+    if len(pieces) > 1 and _all_closed(pieces, budget):
+        surface = _union(pieces, where, budget)  # which winds each piece outward
+        boxes = np.array([p.bounds for p in pieces])
+        graspable, found = _graspable(surface, _concatenated(pieces), boxes, budget)
+        found["solid"] = "union"
+    elif len(pieces) > 1:
+        surface, found = _winding_surface(surface, labels, where, budget)
     report = SurfaceReport(
         triangles_in_file=len(mesh.faces), triangles=len(surface.faces), degenerate_removed=degenerate,
-        duplicates_removed=duplicates, bodies_in_file=len(pieces), union=len(pieces) > 1,
-        watertight=bool(surface.is_watertight))
-    return surface, report
+        duplicates_removed=duplicates, bodies_in_file=len(pieces), union=found["solid"] == "union",
+        watertight=bool(surface.is_watertight), **found)
+    return surface, graspable, report
+
+
+def _size(mesh: trimesh.Trimesh) -> float:
+    """The largest extent of the mesh's bounding box."""
+    return float(np.ptp(mesh.vertices.view(np.ndarray)[mesh.faces.ravel()], axis=0).max())
+
+
+def _concatenated(pieces: list[trimesh.Trimesh]) -> trimesh.Trimesh:
+    """One triangle soup of all the pieces (their vertices not merged)."""
+    offsets = np.cumsum([0] + [len(p.vertices) for p in pieces[:-1]])
+    return trimesh.Trimesh(np.concatenate([p.vertices for p in pieces]),
+                           np.concatenate([p.faces + o for p, o in zip(pieces, offsets)]), process=False)
+
+
+def _graspable(surface: trimesh.Trimesh, soup: trimesh.Trimesh, boxes: np.ndarray,
+               budget: Budget | None) -> tuple[trimesh.Trimesh | None, dict]:
+    """The part of a union's ``surface`` a fingertip can touch, seen from the pieces' own winding number
+    (``soup``; ``boxes``: their bounding boxes): a seam where two pieces touch has a piece on both sides.
+    None when it is all of it."""
+    _go_on(budget)
+    size = _size(surface)
+    near = near_other_pieces(surface.triangles, boxes, None, 2 * PROBE * size)
+    exposed, _ = exposure(surface.vertices, surface.faces, WindingSolid(soup.vertices, soup.faces), size,
+                          budget, near)
+    found = {"not_graspable": exposed.inside + exposed.outside, "partly_graspable": exposed.mixed}
+    if exposed.kept_all and exposed.flipped == 0:
+        return None, found
+    return _welded(exposed.vertices, exposed.triangles), found
+
+
+def _welded(vertices: np.ndarray, triangles: np.ndarray) -> trimesh.Trimesh:
+    """A mesh of the triangles with coincident vertices merged and degenerate ones dropped."""
+    mesh = trimesh.Trimesh(vertices, triangles, process=False)
+    _merge_vertices(mesh)
+    T = np.asarray(mesh.faces)
+    repeated = (T[:, 0] == T[:, 1]) | (T[:, 1] == T[:, 2]) | (T[:, 0] == T[:, 2])
+    mesh = trimesh.Trimesh(mesh.vertices, T[~repeated & (mesh.area_faces > 0)], process=False)
+    mesh.remove_unreferenced_vertices()
+    return mesh
+
+
+def _winding_surface(soup: trimesh.Trimesh, labels: np.ndarray, where: str,
+                     budget: Budget | None) -> tuple[trimesh.Trimesh, dict]:
+    """The boundary of the solid of several surfaces, some open, by their generalized winding number
+    (:mod:`formclosure_ros.geometry.solid`), wound outward; what was left out of it."""
+    size = _size(soup)
+    bodies = int(labels.max()) + 1
+    oriented = _oriented(soup, labels, bodies, budget)
+    _go_on(budget)
+    corners = soup.vertices.view(np.ndarray)[oriented]
+    order = np.argsort(labels, kind="stable")
+    starts = np.searchsorted(labels[order], np.arange(bodies))
+    boxes = np.stack([np.minimum.reduceat(corners.min(axis=1)[order], starts),
+                      np.maximum.reduceat(corners.max(axis=1)[order], starts)], axis=1)
+    near = near_other_pieces(corners, boxes, labels, 2 * PROBE * size)
+    exposed, sides = exposure(soup.vertices, oriented, WindingSolid(soup.vertices, oriented), size, budget,
+                              near)
+    turned = int(np.any(oriented != soup.faces, axis=1).sum())
+    if len(exposed.triangles) == 0:
+        raise InvalidInputError(f"mesh holds {bodies} separate surfaces that enclose no solid{where} "
+                                "(their winding number is nowhere above 1/2): give a closed surface, or one "
+                                "open surface")
+    boundary = _welded(exposed.vertices, exposed.triangles)
+    # the parts of the boundary are apart by no more than what the clipping of partly covered triangles
+    # removed: the last split's triangles
+    split = exposed.removed_size
+    _one_object(boundary, max(TOUCH_TOLERANCE * size, split), where, budget)
+    solid = WindingSolid(boundary.vertices, boundary.faces)
+    left_out = []
+    for body in range(bodies):
+        side = sides[labels == body]
+        if ((side == Side.OUTSIDE) | (side == Side.INSIDE)).all():
+            part = _pieces(soup, (labels != body).astype(np.int64), count=1)[0]
+            inside = np.median(solid.winding(part.triangles_center)) > 0.5
+            left_out.append(f"a piece of {len(part.faces)} triangles within {_bounds(part)} "
+                            + ("is inside the solid" if inside else "encloses nothing"))
+    found = {"solid": "winding", "not_graspable": exposed.inside + exposed.outside,
+             "partly_graspable": exposed.mixed, "flipped": turned + exposed.flipped,
+             "left_out": tuple(left_out)}
+    return boundary, found
+
+
+def _oriented(soup: trimesh.Trimesh, labels: np.ndarray, bodies: int, budget: Budget | None) -> np.ndarray:
+    """The soup's triangles, each body's winding made consistent and turned outward, so that their
+    winding numbers add up: a closed body by its volume, an open one away from the soup's centroid."""
+    triangles = soup.faces.view(np.ndarray).copy()
+    center = soup.area_faces @ soup.triangles_center / soup.area_faces.sum()
+    order = np.argsort(labels, kind="stable")
+    ends = np.searchsorted(labels[order], np.arange(bodies + 1))
+    for begin, end in zip(ends[:-1], ends[1:]):
+        _go_on(budget)
+        rows = order[begin:end]
+        body = trimesh.Trimesh(soup.vertices, triangles[rows], process=False)
+        trimesh.repair.fix_winding(body)
+        faces = np.asarray(body.faces)
+        if body.is_watertight:
+            outward = body.volume > 0
+        else:
+            away = np.einsum("ij,ij->i", body.face_normals, body.triangles_center - center)
+            outward = body.area_faces @ away >= 0
+        triangles[rows] = faces if outward else faces[:, ::-1]
+    return triangles
+
+
+def _one_object(boundary: trimesh.Trimesh, tol: float, where: str, budget: Budget | None) -> None:
+    """Refuse a boundary of parts that do not touch: parts (triangles connected through edges) are one
+    object when one comes within ``tol`` of another, along its open edges (a cap on a tube, with
+    T-junctions) or at its vertices."""
+    labels = _bodies(boundary)
+    count = int(labels.max()) + 1
+    if count == 1:
+        return
+    parts = _pieces(boundary, labels, budget)
+    group = list(range(count))
+
+    def root(k):
+        while group[k] != k:
+            group[k] = group[group[k]]
+            k = group[k]
+        return k
+
+    boxes = np.array([p.bounds for p in parts])
+    for a in range(count):
+        _go_on(budget)
+        points = _edge_samples(parts[a], tol)
+        for b in range(count):
+            if b == a or root(a) == root(b) or np.any(boxes[a, 0] > boxes[b, 1] + tol) or \
+                    np.any(boxes[b, 0] > boxes[a, 1] + tol):
+                continue
+            near = points[np.all((points >= boxes[b, 0] - tol) & (points <= boxes[b, 1] + tol), axis=1)]
+            if len(near) and trimesh.proximity.closest_point(parts[b], near)[1].min() <= tol:
+                group[root(a)] = root(b)
+    roots = sorted({root(k) for k in range(count)})
+    if len(roots) > 1:
+        members = [[k for k in range(count) if root(k) == r] for r in roots]
+        listed = "; ".join(f"{sum(len(parts[k].faces) for k in m)} triangles within "
+                           f"{_bounds(_concatenated([parts[k] for k in m]))}"
+                           for m in members[:_LISTED_BODIES])
+        more = f"; and {len(members) - _LISTED_BODIES} more" if len(members) > _LISTED_BODIES else ""
+        raise InvalidInputError(f"mesh holds {len(members)} bodies that do not touch{where}: {listed}{more}; "
+                                "a grasp must be on one object: give one body per request")
+
+
+def _edge_samples(part: trimesh.Trimesh, spacing: float) -> np.ndarray:
+    """The part's vertices and points along its open edges (used by one triangle) every ``spacing``."""
+    edges = part.edges_sorted
+    unique, counts = np.unique(edges, axis=0, return_counts=True)
+    open_edges = part.vertices[unique[counts == 1]]  # (e, 2, 3)
+    samples = [part.vertices.view(np.ndarray)]
+    if len(open_edges):
+        lengths = np.linalg.norm(open_edges[:, 1] - open_edges[:, 0], axis=1)
+        steps = np.minimum(np.ceil(lengths / spacing).astype(int), 64)
+        for (a, b), n in zip(open_edges, steps):
+            s = (np.arange(1, n) / n)[:, None]
+            samples.append(a + s * (b - a))
+    return np.concatenate(samples)
 
 
 def _closed_file_pieces(mesh: trimesh.Trimesh, file_labels: np.ndarray, where: str,
@@ -303,15 +534,6 @@ def _bodies(mesh: trimesh.Trimesh) -> np.ndarray:
 
 def _union(pieces: list[trimesh.Trimesh], where: str, budget: Budget | None = None) -> trimesh.Trimesh:
     """The boundary of the union of closed pieces; an error when they are not one object."""
-    open_pieces = []
-    for k, piece in enumerate(pieces):
-        _go_on(budget)
-        if not piece.is_watertight:
-            open_pieces.append(k)
-    if open_pieces:
-        raise InvalidInputError(
-            f"mesh holds {len(pieces)} separate surfaces and {len(open_pieces)} of them are open (not "
-            f"watertight){where}: their union is not defined; give one closed or one open surface")
     for k, piece in enumerate(pieces):
         _go_on(budget)
         trimesh.repair.fix_normals(piece)

@@ -82,7 +82,9 @@ def contact_problems(obj: GraspObject, face_indices, contact_points, torque_scal
     centres = np.array([np.mean(f.region_vertices, axis=0) for f in faces])
     probed = points + 1e-3 * (centres - points)
     V, T = np.asarray(obj.mesh.vertices), np.asarray(obj.mesh.faces)
-    closed = obj.report is not None and obj.report.watertight
+    # closed: watertight, or a winding solid's boundary whose closure was verified (its exact centre of mass)
+    closed = obj.report is not None and (obj.report.watertight
+                                         or obj.center_of_mass_source == "winding solid")
     outside = np.abs(winding_number(V, T, probed + step * normals)).max()
     if outside > (1e-6 if closed else 0.5):
         problems.append(f"a contact is inside the solid (winding number {outside:.3g} just outside)")

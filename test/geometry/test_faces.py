@@ -467,7 +467,11 @@ def test_every_face_is_that_of_the_eager_extraction(name):
 
 @pytest.mark.parametrize("path", FILES, ids=lambda p: p.name)
 def test_the_faces_of_mesh_files_are_those_of_the_eager_extraction(path):
-    assert_eager_faces(load_object(path).faces, f"file: {path.name}")
+    """Of the object's whole surface; the faces of a union leave its seams out (test_solid.py)."""
+    obj = load_object(path)
+    assert_eager_faces(extract_faces(obj.mesh, obj.characteristic_length), f"file: {path.name}")
+    if obj.report.not_graspable == obj.report.partly_graspable == 0:
+        assert_eager_faces(obj.faces, f"file: {path.name}")
 
 
 @pytest.mark.parametrize("make, scale", [(curved_strip, 1.0), (square_with_sliver, 1.0)],

@@ -88,9 +88,10 @@ def test_bodies_that_do_not_touch_are_refused_by_name():
         object_from_mesh(apart)
 
 
-def test_several_surfaces_of_which_some_are_open_are_refused():
+def test_surfaces_some_open_that_do_not_touch_are_refused_by_name():
     open_box = _without_top(_box((1.0, 1.0, 1.0)))
-    with pytest.raises(InvalidInputError, match='open'):
+    with pytest.raises(InvalidInputError, match=r'2 bodies that do not touch.*10 triangles within .*'
+                                                r'12 triangles within \[2\.5\.\.3\.5'):
         object_from_mesh(trimesh.util.concatenate([open_box, _box((1.0, 1.0, 1.0), (3.0, 0, 0))]))
 
 

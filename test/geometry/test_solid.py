@@ -1,0 +1,159 @@
+"""Triangle soups as stacks send them: the solid of their generalized winding number (geometry/solid.py).
+
+Each soup is built from a watertight original, which gives the truth: the centre of mass, and an
+independent check of every claimed grasp (winding numbers of the original just outside and just inside
+each contact, and the margin LP).
+"""
+
+import numpy as np
+import pytest
+import trimesh
+
+from formclosure_ros import PlanOptions, object_from_mesh, plan_grasp
+from formclosure_ros.common.exceptions import InvalidInputError
+from formclosure_ros.solver.verification import contact_problems, winding_number
+
+OPTIONS = PlanOptions(friction_coefficient=0.5, max_grasps=3)
+
+
+def _can(r=0.03, h=0.1, sections=48):
+    """A tube and two caps, not welded: each cap's rim has the tube's vertices and the midpoints of its
+    edges (T-junctions)."""
+    original = trimesh.creation.cylinder(radius=r, height=h, sections=sections)
+    side = np.abs(original.face_normals[:, 2]) < 0.5
+    tube = trimesh.Trimesh(original.vertices, original.faces[side], process=False)
+    tube.remove_unreferenced_vertices()
+    angles = np.linspace(0, 2 * np.pi, 2 * sections, endpoint=False)
+    radius = np.where(np.arange(2 * sections) % 2 == 0, r, r * np.cos(np.pi / sections))  # on the chords
+    caps = []
+    for z, up in ((h / 2, True), (-h / 2, False)):
+        ring = np.c_[radius * np.cos(angles), radius * np.sin(angles), np.full(len(angles), z)]
+        fan = np.array([[0, 1 + k, 1 + (k + 1) % len(angles)] for k in range(len(angles))])
+        caps.append(trimesh.Trimesh(np.vstack([[0, 0, z], ring]), fan if up else fan[:, ::-1], process=False))
+    return trimesh.util.concatenate([tube, *caps]), original
+
+
+def _box_of_overlapping_quads(extents=(0.1, 0.06, 0.04), overlap=0.02):
+    """Six separate quads, each reaching ``overlap`` of the box's size past its edges (not welded)."""
+    original = trimesh.creation.box(extents=extents)
+    half, reach = np.array(extents) / 2, overlap * max(extents)
+    quads = []
+    for axis in range(3):
+        u, v = [k for k in range(3) if k != axis]
+        for sign in (1, -1):
+            corners = np.zeros((4, 3))
+            corners[:, axis] = sign * half[axis]
+            corners[:, u] = np.array([-1, 1, 1, -1]) * (half[u] + reach)
+            corners[:, v] = np.array([-1, -1, 1, 1]) * (half[v] + reach)
+            faces = np.array([[0, 1, 2], [0, 2, 3]])
+            quad = trimesh.Trimesh(corners, faces, process=False)
+            if np.dot(quad.face_normals[0], np.eye(3)[axis] * sign) < 0:
+                quad = trimesh.Trimesh(corners, faces[:, ::-1], process=False)
+            quads.append(quad)
+    return trimesh.util.concatenate(quads), original
+
+
+def _mug_with_internal_faces():
+    """A closed box with an open wall inside it (a modelling leftover): the wall is no surface."""
+    original = trimesh.creation.box(extents=(0.08, 0.08, 0.1))
+    wall = trimesh.Trimesh([[-0.03, -0.03, 0], [0.03, -0.03, 0], [0.03, 0.03, 0], [-0.03, 0.03, 0]],
+                           [[0, 1, 2], [0, 2, 3]], process=False)
+    return trimesh.util.concatenate([original, wall]), original
+
+
+def _flipped(soup, fraction=0.25, seed=0):
+    """The soup with ``fraction`` of its triangles wound the other way."""
+    faces = soup.faces.copy()
+    k = np.random.default_rng(seed).choice(len(faces), int(fraction * len(faces)), replace=False)
+    faces[k] = faces[k][:, ::-1]
+    return trimesh.Trimesh(soup.vertices, faces, process=False)
+
+
+def _touching_decomposition(gap=1e-7):
+    """Two boxes that touch face to face ``gap`` (relative) apart, bridged by a third entering both: the
+    union keeps the slit between the two as a seam."""
+    size = 0.1
+    a = trimesh.creation.box(extents=(0.05, 0.05, 0.05))
+    a.apply_translation((-0.025, 0, 0))
+    b = trimesh.creation.box(extents=(0.05, 0.05, 0.05))
+    b.apply_translation((0.025 + gap * size, 0, 0))
+    bridge = trimesh.creation.box(extents=(0.02, 0.02, 0.02))
+    bridge.apply_translation((0, 0, 0.025))
+    original = trimesh.boolean.union([trimesh.creation.box(extents=(0.1, 0.05, 0.05)), bridge.copy()],
+                                     engine="manifold")
+    return trimesh.util.concatenate([a, b, bridge]), original
+
+
+SOUPS = {
+    "can of a tube and two caps": _can,
+    "box of six overlapping quads": _box_of_overlapping_quads,
+    "mug with internal faces": _mug_with_internal_faces,
+    "can with a quarter of its triangles flipped": lambda: (_flipped(_can()[0]), _can()[1]),
+    "decomposition touching at 1e-7": _touching_decomposition,
+}
+
+
+def _checked_plan(obj, original):
+    result = plan_grasp(obj, options=OPTIONS)
+    assert result.success, result.message
+    truth = (np.asarray(original.vertices), np.asarray(original.faces))
+    for grasp in result.grasps:
+        problems = contact_problems(obj, grasp.face_indices, grasp.contact_points, result.torque_scale,
+                                    OPTIONS, original=truth)
+        assert problems == [], (grasp.face_indices, problems)
+    return result
+
+
+@pytest.mark.parametrize("make", SOUPS.values(), ids=SOUPS.keys())
+def test_a_soup_is_its_solid_with_the_centre_of_mass_of_its_original(make):
+    soup, original = make()
+    obj = object_from_mesh(soup, name="soup")
+    size = obj.characteristic_length
+    assert np.linalg.norm(obj.center_of_mass - original.center_mass) <= 1e-3 * size, obj.report.summary()
+    assert obj.report.bounds_solid
+    assert obj.center_of_mass_source in ("volume", "winding solid", "winding solid, grid")
+    normals_out = [np.dot(f.normal, f.centroid - obj.center_of_mass) > 0 for f in obj.faces]
+    assert all(normals_out)  # outward, whatever the file's winding (every soup here is convex)
+    _checked_plan(obj, original)
+
+
+def test_the_soups_say_what_was_done():
+    can = object_from_mesh(_can()[0]).report
+    assert can.solid == "winding" and can.bodies_in_file == 3 and can.left_out == ()
+    assert "3 surfaces, some open, were joined by their winding number" in can.notes()
+    flipped = object_from_mesh(_flipped(_can()[0])).report
+    assert flipped.flipped > 0 and flipped.solid == "winding"
+    mug = object_from_mesh(_mug_with_internal_faces()[0]).report
+    assert mug.left_out and "is inside the solid" in mug.left_out[0] and mug.not_graspable == 2
+    quads = object_from_mesh(_box_of_overlapping_quads()[0]).report
+    assert quads.partly_graspable == 12 and quads.solid == "winding"   # each quad clipped to the box
+
+
+def test_no_face_and_no_contact_in_the_seam_of_touching_pieces():
+    soup, original = _touching_decomposition()
+    obj = object_from_mesh(soup)
+    assert obj.report.solid == "union" and obj.report.not_graspable > 0
+    in_seam = [f.index for f in obj.faces if abs(abs(f.normal[0]) - 1) < 1e-9 and abs(f.centroid[0]) < 1e-3]
+    assert in_seam == []
+    result = _checked_plan(obj, original)
+    pieces = (np.asarray(soup.vertices), np.asarray(soup.faces))
+    for grasp in result.grasps:   # just outside each contact, outside every piece
+        normals = np.array([obj.face(i).normal for i in grasp.face_indices])
+        outside = winding_number(*pieces, grasp.contact_points + 1e-3 * obj.characteristic_length * normals)
+        assert np.abs(outside).max() < 0.01
+
+
+def test_a_stray_open_piece_is_left_out_and_named():
+    box = trimesh.creation.box(extents=(0.1, 0.1, 0.1))
+    label = trimesh.Trimesh([[0.2, 0, 0], [0.25, 0, 0], [0.25, 0.05, 0]], [[0, 1, 2]], process=False)
+    obj = object_from_mesh(trimesh.util.concatenate([box, label]))
+    assert len(obj.faces) == 6 and obj.report.solid == "winding"
+    assert len(obj.report.left_out) == 1 and "1 triangles within [0.2..0.25" in obj.report.left_out[0]
+    assert "encloses nothing" in obj.report.left_out[0]
+    assert any(n.startswith("left out: ") for n in obj.report.notes())
+
+
+def test_surfaces_that_enclose_nothing_are_refused():
+    sheets = [trimesh.Trimesh([[0, 0, z], [1, 0, z], [0, 1, z]], [[0, 1, 2]], process=False) for z in (0, 2)]
+    with pytest.raises(InvalidInputError, match="enclose no solid"):
+        object_from_mesh(trimesh.util.concatenate(sheets))
