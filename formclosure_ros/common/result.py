@@ -173,6 +173,10 @@ class PlanResult(_Checked):
     grasps
         The ranked form-closure grasps (:class:`Grasp`), best epsilon first, at most ``max_grasps``;
         ``grasps[0]`` is the grasp of the fields above.  Empty unless form closure.
+    object_notes
+        What a reply must say about the object, one sentence each (an open surface, pieces joined,
+        parts not graspable, pieces left out, a size implausible in metres); also at the end of
+        ``message``.
     timings
         Seconds: ``setup`` (wrench model, QP matrices), ``initial`` (eq. 14),
         ``certificates``, ``search``, ``lp`` and ``qp`` (solver calls, inside
@@ -198,6 +202,7 @@ class PlanResult(_Checked):
     qp_solves: int = 0
     timings: Mapping[str, float] = field(default_factory=dict)
     grasps: tuple[Grasp, ...] = ()
+    object_notes: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -254,4 +259,5 @@ class PlanResult(_Checked):
             "history": [r.to_dict() for r in self.history],
             "timings": {k: float(v) for k, v in self.timings.items()},
             "grasps": [g.to_dict() for g in self.grasps],
+            "object_notes": list(self.object_notes),
         }

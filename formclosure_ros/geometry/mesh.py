@@ -56,11 +56,15 @@ from formclosure_ros.geometry.faces import Face, FaceList, check_mesh, frozen_ar
 from formclosure_ros.geometry.solid import solid_center_of_mass
 from formclosure_ros.geometry.surface import SurfaceReport, object_surface
 
+#: Characteristic length (in mesh units) above which the object is implausible in metres.
+PLAUSIBLE_LENGTH = 2.0
+
 __all__ = [
     "GraspObject",
     "load_object",
     "object_from_arrays",
     "object_from_mesh",
+    "check_scale",
 ]
 
 
@@ -98,6 +102,16 @@ class GraspObject:
     characteristic_length: float
     path: str | None = None
     report: SurfaceReport | None = None
+
+    def notes(self) -> list[str]:
+        """What a reply must say about the object, one sentence each: the report's
+        (:meth:`~formclosure_ros.geometry.surface.SurfaceReport.notes`) and a size implausible for metres
+        (a characteristic length over :data:`PLAUSIBLE_LENGTH`)."""
+        notes = self.report.notes() if self.report is not None else []
+        if self.characteristic_length > PLAUSIBLE_LENGTH:
+            notes.append(f"its characteristic length is {self.characteristic_length:.4g} units, implausible "
+                         "in metres: for a mesh in millimetres give mesh_scale 0.001")
+        return notes
 
     def summary(self) -> str:
         """One line: faces, surface, centre of mass and size (for ``--list-faces`` and ``~/list_faces``)."""
@@ -149,7 +163,7 @@ COMPRESSED_SUFFIXES = (".zip", ".gz", ".bz2", ".xz", ".lzma", ".zst", ".7z", ".t
 
 def load_object(path: str | os.PathLike[str], max_bytes: int | None = None,
                 max_triangles: int | None = None, *, max_pieces: int | None = None,
-                budget: Budget | None = None) -> GraspObject:
+                budget: Budget | None = None, scale=1.0) -> GraspObject:
     """Load a mesh file (STL, OBJ, PLY, OFF, ...) as a grasp object.
 
     Only a regular file is read (a FIFO, a device or a socket is refused without blocking on it), in one
@@ -169,6 +183,9 @@ def load_object(path: str | os.PathLike[str], max_bytes: int | None = None,
         work of its clean-up (:func:`formclosure_ros.geometry.surface.object_surface`).
     budget : Budget, optional
         The request's deadline and cancel flag, asked after each piece of the clean-up.
+    scale : float or (3,) floats
+        Factors of the mesh's coordinates, as a URDF ``<mesh scale>`` (0.001 for a mesh in millimetres):
+        the object and every answer are in the scaled units.
 
     Returns
     -------
@@ -179,7 +196,7 @@ def load_object(path: str | os.PathLike[str], max_bytes: int | None = None,
     ------
     InvalidInputError
         If the file is missing, not a regular file, unreadable, compressed, over a limit, not a mesh, has
-        no triangles or has zero extent.
+        no triangles or has zero extent, or ``scale`` is not 1 or 3 positive numbers.
     PlanningStopped
         If ``budget`` expires during the clean-up of several pieces.
     """
@@ -205,14 +222,14 @@ def load_object(path: str | os.PathLike[str], max_bytes: int | None = None,
         raise InvalidInputError(f"mesh file {name} has {len(mesh.faces)} triangles, more than "
                                 f"max_triangles = {max_triangles}")
     where = f" ({name})"
-    surface = _surface(mesh, where, max_pieces, budget)  # the file's own mesh is not kept
+    surface = _surface(_scaled(mesh, scale), where, max_pieces, budget)  # the file's own mesh is not kept
     del mesh
     return _object_from_surface(*surface, where, name)
 
 
 def object_from_arrays(vertices, triangles, max_triangles: int | None = None,
                        name: str = "inline mesh", *, max_pieces: int | None = None,
-                       budget: Budget | None = None) -> GraspObject:
+                       budget: Budget | None = None, scale=1.0) -> GraspObject:
     """Build a grasp object from vertex and triangle arrays (e.g. a ``shape_msgs/Mesh``), as a file is.
 
     Parameters
@@ -225,7 +242,7 @@ def object_from_arrays(vertices, triangles, max_triangles: int | None = None,
         The limits a file is held to.
     name : str
         How messages name the mesh.
-    budget : Budget, optional
+    budget, scale : optional
         As for :func:`load_object`.
 
     Raises
@@ -249,7 +266,7 @@ def object_from_arrays(vertices, triangles, max_triangles: int | None = None,
     if not np.issubdtype(T.dtype, np.integer) or T.min() < 0 or T.max() >= len(V):
         raise InvalidInputError(f"{name}: triangle vertex indices must be integers in [0, {len(V) - 1}]")
     return object_from_mesh(trimesh.Trimesh(V, T.astype(np.int64), process=False), name=name,
-                            max_pieces=max_pieces, budget=budget)
+                            max_pieces=max_pieces, budget=budget, scale=scale)
 
 
 def _read_regular_file(name: str, max_bytes: int | None) -> bytes:
@@ -277,7 +294,7 @@ def _read_regular_file(name: str, max_bytes: int | None) -> bytes:
 
 
 def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None, name: str | None = None, *,
-                     max_pieces: int | None = None, budget: Budget | None = None) -> GraspObject:
+                     max_pieces: int | None = None, budget: Budget | None = None, scale=1.0) -> GraspObject:
     """Build a grasp object from a triangle mesh.
 
     A watertight mesh whose winding is inconsistent or inward is corrected
@@ -291,7 +308,7 @@ def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None, name: str |
         File the mesh came from, used in messages and stored.
     name : str, optional
         How messages name a mesh that is not a file (default: ``path``).
-    max_pieces, budget : optional
+    max_pieces, budget, scale : optional
         As for :func:`load_object`.
 
     Returns
@@ -308,7 +325,27 @@ def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None, name: str |
         If ``budget`` expires during the clean-up of several pieces.
     """
     where = f" ({name or path})" if (name or path) else ""
-    return _object_from_surface(*_surface(mesh, where, max_pieces, budget), where, path)
+    return _object_from_surface(*_surface(_scaled(mesh, scale), where, max_pieces, budget), where, path)
+
+
+def check_scale(scale) -> np.ndarray:
+    """``(3,)`` factors of a mesh scale given as 1 or 3 positive finite numbers (InvalidInputError else)."""
+    try:
+        factors = np.asarray(scale, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        factors = np.zeros(0)
+    if factors.size not in (1, 3) or not np.all(np.isfinite(factors) & (factors > 0)):
+        raise InvalidInputError(f"mesh_scale must be 1 or 3 positive numbers (x y z factors, as a URDF "
+                                f"<mesh scale>), got {scale!r}")
+    return np.broadcast_to(factors, (3,)).copy()
+
+
+def _scaled(mesh: trimesh.Trimesh, scale) -> trimesh.Trimesh:
+    """The mesh with its coordinates multiplied by ``scale`` (the mesh itself for 1)."""
+    factors = check_scale(scale)
+    if np.all(factors == 1.0) or not isinstance(mesh, trimesh.Trimesh):
+        return mesh
+    return trimesh.Trimesh(np.asarray(mesh.vertices, dtype=float) * factors, mesh.faces, process=False)
 
 
 def _surface(mesh: trimesh.Trimesh, where: str, max_pieces: int | None = None,

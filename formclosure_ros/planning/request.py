@@ -8,6 +8,7 @@ way the request came.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Callable, Sequence
 
 from formclosure_ros.common.budget import Budget
@@ -59,6 +60,23 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
     InvalidInputError
         For unusable faces or initial points (and initial points without faces).
     """
+    return with_object_notes(_planned(obj, face_indices, options, initial_points, budget, callback, on_grasp),
+                             obj)
+
+
+def with_object_notes(result: PlanResult, obj: GraspObject) -> PlanResult:
+    """``result`` with what a reply must say of the object (:meth:`GraspObject.notes`) in
+    ``object_notes`` and at the end of its message."""
+    notes = obj.notes()
+    if not notes:
+        return result
+    return dataclasses.replace(result, message=f"{result.message}; the object: {'; '.join(notes)}",
+                               object_notes=tuple(notes))
+
+
+def _planned(obj: GraspObject, face_indices: Sequence[int] | None, options: PlanOptions, initial_points,
+             budget: Budget | None, callback: IterationCallback | None,
+             on_grasp: Callable[[PlanResult], None] | None) -> PlanResult:
     budget = Budget.of(budget, options.max_planning_time)
     wanted = options.max_grasps
     if face_indices is None or len(face_indices) == 0:

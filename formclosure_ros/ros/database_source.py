@@ -48,6 +48,7 @@ from formclosure_ros.common.outcomes import PlanStatus, Termination
 from formclosure_ros.common.result import FingertipPose, Grasp, PlanResult
 from formclosure_ros.geometry.mesh import GraspObject
 from formclosure_ros.planning.ranked import SAME_POINT, distinct
+from formclosure_ros.planning.request import with_object_notes
 from formclosure_ros.ros.meshes import file_version
 from formclosure_ros.solver.planner import fingertip_pose
 from formclosure_ros.solver.quality import ferrari_canny_epsilon
@@ -599,12 +600,12 @@ class DatabaseSource:
         fewer = '' if len(grasps) >= options.max_grasps else f' ({len(grasps)} of {options.max_grasps} asked)'
         message = (f'form closure from the grasp database: faces {list(best.face_indices)}, '
                    f'epsilon = {best.epsilon:.4g}, {len(grasps)} ranked grasp(s){fewer}')
-        return PlanResult(PlanStatus.FORM_CLOSURE, message, Termination.FORM_CLOSURE,
-                          face_indices=best.face_indices, contact_points=best.contact_points,
-                          fingertip_poses=best.fingertip_poses, distance_difference=best.distance_difference,
-                          epsilon=best.epsilon, torque_scale=scale,
-                          center_of_mass=obj.center_of_mass, center_of_mass_source=obj.center_of_mass_source,
-                          grasps=grasps)
+        return with_object_notes(PlanResult(
+            PlanStatus.FORM_CLOSURE, message, Termination.FORM_CLOSURE, face_indices=best.face_indices,
+            contact_points=best.contact_points, fingertip_poses=best.fingertip_poses,
+            distance_difference=best.distance_difference, epsilon=best.epsilon, torque_scale=scale,
+            center_of_mass=obj.center_of_mass, center_of_mass_source=obj.center_of_mass_source,
+            grasps=grasps), obj)
 
     def _verdict(self, key: Key, entry: Entry, mesh_path: str, obj: GraspObject, options: PlanOptions,
                  budget: Budget | None) -> tuple[Grasp, ...] | None:

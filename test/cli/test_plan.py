@@ -297,3 +297,24 @@ def test_help_and_bad_arguments_do_not_import_the_solver():
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True,
                          cwd=os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
     assert out.stdout.split('\n')[-2] == '2 []', out.stdout + out.stderr
+
+
+def test_mesh_scale_puts_the_answer_in_the_scaled_units_and_says_what_the_object_is(capsys, tmp_path):
+    import trimesh
+    box = tmp_path / 'box_mm.stl'
+    trimesh.creation.box(extents=(100.0, 60.0, 40.0)).export(box)
+    code, mm, _ = _run_json(capsys, box, '--mu', '0.5')
+    assert code == 0 and any('implausible in metres' in n for n in mm['object_notes'])
+    assert mm['message'].endswith('; the object: ' + '; '.join(mm['object_notes']))
+    code, metres, _ = _run_json(capsys, box, '--mu', '0.5', '--mesh-scale', '0.001')
+    assert code == 0 and metres['object_notes'] == []
+    assert np.allclose(np.asarray(metres['contact_points']) * 1000.0, mm['contact_points'], atol=1e-6)
+    code, _, err = _run(capsys, box, '--mesh-scale', '1', '-1')
+    assert code == 2 and err.startswith('formclosure-plan: error: mesh_scale must be 1 or 3 positive numbers')
+    open_box = tmp_path / 'open_box.stl'
+    whole = trimesh.creation.box(extents=(0.1, 0.1, 0.1))
+    trimesh.Trimesh(whole.vertices, whole.faces[whole.face_normals[:, 2] < 0.5]).export(open_box)
+    code, opened, _ = _run_json(capsys, open_box, '--mu', '0.5')
+    assert code == 0 and opened['surface']['solid'] == 'open'
+    assert opened['object_notes'] == ['the surface is open: torques are about its surface centroid, '
+                                      'not a centre of mass']

@@ -201,3 +201,18 @@ def test_the_characteristic_length_is_that_of_the_used_vertices():
     center = np.array([0.1, 0.0, -0.2])
     want = float(np.linalg.norm(mesh.vertices[np.unique(mesh.faces)] - center, axis=1).max())
     assert mesh_module._characteristic_length(mesh, center) == want
+
+
+def test_mesh_scale_scales_the_object_as_a_urdf_mesh_scale(tmp_path):
+    path = tmp_path / "box_mm.stl"
+    trimesh.creation.box(extents=(100.0, 60.0, 40.0)).export(path)
+    metres = load_object(path, scale=0.001)
+    assert np.allclose(metres.mesh.bounds, [[-0.05, -0.03, -0.02], [0.05, 0.03, 0.02]])
+    stretched = load_object(path, scale=[0.001, 0.001, 0.002])
+    assert np.allclose(stretched.mesh.bounds[1], [0.05, 0.03, 0.04])
+    assert len(stretched.faces) == len(metres.faces) == 6
+    for bad in (0.0, -1.0, [1.0, 2.0], float("nan"), "big", [1.0, -1.0, 1.0]):
+        with pytest.raises(InvalidInputError, match="mesh_scale must be 1 or 3 positive numbers"):
+            load_object(path, scale=bad)
+    assert any("implausible in metres" in note for note in load_object(path).notes())
+    assert metres.notes() == []

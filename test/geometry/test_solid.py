@@ -157,3 +157,19 @@ def test_surfaces_that_enclose_nothing_are_refused():
     sheets = [trimesh.Trimesh([[0, 0, z], [1, 0, z], [0, 1, z]], [[0, 1, 2]], process=False) for z in (0, 2)]
     with pytest.raises(InvalidInputError, match="enclose no solid"):
         object_from_mesh(trimesh.util.concatenate(sheets))
+
+
+@pytest.mark.parametrize("make", [_can, _touching_decomposition], ids=["can", "decomposition"])
+def test_a_soup_in_millimetres_with_mesh_scale_is_the_soup_in_metres(make):
+    soup, _ = make()
+    metres = object_from_mesh(soup)
+    millimetres = trimesh.Trimesh(np.asarray(soup.vertices) * 1000.0, soup.faces, process=False)
+    unscaled = object_from_mesh(millimetres)
+    assert any("implausible in metres" in n for n in unscaled.notes())
+    scaled = object_from_mesh(millimetres, scale=0.001)
+    assert not any("implausible" in n for n in scaled.notes())
+    assert len(scaled.faces) == len(metres.faces) and scaled.report.solid == metres.report.solid
+    assert np.allclose(scaled.center_of_mass, metres.center_of_mass, atol=1e-9)
+    assert scaled.characteristic_length == pytest.approx(metres.characteristic_length, rel=1e-9)
+    result = plan_grasp(scaled, options=OPTIONS)
+    assert result.success and np.abs(result.contact_points).max() < 0.1   # metres, not millimetres

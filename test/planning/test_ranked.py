@@ -94,5 +94,7 @@ def test_a_cancelled_request_keeps_the_grasps_found_and_says_why(cube, paper_fac
     result = plan_grasp(cube, paper_faces, options, budget=Budget(options.max_planning_time, cancel),
                         on_grasp=on_grasp)
     assert result.success and len(result.grasps) == 2
-    assert result.message.endswith('2 of 50 grasps asked, ranked by epsilon (fewer: cancelled)')
+    plan, _, about_the_object = result.message.partition('; the object: ')   # Example 1's cube: side 4
+    assert plan.endswith('2 of 50 grasps asked, ranked by epsilon (fewer: cancelled)')
+    assert about_the_object == '; '.join(result.object_notes) and 'implausible in metres' in about_the_object
     assert sorted(g.epsilon for g in result.grasps) == sorted(r.epsilon for r in found)

@@ -361,7 +361,9 @@ def test_a_budget_spent_before_the_plan_says_so(cube, paper_faces):
     late = time.perf_counter() - 1.0
     result = plan_grasp(cube, paper_faces, PlanOptions(max_planning_time=0.5), budget=Budget(0.5, start=late))
     assert result.status is PlanStatus.NOT_FOUND and result.termination is Termination.TIME_LIMIT
-    assert result.message == 'time limit before any grasp was tested' and not result.history
+    plan, _, about_the_object = result.message.partition('; the object: ')
+    assert plan == 'time limit before any grasp was tested' and not result.history
+    assert about_the_object == '; '.join(result.object_notes)
 
 
 def test_the_closed_form_quaternion_is_scipys():
