@@ -26,6 +26,10 @@ METHODS = ("adaptive", "paper")
 CONSTRAINT11_READINGS = ("progress", "literal")
 
 
+class Floats(tuple):
+    """The default of an option that is an array of floats (a plain tuple is an array of integers)."""
+
+
 @dataclass(frozen=True)
 class Option:
     """The declaration of one option (or node parameter).
@@ -35,7 +39,8 @@ class Option:
     name
         The one name: library field, ROS parameter, and CLI flag with ``-`` for ``_``.
     default
-        Default value; its Python type is the option's type (a tuple is an integer array).
+        Default value; its Python type is the option's type (a tuple is an integer array, :class:`Floats`
+        an array of floats).
     doc
         One line for descriptors, ``--help`` and the README.
     unit
@@ -89,6 +94,8 @@ class Option:
             return "true or false"
         if self.type is tuple:
             return "integers >= 0"
+        if self.type is Floats:
+            return "finite numbers"
         if self.type is str:
             return "not empty"
 
@@ -123,6 +130,10 @@ class Option:
             if not isinstance(value, (str, bytes)) and np.ndim(value) == 1 \
                     and all(is_integer(i) and i >= 0 for i in value):
                 return tuple(int(i) for i in value)
+        elif self.type is Floats:
+            if not isinstance(value, (str, bytes)) and np.ndim(value) == 1 and len(value) \
+                    and all(_is_number(x) and math.isfinite(x) and self._in_range(x) for x in value):
+                return Floats(float(x) for x in value)
         elif isinstance(value, str) and (value or self.default == "") and \
                 (not self.choices or value in self.choices):
             return value
@@ -135,7 +146,8 @@ class Option:
 
     def _expected(self) -> str:
         kind = {bool: "true or false", int: "an integer in ", float: "a finite number in ",
-                tuple: "a list of integers >= 0", str: "a non-empty string"}[self.type]
+                tuple: "a list of integers >= 0", Floats: f"a list of {self.range_text()}",
+                str: "a non-empty string"}[self.type]
         if self.choices:
             return "one of " + ", ".join(self.choices)
         if self.type in (int, float):
@@ -286,11 +298,11 @@ def markdown_table(options) -> str:
     """The README's parameter table of ``options`` (one row per :class:`Option`)."""
     rows = ["| name | CLI | type | default | allowed | unit | meaning |",
             "| --- | --- | --- | --- | --- | --- | --- |"]
-    types = {bool: "bool", int: "int", float: "double", str: "string", tuple: "int[]"}
+    types = {bool: "bool", int: "int", float: "double", str: "string", tuple: "int[]", Floats: "double[]"}
     for opt in options:
         flags = opt.flags + (["--no-" + opt.flags[0][2:]] if opt.type is bool and opt.flags else [])
         cli = ", ".join(f"`{f}`" for f in flags) if opt.cli == "" else (opt.cli or "–")
-        default = list(opt.default) if opt.type is tuple else opt.default
+        default = list(opt.default) if isinstance(opt.default, tuple) else opt.default
         default = str(default).lower() if opt.type is bool else default
         cells = [f"`{opt.name}`", cli, types[opt.type], f"`{default}`", opt.range_text(), opt.unit or "–",
                  opt.doc]

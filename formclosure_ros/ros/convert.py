@@ -58,6 +58,8 @@ def apply_plan_request(settings: NodeSettings, request) -> NodeSettings:
         changes['mesh_path'] = request.mesh_path
     if len(request.face_indices):
         changes['face_indices'] = tuple(int(i) for i in request.face_indices)
+    if len(request.mesh_scale):
+        changes['mesh_scale'] = tuple(float(x) for x in request.mesh_scale)
     for name in ('friction_coefficient', 'step_size'):
         value = float(getattr(request, name))
         if value != 0.0:
@@ -152,13 +154,16 @@ def finite(x, default: float = 0.0) -> float:
 
 
 def fill_plan_response(response, result: PlanResult, placement: Placement, stamp,
-                       planning_time: float = 0.0, poses: PoseArray | None = None):
+                       planning_time: float = 0.0, poses: PoseArray | None = None,
+                       obj: GraspObject | None = None):
     """Fill every field of a PlanGrasp response (or ComputeGrasp result) from a result, every point and
     pose in the placement's frame; non-finite floats become 0.0.
 
     ``planning_time`` is the wall-clock time of the request as the node measured it, from its arrival;
-    ``poses`` the result's :func:`result_pose_array` if it was built already.
+    ``poses`` the result's :func:`result_pose_array` if it was built already; ``obj`` the object planned
+    on (None when none was loaded: the object fields stay empty).
     """
+    fill_object_fields(response, obj, result.object_notes)
     response.success = bool(result.success)
     response.status = STATUS_CODES[result.status]
     response.message = result.message
@@ -208,17 +213,27 @@ def feedback_msg(record: IterationRecord, best_epsilon: float, poses: PoseArray)
 class Answer:
     """A request's outcome, ready to fill a PlanGrasp response or a ComputeGrasp result."""
 
-    __slots__ = ('result', 'placement', 'stamp', 'planning_time', 'poses')
+    __slots__ = ('result', 'placement', 'stamp', 'planning_time', 'poses', 'obj')
 
     def __init__(self, result: PlanResult, placement: Placement, stamp, planning_time: float,
-                 poses: PoseArray | None = None) -> None:
+                 poses: PoseArray | None = None, obj: GraspObject | None = None) -> None:
         self.result, self.placement, self.stamp, self.planning_time = result, placement, stamp, planning_time
-        self.poses = poses
+        self.poses, self.obj = poses, obj
 
     def fill(self, message):
         """``message`` (a PlanGrasp response or a ComputeGrasp result), filled."""
         return fill_plan_response(message, self.result, self.placement, self.stamp, self.planning_time,
-                                  self.poses)
+                                  self.poses, self.obj)
+
+
+def fill_object_fields(message, obj: GraspObject | None, notes=None) -> None:
+    """The fields saying what the object is: ``object_solid``, ``triangles_not_graspable``, ``left_out``
+    and ``object_notes`` (``notes``, default the object's own)."""
+    report = obj.report if obj is not None else None
+    message.object_solid = report.solid if report is not None else ''
+    message.triangles_not_graspable = int(report.not_graspable + report.partly_graspable) if report else 0
+    message.left_out = list(report.left_out) if report is not None else []
+    message.object_notes = list(notes if notes is not None else (obj.notes() if obj is not None else []))
 
 
 def fill_faces_response(response, obj: GraspObject):
@@ -234,6 +249,7 @@ def fill_faces_response(response, obj: GraspObject):
     response.triangles_dropped = report.degenerate_removed + report.duplicates_removed
     response.center_of_mass = point_msg(obj.center_of_mass)
     response.center_of_mass_source = obj.center_of_mass_source
+    fill_object_fields(response, obj)
     response.characteristic_length = float(obj.characteristic_length)
     response.indices = [int(f.index) for f in faces]
     response.normals = [vector3_msg(f.normal) for f in faces]

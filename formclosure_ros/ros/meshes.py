@@ -14,7 +14,7 @@ from ament_index_python.packages import PackageNotFoundError, get_package_share_
 
 from formclosure_ros.common.budget import Budget
 from formclosure_ros.common.exceptions import InvalidInputError
-from formclosure_ros.geometry.mesh import GraspObject, load_object, object_from_arrays
+from formclosure_ros.geometry.mesh import GraspObject, check_scale, load_object, object_from_arrays
 from formclosure_ros.ros.memory import release_free_memory
 
 
@@ -111,27 +111,28 @@ class MeshCache:
     def get(self, path: str, **limits) -> GraspObject:
         """The object of a mesh file; raises InvalidInputError for a missing or bad file.
 
-        ``limits`` (``max_bytes``, ``max_triangles``, ``max_pieces``, ``budget``) go to the loader.  A load
-        stopped by its budget (``PlanningStopped``) or refused is not cached: the next request loads again.
+        ``limits`` (``max_bytes``, ``max_triangles``, ``max_pieces``, ``budget``, ``scale``) go to the
+        loader; each scale of a file is an entry of its own.  A load stopped by its budget
+        (``PlanningStopped``) or refused is not cached: the next request loads again.
         """
         try:
             st = os.stat(path)
         except OSError:
             return self._loader(path, **limits)  # raises the solver's message (missing, unreadable, ...)
-        key = (os.path.realpath(path), *file_version(st))
+        key = ((os.path.realpath(path), _scale_key(limits.get('scale'))), *file_version(st))
         return self._cached(key, lambda: self._loader(path, **limits))
 
     def get_inline(self, vertices: np.ndarray, triangles: np.ndarray, max_triangles: int | None = None, *,
-                   max_pieces: int | None = None, budget: Budget | None = None) -> GraspObject:
+                   max_pieces: int | None = None, budget: Budget | None = None, scale=1.0) -> GraspObject:
         """The object of an inline mesh (``(v, 3)`` vertices, ``(t, 3)`` triangles), cached by content:
         the same arrays, from any request, are one entry.  The limits and the budget are those of
         :func:`~formclosure_ros.geometry.mesh.object_from_arrays`."""
         V = np.ascontiguousarray(vertices, dtype=float)
         T = np.ascontiguousarray(triangles, dtype=np.int64)
         digest = hashlib.sha256(V.tobytes() + b'|' + T.tobytes()).hexdigest()
-        key = (f'inline:{digest}', V.shape, T.shape)
+        key = ((f'inline:{digest}', _scale_key(scale)), V.shape, T.shape)
         return self._cached(key, lambda: object_from_arrays(V, T, max_triangles, max_pieces=max_pieces,
-                                                            budget=budget))
+                                                            budget=budget, scale=scale))
 
     def _cached(self, key: tuple, load) -> GraspObject:
         """The object of ``key`` from the cache, or ``load()`` and keep it (``key[0]`` names the source:
@@ -158,6 +159,11 @@ class MeshCache:
                 self._bytes -= self._entries.popitem(last=False)[1][1]
         release_free_memory()  # what the load freed and the meshes dropped go back to the system: a few ms
         return obj
+
+
+def _scale_key(scale) -> tuple:
+    """A mesh scale as part of a cache key (1 and [1, 1, 1] alike)."""
+    return tuple(check_scale(1.0 if scale is None else scale))
 
 
 #: Memory a loaded object holds per triangle (the mesh, trimesh's caches, the face triangle lists) and per

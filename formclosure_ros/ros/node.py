@@ -56,7 +56,7 @@ from formclosure_ros.ros.goals import Goals
 from formclosure_ros.ros.memory import limit_malloc_arenas
 from formclosure_ros.ros.meshes import MeshCache, resolve_mesh_uri
 from formclosure_ros.ros.objects import ObjectSource
-from formclosure_ros.ros.parameters import NodeParameters, NodeSettings
+from formclosure_ros.ros.parameters import NodeParameters, NodeSettings, settings_with
 from formclosure_ros.ros.placement import Placement
 from formclosure_ros.ros.plans import Plan, PlanRegister
 from formclosure_ros.ros.publishers import DIAGNOSTICS_QOS, Publishers
@@ -179,7 +179,7 @@ class GraspPlannerNode(Node):
                 initial_points = convert.initial_points(request, placement)
                 result = None
                 if settings.grasp_database and not settings.face_indices and initial_points is None \
-                        and not inline:
+                        and not inline and settings.unscaled:
                     database = self.objects.database(settings.grasp_database)
                     result = database.answer(hardware_id, obj, settings.plan, budget)
                 if result is None:
@@ -196,7 +196,7 @@ class GraspPlannerNode(Node):
                 result = PlanResult.internal_error(self._internal_error('plan_grasp', exc))
             planning_time = time.perf_counter() - started
         if self.plans.stopping:  # shutting down: nothing more is published
-            return Answer(result, placement, self.topics.now(), planning_time)
+            return Answer(result, placement, self.topics.now(), planning_time, obj=obj)
         if plan.orphaned:
             self.get_logger().info('plan_grasp: stopped, every client that could have sent the request '
                                    'has gone')
@@ -204,14 +204,18 @@ class GraspPlannerNode(Node):
         poses = convert.result_pose_array(result, placement, stamp)  # published and answered: one message
         self.topics.result(result, placement, hardware_id, planning_time, obj, settings, stamp, poses)
         self._log_outcome(result)
-        return Answer(result, placement, stamp, planning_time, poses)
+        return Answer(result, placement, stamp, planning_time, poses, obj)
 
     def _on_list_faces(self, request: ListFaces.Request, response: ListFaces.Response) -> ListFaces.Response:
         uri = request.mesh_path or self.settings().mesh_path
         # registered: shutdown's cancel reaches the mesh's clean-up too
         with self.plans.serving(Plan(watched=False)) as plan:
             try:
-                _, obj = self.objects.load(uri, self.settings(), Budget(math.inf, plan.cancel))
+                settings = self.settings()
+                if len(request.mesh_scale):
+                    scale = tuple(float(x) for x in request.mesh_scale)
+                    settings = settings_with(settings, {'mesh_scale': scale})
+                _, obj = self.objects.load(uri, settings, Budget(math.inf, plan.cancel))
             except (InvalidInputError, PlanningStopped) as exc:
                 response.success, response.message = False, ' '.join(str(exc).split())
                 return response

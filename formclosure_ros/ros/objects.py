@@ -45,7 +45,8 @@ class ObjectSource:
         try:
             return path, self.meshes.get(path, max_bytes=settings.max_mesh_bytes,
                                          max_triangles=settings.max_triangles,
-                                         max_pieces=settings.max_pieces, budget=budget)
+                                         max_pieces=settings.max_pieces, budget=budget,
+                                         scale=settings.mesh_scale)
         except InvalidInputError as exc:
             raise InvalidInputError(str(exc).replace(path, uri)) from None
 
@@ -63,7 +64,8 @@ class ObjectSource:
             request.mesh.vertices, request.mesh.triangles = [], []
             self.meshes.capacity_bytes = settings.mesh_cache_bytes
             return 'inline mesh', self.meshes.get_inline(vertices, triangles, settings.max_triangles,
-                                                         max_pieces=settings.max_pieces, budget=budget)
+                                                         max_pieces=settings.max_pieces, budget=budget,
+                                                         scale=settings.mesh_scale)
         finally:
             request.mesh.vertices, request.mesh.triangles = [], []
             if large and self.meshes.loads == loads:  # the memory it held back to the system (a load

@@ -20,8 +20,9 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from formclosure_ros.common.exceptions import InvalidInputError
-from formclosure_ros.common.options import (PLAN_OPTIONS, Option, PlanOptions, declared_options,
+from formclosure_ros.common.options import (PLAN_OPTIONS, Floats, Option, PlanOptions, declared_options,
                                             markdown_table, option)
+from formclosure_ros.geometry.mesh import check_scale
 from formclosure_ros.ros.placement import check_frame_id
 from formclosure_ros.solver.planner import check_finger_count
 
@@ -43,6 +44,10 @@ class NodeSettings:
     face_indices: tuple = option(
         (), 'One face index per finger (at least 3, as ~/list_faces numbers them); empty chooses '
         'finger_count faces automatically.', cli='`--faces`', allowed='empty, or at least 3 integers >= 0')
+    mesh_scale: Floats = option(
+        Floats((1.0,)), "Factors of the mesh's coordinates, as a URDF <mesh scale>: one for all axes or "
+        'x y z (0.001 for a mesh in millimetres); every answer is in the scaled units.',
+        cli='`--mesh-scale`', low=0.0, low_open=True, allowed='1 or 3 numbers > 0')
     frame_id: str = option(
         'grasped_object', "header.frame_id of the published and returned poses (the mesh file's frame).",
         cli=None)
@@ -88,6 +93,12 @@ class NodeSettings:
         if self.face_indices:
             check_finger_count(len(self.face_indices))
         check_frame_id(self.frame_id, self.max_frame_id_length, 'frame_id')
+        check_scale(self.mesh_scale)
+
+    @property
+    def unscaled(self) -> bool:
+        """The mesh is used at its own scale (``mesh_scale`` is all ones)."""
+        return all(f == 1.0 for f in self.mesh_scale)
 
 
 #: The node's own parameters, then the plan options: every parameter the node declares, in order.
@@ -102,6 +113,7 @@ READ_ONLY = frozenset({'max_concurrent_goals', 'goal_result_timeout'})
 
 #: Names of the parameters declared as doubles (an integer given for one is accepted as a double).
 DOUBLE_PARAMETERS = frozenset(o.name for o in PARAMETERS if o.type is float)
+DOUBLE_ARRAY_PARAMETERS = frozenset(o.name for o in PARAMETERS if o.type is Floats)
 
 _TYPES = {
     str: ParameterType.PARAMETER_STRING,
@@ -109,12 +121,13 @@ _TYPES = {
     int: ParameterType.PARAMETER_INTEGER,
     bool: ParameterType.PARAMETER_BOOL,
     tuple: ParameterType.PARAMETER_INTEGER_ARRAY,
+    Floats: ParameterType.PARAMETER_DOUBLE_ARRAY,
 }
 
 
 def parameter_defaults() -> dict:
     """Parameter name -> default value as rclpy declares it (lists for arrays)."""
-    return {o.name: list(o.default) if o.type is tuple else o.default for o in PARAMETERS}
+    return {o.name: list(o.default) if isinstance(o.default, tuple) else o.default for o in PARAMETERS}
 
 
 def parameter_descriptor(name: str) -> ParameterDescriptor:
@@ -240,6 +253,8 @@ class NodeParameters:
 def _coerced(p: Parameter) -> Parameter:
     if p.name in DOUBLE_PARAMETERS and p.type_ == Parameter.Type.INTEGER:
         return Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+    if p.name in DOUBLE_ARRAY_PARAMETERS and p.type_ == Parameter.Type.INTEGER_ARRAY:
+        return Parameter(p.name, Parameter.Type.DOUBLE_ARRAY, [float(x) for x in p.value])
     if p.name == 'face_indices' and p.type_ in EMPTY_ARRAY_TYPES and len(p.value) == 0:
         return Parameter(p.name, Parameter.Type.INTEGER_ARRAY, [])
     return p

@@ -27,7 +27,7 @@ def test_a_mesh_used_again_is_not_loaded_again(ros, tmp_path, cube_path):
     os.utime(mesh, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000_000))  # "touched": a new mtime
     assert ros.plan(mesh_path=str(mesh)).success
     assert cache.loads == loads + 2
-    assert sum(1 for key in cache._entries if key[0] == os.path.realpath(mesh)) == 1  # old version dropped
+    assert sum(1 for key in cache._entries if key[0][0] == os.path.realpath(mesh)) == 1  # old version dropped
 
 
 def test_the_mesh_cache_is_bounded_by_memory(tmp_path):

@@ -110,9 +110,11 @@ def test_parameters_are_the_option_spec_and_match_the_yaml(ros):
         assert descriptor.description.startswith(opt.doc)
         assert descriptor.additional_constraints == opt.range_text()
         value = ros.get_parameter(opt.name)
-        assert (list(value) if opt.name == 'face_indices' else value) == yaml_values[opt.name], opt.name
+        arrays = ('face_indices', 'mesh_scale')
+        assert (list(value) if opt.name in arrays else value) == yaml_values[opt.name], opt.name
     by_name = {d.name: d for d in response.descriptors}
     assert by_name['face_indices'].type == ParameterType.PARAMETER_INTEGER_ARRAY
+    assert by_name['mesh_scale'].type == ParameterType.PARAMETER_DOUBLE_ARRAY
     assert by_name['certificates'].type == ParameterType.PARAMETER_BOOL
     assert by_name['friction_coefficient'].floating_point_range[0].to_value == 10.0
     assert by_name['cone_edges'].integer_range[0].from_value == 3
