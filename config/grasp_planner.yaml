@@ -6,6 +6,7 @@ grasp_planner:
     mesh_path: "package://formclosure_ros/meshes/example1_cube.obj"
     face_indices: []             # empty: finger_count faces chosen automatically
     mesh_scale: [1.0]            # x y z factors (or one), as a URDF <mesh scale>: 0.001 for millimetres
+    largest_body: false          # bodies that do not touch: refused (false) or the largest planned (true)
     frame_id: "grasped_object"
     max_mesh_bytes: 67108864     # 64 MiB
     max_triangles: 200000

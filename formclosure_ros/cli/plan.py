@@ -65,6 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mesh-scale", metavar="S", type=float, nargs="+", default=[1.0],
                    help="factors of the mesh's coordinates, 1 or 3 (x y z), as a URDF <mesh scale>: 0.001 "
                         "for a mesh in millimetres; every answer is in the scaled units (default: 1)")
+    p.add_argument("--largest-body", action="store_true",
+                   help="for a mesh of bodies that do not touch, plan on the largest (the others are named) "
+                        "instead of refusing it")
     p.add_argument("--preset", choices=sorted(PRESETS),
                    help="named settings under the flags given: 'paper' is the paper's method exactly "
                         f"({', '.join(f'{k}={v}' for k, v in PRESETS['paper'].items())})")
@@ -123,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
 def list_faces(args: argparse.Namespace) -> int:
     """``--list-faces``: print the planar faces of the mesh as a table or JSON."""
     from formclosure_ros.geometry.mesh import load_object
-    obj = load_object(args.mesh, scale=args.mesh_scale)
+    obj = load_object(args.mesh, scale=args.mesh_scale, largest_body=args.largest_body)
     faces = [face_to_dict(f) for f in obj.faces]
     if args.json:
         print(json.dumps(faces))
@@ -148,7 +151,7 @@ def plan(args: argparse.Namespace) -> int:
         raise InvalidInputError("--initial needs --faces: initial points are given in face order")
     from formclosure_ros.geometry.mesh import load_object
     from formclosure_ros.planning.request import plan_grasp
-    obj = load_object(args.mesh, scale=args.mesh_scale)
+    obj = load_object(args.mesh, scale=args.mesh_scale, largest_body=args.largest_body)
     result = plan_grasp(obj, args.faces, options, initial_points=args.initial)
     if args.plot is not None:
         from formclosure_ros.cli.plotting import plot_plan  # imports matplotlib: only when asked for

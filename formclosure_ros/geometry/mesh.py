@@ -163,7 +163,7 @@ COMPRESSED_SUFFIXES = (".zip", ".gz", ".bz2", ".xz", ".lzma", ".zst", ".7z", ".t
 
 def load_object(path: str | os.PathLike[str], max_bytes: int | None = None,
                 max_triangles: int | None = None, *, max_pieces: int | None = None,
-                budget: Budget | None = None, scale=1.0) -> GraspObject:
+                budget: Budget | None = None, scale=1.0, largest_body: bool = False) -> GraspObject:
     """Load a mesh file (STL, OBJ, PLY, OFF, ...) as a grasp object.
 
     Only a regular file is read (a FIFO, a device or a socket is refused without blocking on it), in one
@@ -186,6 +186,9 @@ def load_object(path: str | os.PathLike[str], max_bytes: int | None = None,
     scale : float or (3,) floats
         Factors of the mesh's coordinates, as a URDF ``<mesh scale>`` (0.001 for a mesh in millimetres):
         the object and every answer are in the scaled units.
+    largest_body : bool
+        A mesh of bodies that do not touch is the largest of them (the others named in
+        ``report.left_out``) instead of an error.
 
     Returns
     -------
@@ -222,14 +225,14 @@ def load_object(path: str | os.PathLike[str], max_bytes: int | None = None,
         raise InvalidInputError(f"mesh file {name} has {len(mesh.faces)} triangles, more than "
                                 f"max_triangles = {max_triangles}")
     where = f" ({name})"
-    surface = _surface(_scaled(mesh, scale), where, max_pieces, budget)  # the file's own mesh is not kept
+    surface = _surface(_scaled(mesh, scale), where, max_pieces, budget, largest_body)  # the file's mesh goes
     del mesh
     return _object_from_surface(*surface, where, name)
 
 
 def object_from_arrays(vertices, triangles, max_triangles: int | None = None,
                        name: str = "inline mesh", *, max_pieces: int | None = None,
-                       budget: Budget | None = None, scale=1.0) -> GraspObject:
+                       budget: Budget | None = None, scale=1.0, largest_body: bool = False) -> GraspObject:
     """Build a grasp object from vertex and triangle arrays (e.g. a ``shape_msgs/Mesh``), as a file is.
 
     Parameters
@@ -242,7 +245,7 @@ def object_from_arrays(vertices, triangles, max_triangles: int | None = None,
         The limits a file is held to.
     name : str
         How messages name the mesh.
-    budget, scale : optional
+    budget, scale, largest_body : optional
         As for :func:`load_object`.
 
     Raises
@@ -266,7 +269,7 @@ def object_from_arrays(vertices, triangles, max_triangles: int | None = None,
     if not np.issubdtype(T.dtype, np.integer) or T.min() < 0 or T.max() >= len(V):
         raise InvalidInputError(f"{name}: triangle vertex indices must be integers in [0, {len(V) - 1}]")
     return object_from_mesh(trimesh.Trimesh(V, T.astype(np.int64), process=False), name=name,
-                            max_pieces=max_pieces, budget=budget, scale=scale)
+                            max_pieces=max_pieces, budget=budget, scale=scale, largest_body=largest_body)
 
 
 def _read_regular_file(name: str, max_bytes: int | None) -> bytes:
@@ -294,7 +297,8 @@ def _read_regular_file(name: str, max_bytes: int | None) -> bytes:
 
 
 def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None, name: str | None = None, *,
-                     max_pieces: int | None = None, budget: Budget | None = None, scale=1.0) -> GraspObject:
+                     max_pieces: int | None = None, budget: Budget | None = None, scale=1.0,
+                     largest_body: bool = False) -> GraspObject:
     """Build a grasp object from a triangle mesh.
 
     A watertight mesh whose winding is inconsistent or inward is corrected
@@ -308,7 +312,7 @@ def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None, name: str |
         File the mesh came from, used in messages and stored.
     name : str, optional
         How messages name a mesh that is not a file (default: ``path``).
-    max_pieces, budget, scale : optional
+    max_pieces, budget, scale, largest_body : optional
         As for :func:`load_object`.
 
     Returns
@@ -325,7 +329,8 @@ def object_from_mesh(mesh: trimesh.Trimesh, path: str | None = None, name: str |
         If ``budget`` expires during the clean-up of several pieces.
     """
     where = f" ({name or path})" if (name or path) else ""
-    return _object_from_surface(*_surface(_scaled(mesh, scale), where, max_pieces, budget), where, path)
+    return _object_from_surface(*_surface(_scaled(mesh, scale), where, max_pieces, budget, largest_body),
+                                where, path)
 
 
 def check_scale(scale) -> np.ndarray:
@@ -349,11 +354,11 @@ def _scaled(mesh: trimesh.Trimesh, scale) -> trimesh.Trimesh:
 
 
 def _surface(mesh: trimesh.Trimesh, where: str, max_pieces: int | None = None,
-             budget: Budget | None = None
+             budget: Budget | None = None, largest_body: bool = False
              ) -> tuple[trimesh.Trimesh, trimesh.Trimesh | None, SurfaceReport]:
     """The checked mesh's surface (a new mesh), the part of it a fingertip can touch, and its report."""
     check_mesh(mesh, where)
-    return object_surface(mesh, where, max_pieces, budget)
+    return object_surface(mesh, where, max_pieces, budget, largest_body)
 
 
 def _object_from_surface(mesh: trimesh.Trimesh, graspable: trimesh.Trimesh | None,

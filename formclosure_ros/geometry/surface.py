@@ -151,7 +151,7 @@ class SurfaceReport:
 
 
 def object_surface(mesh: trimesh.Trimesh, where: str = "", max_pieces: int | None = None,
-                   budget: Budget | None = None
+                   budget: Budget | None = None, largest_body: bool = False
                    ) -> tuple[trimesh.Trimesh, trimesh.Trimesh | None, SurfaceReport]:
     """The surface of the object a mesh holds, the part of it a fingertip can touch, and what was done
     to get them (see the module docstring).
@@ -177,6 +177,9 @@ def object_surface(mesh: trimesh.Trimesh, where: str = "", max_pieces: int | Non
         those are used as the pieces (pieces touching along a plane), as below the limit.
     budget
         Asked after each body of the per-body work; None: never stopped.
+    largest_body
+        For bodies that do not touch: keep the largest (by volume, or by area for open surfaces) and
+        name the others in ``report.left_out``, instead of refusing the mesh.
 
     Raises
     ------
@@ -211,12 +214,12 @@ def object_surface(mesh: trimesh.Trimesh, where: str = "", max_pieces: int | Non
                 pieces = _closed_file_pieces(mesh, file_labels, where, budget) or pieces
     graspable, found = None, {"solid": "closed" if surface.is_watertight else "open"}
     if len(pieces) > 1 and _all_closed(pieces, budget):
-        surface = _union(pieces, where, budget)  # which winds each piece outward
+        surface, apart = _union(pieces, where, budget, largest_body)  # which winds each piece outward
         boxes = np.array([p.bounds for p in pieces])
         graspable, found = _graspable(surface, _concatenated(pieces), boxes, budget)
-        found["solid"] = "union"
+        found.update(solid="union", left_out=tuple(apart))
     elif len(pieces) > 1:
-        surface, found = _winding_surface(surface, labels, where, budget)
+        surface, found = _winding_surface(surface, labels, where, budget, largest_body)
     report = SurfaceReport(
         triangles_in_file=len(mesh.faces), triangles=len(surface.faces), degenerate_removed=degenerate,
         duplicates_removed=duplicates, bodies_in_file=len(pieces), union=found["solid"] == "union",
@@ -263,8 +266,8 @@ def _welded(vertices: np.ndarray, triangles: np.ndarray) -> trimesh.Trimesh:
     return mesh
 
 
-def _winding_surface(soup: trimesh.Trimesh, labels: np.ndarray, where: str,
-                     budget: Budget | None) -> tuple[trimesh.Trimesh, dict]:
+def _winding_surface(soup: trimesh.Trimesh, labels: np.ndarray, where: str, budget: Budget | None,
+                     largest_body: bool = False) -> tuple[trimesh.Trimesh, dict]:
     """The boundary of the solid of several surfaces, some open, by their generalized winding number
     (:mod:`formclosure_ros.geometry.solid`), wound outward; what was left out of it."""
     size = _size(soup)
@@ -288,9 +291,9 @@ def _winding_surface(soup: trimesh.Trimesh, labels: np.ndarray, where: str,
     # the parts of the boundary are apart by no more than what the clipping of partly covered triangles
     # removed: the last split's triangles
     split = exposed.removed_size
-    _one_object(boundary, max(TOUCH_TOLERANCE * size, split), where, budget)
+    boundary, apart = _one_object(boundary, max(TOUCH_TOLERANCE * size, split), where, budget, largest_body)
     solid = WindingSolid(boundary.vertices, boundary.faces)
-    left_out = []
+    left_out = list(apart)
     for body in range(bodies):
         side = sides[labels == body]
         if ((side == Side.OUTSIDE) | (side == Side.INSIDE)).all():
@@ -326,14 +329,15 @@ def _oriented(soup: trimesh.Trimesh, labels: np.ndarray, bodies: int, budget: Bu
     return triangles
 
 
-def _one_object(boundary: trimesh.Trimesh, tol: float, where: str, budget: Budget | None) -> None:
-    """Refuse a boundary of parts that do not touch: parts (triangles connected through edges) are one
-    object when one comes within ``tol`` of another, along its open edges (a cap on a tube, with
-    T-junctions) or at its vertices."""
+def _one_object(boundary: trimesh.Trimesh, tol: float, where: str, budget: Budget | None,
+                largest_body: bool = False) -> tuple[trimesh.Trimesh, list[str]]:
+    """The boundary, refused when its parts do not touch (or, with ``largest_body``, its largest body and
+    the others named): parts (triangles connected through edges) are one object when one comes within
+    ``tol`` of another, along its open edges (a cap on a tube, with T-junctions) or at its vertices."""
     labels = _bodies(boundary)
     count = int(labels.max()) + 1
     if count == 1:
-        return
+        return boundary, []
     parts = _pieces(boundary, labels, budget)
     group = list(range(count))
 
@@ -355,14 +359,23 @@ def _one_object(boundary: trimesh.Trimesh, tol: float, where: str, budget: Budge
             if len(near) and trimesh.proximity.closest_point(parts[b], near)[1].min() <= tol:
                 group[root(a)] = root(b)
     roots = sorted({root(k) for k in range(count)})
+    members = [[k for k in range(count) if root(k) == r] for r in roots]
+    if len(roots) > 1 and largest_body:
+        areas = [sum(parts[k].area for k in m) for m in members]
+        keep = int(np.argmax(areas))
+        apart = [f"a body of {sum(len(parts[k].faces) for k in m)} triangles within "
+                 f"{_bounds(_concatenated([parts[k] for k in m]))} does not touch the largest"
+                 for i, m in enumerate(members) if i != keep]
+        return _concatenated([parts[k] for k in members[keep]]), apart
     if len(roots) > 1:
-        members = [[k for k in range(count) if root(k) == r] for r in roots]
         listed = "; ".join(f"{sum(len(parts[k].faces) for k in m)} triangles within "
                            f"{_bounds(_concatenated([parts[k] for k in m]))}"
                            for m in members[:_LISTED_BODIES])
         more = f"; and {len(members) - _LISTED_BODIES} more" if len(members) > _LISTED_BODIES else ""
         raise InvalidInputError(f"mesh holds {len(members)} bodies that do not touch{where}: {listed}{more}; "
-                                "a grasp must be on one object: give one body per request")
+                                "a grasp must be on one object: give one body per request, or ask for "
+                                "the largest body (largest_body)")
+    return boundary, []
 
 
 def _edge_samples(part: trimesh.Trimesh, spacing: float) -> np.ndarray:
@@ -532,8 +545,10 @@ def _bodies(mesh: trimesh.Trimesh) -> np.ndarray:
     return connected_components(graph, directed=False)[1]
 
 
-def _union(pieces: list[trimesh.Trimesh], where: str, budget: Budget | None = None) -> trimesh.Trimesh:
-    """The boundary of the union of closed pieces; an error when they are not one object."""
+def _union(pieces: list[trimesh.Trimesh], where: str, budget: Budget | None = None,
+           largest_body: bool = False) -> tuple[trimesh.Trimesh, list[str]]:
+    """The boundary of the union of closed pieces; an error when they are not one object (or, with
+    ``largest_body``, its largest body by volume, and the others named)."""
     for k, piece in enumerate(pieces):
         _go_on(budget)
         trimesh.repair.fix_normals(piece)
@@ -543,6 +558,11 @@ def _union(pieces: list[trimesh.Trimesh], where: str, budget: Budget | None = No
     union = trimesh.boolean.union(pieces, engine="manifold")
     if union.body_count > 1:  # pieces that rest on each other across a small gap (a decomposition's)
         union = trimesh.boolean.union(_closed_gaps(pieces, budget), engine="manifold")
+    if union.body_count > 1 and largest_body:
+        parts = _pieces(union, _bodies(union), budget)
+        keep = int(np.argmax([abs(p.volume) for p in parts]))
+        return parts[keep], [f"a body of {len(p.faces)} triangles within {_bounds(p)} does not touch the "
+                             "largest" for k, p in enumerate(parts) if k != keep]
     if union.body_count > 1:
         labels = _bodies(union)
         bodies = int(labels.max()) + 1
@@ -551,8 +571,9 @@ def _union(pieces: list[trimesh.Trimesh], where: str, budget: Budget | None = No
         more = f"; and {bodies - _LISTED_BODIES} more" if bodies > _LISTED_BODIES else ""
         raise InvalidInputError(
             f"mesh holds {bodies} bodies that do not touch{where}: {listed}{more}; "
-            "a grasp must be on one object: give one body per request")
-    return union
+            "a grasp must be on one object: give one body per request, or ask for the largest body "
+            "(largest_body)")
+    return union, []
 
 
 def _bounds(mesh: trimesh.Trimesh) -> str:

@@ -60,6 +60,8 @@ def apply_plan_request(settings: NodeSettings, request) -> NodeSettings:
         changes['face_indices'] = tuple(int(i) for i in request.face_indices)
     if len(request.mesh_scale):
         changes['mesh_scale'] = tuple(float(x) for x in request.mesh_scale)
+    if request.largest_body:
+        changes['largest_body'] = True
     for name in ('friction_coefficient', 'step_size'):
         value = float(getattr(request, name))
         if value != 0.0:

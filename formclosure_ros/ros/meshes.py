@@ -111,28 +111,32 @@ class MeshCache:
     def get(self, path: str, **limits) -> GraspObject:
         """The object of a mesh file; raises InvalidInputError for a missing or bad file.
 
-        ``limits`` (``max_bytes``, ``max_triangles``, ``max_pieces``, ``budget``, ``scale``) go to the
-        loader; each scale of a file is an entry of its own.  A load stopped by its budget
+        ``limits`` (``max_bytes``, ``max_triangles``, ``max_pieces``, ``budget``, ``scale``,
+        ``largest_body``) go to the loader; each scale (and choice of body) of a file is an entry of its
+        own.  A load stopped by its budget
         (``PlanningStopped``) or refused is not cached: the next request loads again.
         """
         try:
             st = os.stat(path)
         except OSError:
             return self._loader(path, **limits)  # raises the solver's message (missing, unreadable, ...)
-        key = ((os.path.realpath(path), _scale_key(limits.get('scale'))), *file_version(st))
+        key = ((os.path.realpath(path), _scale_key(limits.get('scale')), bool(limits.get('largest_body'))),
+               *file_version(st))
         return self._cached(key, lambda: self._loader(path, **limits))
 
     def get_inline(self, vertices: np.ndarray, triangles: np.ndarray, max_triangles: int | None = None, *,
-                   max_pieces: int | None = None, budget: Budget | None = None, scale=1.0) -> GraspObject:
+                   max_pieces: int | None = None, budget: Budget | None = None, scale=1.0,
+                   largest_body: bool = False) -> GraspObject:
         """The object of an inline mesh (``(v, 3)`` vertices, ``(t, 3)`` triangles), cached by content:
         the same arrays, from any request, are one entry.  The limits and the budget are those of
         :func:`~formclosure_ros.geometry.mesh.object_from_arrays`."""
         V = np.ascontiguousarray(vertices, dtype=float)
         T = np.ascontiguousarray(triangles, dtype=np.int64)
         digest = hashlib.sha256(V.tobytes() + b'|' + T.tobytes()).hexdigest()
-        key = ((f'inline:{digest}', _scale_key(scale)), V.shape, T.shape)
+        key = ((f'inline:{digest}', _scale_key(scale), largest_body), V.shape, T.shape)
         return self._cached(key, lambda: object_from_arrays(V, T, max_triangles, max_pieces=max_pieces,
-                                                            budget=budget, scale=scale))
+                                                            budget=budget, scale=scale,
+                                                            largest_body=largest_body))
 
     def _cached(self, key: tuple, load) -> GraspObject:
         """The object of ``key`` from the cache, or ``load()`` and keep it (``key[0]`` names the source:

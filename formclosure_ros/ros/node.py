@@ -179,7 +179,7 @@ class GraspPlannerNode(Node):
                 initial_points = convert.initial_points(request, placement)
                 result = None
                 if settings.grasp_database and not settings.face_indices and initial_points is None \
-                        and not inline and settings.unscaled:
+                        and not inline and settings.unscaled and not settings.largest_body:
                     database = self.objects.database(settings.grasp_database)
                     result = database.answer(hardware_id, obj, settings.plan, budget)
                 if result is None:
@@ -212,9 +212,10 @@ class GraspPlannerNode(Node):
         with self.plans.serving(Plan(watched=False)) as plan:
             try:
                 settings = self.settings()
+                changes = {'largest_body': True} if request.largest_body else {}
                 if len(request.mesh_scale):
-                    scale = tuple(float(x) for x in request.mesh_scale)
-                    settings = settings_with(settings, {'mesh_scale': scale})
+                    changes['mesh_scale'] = tuple(float(x) for x in request.mesh_scale)
+                settings = settings_with(settings, changes)
                 _, obj = self.objects.load(uri, settings, Budget(math.inf, plan.cancel))
             except (InvalidInputError, PlanningStopped) as exc:
                 response.success, response.message = False, ' '.join(str(exc).split())

@@ -46,7 +46,7 @@ class ObjectSource:
             return path, self.meshes.get(path, max_bytes=settings.max_mesh_bytes,
                                          max_triangles=settings.max_triangles,
                                          max_pieces=settings.max_pieces, budget=budget,
-                                         scale=settings.mesh_scale)
+                                         scale=settings.mesh_scale, largest_body=settings.largest_body)
         except InvalidInputError as exc:
             raise InvalidInputError(str(exc).replace(path, uri)) from None
 
@@ -65,7 +65,8 @@ class ObjectSource:
             self.meshes.capacity_bytes = settings.mesh_cache_bytes
             return 'inline mesh', self.meshes.get_inline(vertices, triangles, settings.max_triangles,
                                                          max_pieces=settings.max_pieces, budget=budget,
-                                                         scale=settings.mesh_scale)
+                                                         scale=settings.mesh_scale,
+                                                         largest_body=settings.largest_body)
         finally:
             request.mesh.vertices, request.mesh.triangles = [], []
             if large and self.meshes.loads == loads:  # the memory it held back to the system (a load

@@ -48,6 +48,9 @@ class NodeSettings:
         Floats((1.0,)), "Factors of the mesh's coordinates, as a URDF <mesh scale>: one for all axes or "
         'x y z (0.001 for a mesh in millimetres); every answer is in the scaled units.',
         cli='`--mesh-scale`', low=0.0, low_open=True, allowed='1 or 3 numbers > 0')
+    largest_body: bool = option(
+        False, 'For a mesh of bodies that do not touch: plan on the largest (the others named in the '
+        'reply) instead of refusing it.', cli='`--largest-body`')
     frame_id: str = option(
         'grasped_object', "header.frame_id of the published and returned poses (the mesh file's frame).",
         cli=None)

@@ -318,3 +318,15 @@ def test_mesh_scale_puts_the_answer_in_the_scaled_units_and_says_what_the_object
     assert code == 0 and opened['surface']['solid'] == 'open'
     assert opened['object_notes'] == ['the surface is open: torques are about its surface centroid, '
                                       'not a centre of mass']
+
+
+def test_largest_body_plans_on_the_largest_of_bodies_that_do_not_touch(capsys, tmp_path):
+    import trimesh
+    knob = trimesh.creation.box(extents=(0.02, 0.02, 0.02))
+    knob.apply_translation((0.3, 0, 0))
+    path = tmp_path / 'two.stl'
+    trimesh.util.concatenate([trimesh.creation.box(extents=(0.1, 0.1, 0.1)), knob]).export(path)
+    code, _, err = _run(capsys, path)
+    assert code == 2 and 'bodies that do not touch' in err and 'largest_body' in err
+    code, result, _ = _run_json(capsys, path, '--largest-body', '--mu', '0.5')
+    assert code == 0 and result['surface']['left_out'][0].endswith('does not touch the largest')

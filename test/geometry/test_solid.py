@@ -173,3 +173,19 @@ def test_a_soup_in_millimetres_with_mesh_scale_is_the_soup_in_metres(make):
     assert scaled.characteristic_length == pytest.approx(metres.characteristic_length, rel=1e-9)
     result = plan_grasp(scaled, options=OPTIONS)
     assert result.success and np.abs(result.contact_points).max() < 0.1   # metres, not millimetres
+
+
+def test_bodies_that_do_not_touch_are_refused_or_the_largest_is_planned():
+    knob = trimesh.creation.box(extents=(0.02, 0.02, 0.02))
+    knob.apply_translation((0.3, 0, 0))
+    for body, solid in ((trimesh.creation.box(extents=(0.1, 0.1, 0.1)), "union"), (_can()[0], "winding")):
+        soup = trimesh.util.concatenate([body, knob])
+        with pytest.raises(InvalidInputError, match=r"2 bodies that do not touch.*\(largest_body\)"):
+            object_from_mesh(soup)
+        obj = object_from_mesh(soup, largest_body=True)
+        assert obj.report.solid == solid and obj.mesh.bounds[1][0] < 0.1   # the knob is not in it
+        assert len(obj.report.left_out) == 1
+        assert obj.report.left_out[0].startswith("a body of 12 triangles within [0.29..0.31")
+        assert obj.report.left_out[0].endswith("does not touch the largest")
+        assert f"left out: {obj.report.left_out[0]}" in obj.notes()
+        assert plan_grasp(obj, options=OPTIONS).success

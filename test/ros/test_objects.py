@@ -119,3 +119,16 @@ def test_mesh_scale_from_the_request_or_the_parameter_puts_the_answer_in_metres(
     faces = ros.call(ListFaces, 'list_faces', ListFaces.Request(mesh_path=str(path), mesh_scale=[1.0]))
     assert faces.success and faces.characteristic_length > 50 and faces.object_solid == 'closed'
     assert any('implausible in metres' in n for n in faces.object_notes)
+
+
+def test_largest_body_from_the_request_plans_on_the_largest_and_names_the_others(ros):
+    body = trimesh.creation.box(extents=(0.1, 0.1, 0.1))
+    knob = trimesh.creation.box(extents=(0.02, 0.02, 0.02))
+    knob.apply_translation((0.3, 0, 0))
+    both = trimesh.util.concatenate([body, knob])
+    refused = ros.plan(mesh=mesh_msg(both.vertices, both.faces))
+    assert refused.status == INVALID_REQUEST and 'largest_body' in refused.message
+    planned = ros.plan(mesh=mesh_msg(both.vertices, both.faces), largest_body=True)
+    assert planned.success and len(planned.left_out) == 1
+    assert 'does not touch the largest' in planned.left_out[0]
+    assert xyz(planned.contact_points)[:, 0].max() < 0.06       # on the largest body only
