@@ -118,7 +118,8 @@ class DatabaseWriteError(Exception):
 
 def run_batch(paths: list[str], out: str, pairs, options: PlanOptions, *, scheduler: str | None = None,
               workers: int | None = None, synchronous: bool = False, max_triangles: int | None = None,
-              progress=None, mesh_timeout: float | None = None, max_pieces: int | None = None) -> dict:
+              progress=None, mesh_timeout: float | None = None, max_pieces: int | None = None,
+              load: tuple = ()) -> dict:
     """Plan every mesh of ``paths`` not yet in the database ``out``; return the batch's summary.
 
     Parameters
@@ -136,6 +137,9 @@ def run_batch(paths: list[str], out: str, pairs, options: PlanOptions, *, schedu
     scheduler, workers, synchronous
         Where the tasks run: a running Dask scheduler, a local cluster of ``workers`` processes, or
         this process.
+    load
+        How each mesh is loaded (:func:`~formclosure_ros.catalogue.grasp_rows.load_key`: scale, largest
+        body), part of the rows' key.
     max_triangles, max_pieces
         Larger meshes, and meshes of more separate pieces, are ``"failed"``.
     progress
@@ -181,7 +185,7 @@ def run_batch(paths: list[str], out: str, pairs, options: PlanOptions, *, schedu
                 skipped += 1  # the same bytes under another name: planned once
                 continue
             todo = [pair for pair in pairs if sha is None or not database.done(
-                sha, grasp_rows.options_hash(grasp_rows.combination_options(options, *pair)))]
+                sha, grasp_rows.options_hash(grasp_rows.combination_options(options, *pair), load))]
             if todo:
                 jobs.append((path, todo, sha))
                 planned_hashes.add(sha)
@@ -204,7 +208,7 @@ def run_batch(paths: list[str], out: str, pairs, options: PlanOptions, *, schedu
         tasks_s = 0.0
         try:
             if jobs:
-                limits = {"max_triangles": max_triangles, "max_pieces": max_pieces}
+                limits = {"max_triangles": max_triangles, "max_pieces": max_pieces, "load": load}
                 tasks_s = _run(jobs, options, limits, take, scheduler, workers, synchronous, mesh_timeout)
         except DatabaseWriteError:
             raise  # the disk refused a part: writing the rest now would fail the same way
@@ -274,7 +278,7 @@ def _run_here(jobs, options, limits, take, mesh_timeout) -> float:
                 box["rows"] = task_rows.compute(scheduler="synchronous")
             except Exception as exc:  # as a worker's failure is recorded: the mesh's reason
                 box["rows"] = failed_rows(path, sha, pairs, options,
-                                          f"the task failed: {type(exc).__name__}: {exc}")
+                                          f"the task failed: {type(exc).__name__}: {exc}", limits["load"])
 
         thread = threading.Thread(target=task, name=f"formclosure-batch {path}", daemon=True)
         thread.start()
@@ -283,7 +287,7 @@ def _run_here(jobs, options, limits, take, mesh_timeout) -> float:
             take(box["rows"])
         else:
             logging.getLogger(__name__).warning("%s: still running after its time limit, left behind", path)
-            take(failed_rows(path, sha, pairs, options, timeout_reason(mesh_timeout)))
+            take(failed_rows(path, sha, pairs, options, timeout_reason(mesh_timeout), limits["load"]))
     return time.perf_counter() - t0
 
 
@@ -319,7 +323,8 @@ def _run_on(client, jobs, options, limits, take, mesh_timeout) -> float:
             try:
                 rows = future.result()
             except Exception as exc:  # the worker died or the task raised: the mesh's reason is recorded
-                rows = failed_rows(path, sha, pairs, options, f"the task failed: {type(exc).__name__}: {exc}")
+                rows = failed_rows(path, sha, pairs, options, f"the task failed: {type(exc).__name__}: {exc}",
+                                   limits["load"])
             take(rows)
         now = time.monotonic()
         if not running or now - last_look < POLL_SECONDS:
@@ -342,7 +347,7 @@ def _run_on(client, jobs, options, limits, take, mesh_timeout) -> float:
         for future in stuck:
             (path, pairs, sha), _, worker = running.pop(future)
             future.cancel()
-            take(failed_rows(path, sha, pairs, options, timeout_reason(mesh_timeout)))
+            take(failed_rows(path, sha, pairs, options, timeout_reason(mesh_timeout), limits["load"]))
             ending.append(_replace_worker(client, worker, path))
         if where or client.nthreads():
             no_workers_since = None
@@ -353,7 +358,7 @@ def _run_on(client, jobs, options, limits, take, mesh_timeout) -> float:
                 future.cancel()
                 pending.append(job)
             for path, pairs, sha in reversed(pending):
-                take(failed_rows(path, sha, pairs, options, "no Dask worker left to run it"))
+                take(failed_rows(path, sha, pairs, options, "no Dask worker left to run it", limits["load"]))
             break
     for thread in ending:  # a nanny answers at once; a worker that does not is left to the client's close
         thread.join(ENDING_SECONDS)

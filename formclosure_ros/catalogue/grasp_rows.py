@@ -34,7 +34,7 @@ from formclosure_ros.common.exceptions import InvalidInputError, PlanningStopped
 from formclosure_ros.common.files import open_regular
 from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.common.outcomes import Termination
-from formclosure_ros.geometry.mesh import GraspObject, load_object
+from formclosure_ros.geometry.mesh import GraspObject, check_scale, load_object
 from formclosure_ros.planning.auto_faces import SAMPLING_SHARE
 from formclosure_ros.planning.request import plan_grasp
 from formclosure_ros.solver.verification import contact_problems
@@ -80,15 +80,29 @@ def timeout_reason(seconds: float) -> str:
     return f"timed out after {seconds:g} s"
 
 
-def hashed_options(options: PlanOptions) -> dict:
-    """The options ``options_hash`` covers (all but :data:`UNHASHED_OPTIONS`), JSON-ready."""
-    return {k: v for k, v in dataclasses.asdict(options).items() if k not in UNHASHED_OPTIONS}
+def load_key(mesh_scale=(1.0,), largest_body: bool = False) -> tuple:
+    """How a mesh was loaded, as a key part: ``()`` for the file as it is, else its ``(name, value)``
+    pairs that differ from that (a mesh scale other than 1, the largest body)."""
+    scale = tuple(float(f) for f in check_scale(mesh_scale))
+    items = []
+    if scale != (1.0, 1.0, 1.0):
+        items.append(("mesh_scale", scale))
+    if largest_body:
+        items.append(("largest_body", True))
+    return tuple(items)
+
+
+def hashed_options(options: PlanOptions, load: tuple = ()) -> dict:
+    """The options ``options_hash`` covers (all but :data:`UNHASHED_OPTIONS`) and the mesh's
+    :func:`load_key` when it has one, JSON-ready."""
+    hashed = {k: v for k, v in dataclasses.asdict(options).items() if k not in UNHASHED_OPTIONS}
+    return {**hashed, **{k: list(v) if isinstance(v, tuple) else v for k, v in load}}
 
 
 @functools.lru_cache(maxsize=256)
-def options_hash(options: PlanOptions) -> str:
+def options_hash(options: PlanOptions, load: tuple = ()) -> str:
     """A short hash of :func:`hashed_options` and :data:`SOLVER_VERSION` (16 hex digits)."""
-    text = json.dumps({"options": hashed_options(options), "solver": SOLVER_VERSION}, sort_keys=True)
+    text = json.dumps({"options": hashed_options(options, load), "solver": SOLVER_VERSION}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -104,7 +118,8 @@ def combinations(fingers: Sequence[int], mus: Sequence[float]) -> list[tuple[int
 
 def object_rows(path: str, pairs: Sequence[tuple[int, float]], options: PlanOptions,
                 mesh_sha256: str | None = None, max_triangles: int | None = None,
-                time_limit: float | None = None, max_pieces: int | None = None) -> list[dict]:
+                time_limit: float | None = None, max_pieces: int | None = None,
+                load: tuple = ()) -> list[dict]:
     """The rows of one mesh file: its verified ranked grasps for every (finger count, ``mu``) pair.
 
     Parameters
@@ -119,6 +134,8 @@ def object_rows(path: str, pairs: Sequence[tuple[int, float]], options: PlanOpti
         The file's hash if the caller has it (else it is computed here).
     max_triangles, max_pieces
         Refuse larger meshes, or meshes of more separate pieces (a ``"failed"`` row).
+    load
+        How the mesh is loaded (:func:`load_key`: its scale, the largest body); part of the rows' key.
     time_limit
         Seconds for the whole mesh: a plan still running then is cancelled (the planner's ``cancel``)
         and the mesh is ``"failed"`` (:func:`timeout_reason`).  Reading, hashing and loading the mesh,
@@ -133,7 +150,7 @@ def object_rows(path: str, pairs: Sequence[tuple[int, float]], options: PlanOpti
     base = {"mesh_path": str(path), "solver_version": SOLVER_VERSION, "mesh_sha256": mesh_sha256 or ""}
 
     def failed(reason: str) -> list[dict]:
-        return failed_rows(path, base["mesh_sha256"], pairs, options, reason)
+        return failed_rows(path, base["mesh_sha256"], pairs, options, reason, load)
 
     cancel = threading.Event()
     timer = None
@@ -146,8 +163,11 @@ def object_rows(path: str, pairs: Sequence[tuple[int, float]], options: PlanOpti
             # The rows are keyed by the bytes that were read: hashed before and after the load, which
             # must agree (a file replaced meanwhile, or another copy than the caller hashed, is caught).
             base["mesh_sha256"] = before = file_sha256(path)
+            loading = dict(load)
             obj = load_object(path, max_triangles=max_triangles, max_pieces=max_pieces,
-                              budget=Budget(math.inf, cancel))  # the clean-up stops at the time limit
+                              budget=Budget(math.inf, cancel),  # the clean-up stops at the time limit
+                              scale=loading.get("mesh_scale", 1.0),
+                              largest_body=loading.get("largest_body", False))
             after = file_sha256(path)
         except OSError as exc:
             return failed(f"cannot read {path}: {exc.strerror or exc}")
@@ -161,7 +181,7 @@ def object_rows(path: str, pairs: Sequence[tuple[int, float]], options: PlanOpti
         rows = []
         for count, mu in dict.fromkeys(pairs):
             if not cancel.is_set():
-                rows += _combination_rows(obj, base, combination_options(options, count, mu), cancel)
+                rows += _combination_rows(obj, base, combination_options(options, count, mu), cancel, load)
             if cancel.is_set():  # a plan cut short is not the mesh's answer: none of its rows are kept
                 return failed(timeout_reason(time_limit))
         return rows
@@ -171,23 +191,23 @@ def object_rows(path: str, pairs: Sequence[tuple[int, float]], options: PlanOpti
 
 
 def failed_rows(path: str, mesh_sha256: str | None, pairs: Sequence[tuple[int, float]], options: PlanOptions,
-                reason: str) -> list[dict]:
+                reason: str, load: tuple = ()) -> list[dict]:
     """One ``"failed"`` row with ``reason`` per (finger count, ``mu``) pair of a mesh that could not be
     planned (keyed, so that a later batch knows it failed and tries it again)."""
     base = {"mesh_path": str(path), "mesh_sha256": mesh_sha256 or "", "solver_version": SOLVER_VERSION}
-    return [_row(base, **_key(combination_options(options, count, mu)), status="failed", reason=reason)
+    return [_row(base, **_key(combination_options(options, count, mu), load), status="failed", reason=reason)
             for count, mu in dict.fromkeys(pairs)]
 
 
-def _key(options: PlanOptions) -> dict:
+def _key(options: PlanOptions, load: tuple = ()) -> dict:
     return {"fingers": options.finger_count, "mu": options.friction_coefficient,
-            "cone_edges": options.cone_edges, "options_hash": options_hash(options),
-            "options_json": json.dumps(hashed_options(options), sort_keys=True)}
+            "cone_edges": options.cone_edges, "options_hash": options_hash(options, load),
+            "options_json": json.dumps(hashed_options(options, load), sort_keys=True)}
 
 
 def _combination_rows(obj: GraspObject, base: dict, options: PlanOptions,
-                      cancel: threading.Event | None = None) -> list[dict]:
-    key = _key(options)
+                      cancel: threading.Event | None = None, load: tuple = ()) -> list[dict]:
+    key = _key(options, load)
     t0 = time.perf_counter()
     try:
         result = plan_grasp(obj, None, options, budget=Budget(options.max_planning_time, cancel))

@@ -55,6 +55,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="refuse larger meshes (default 200000, the node's default)")
     p.add_argument("--max-pieces", metavar="N", type=int, default=256,
                    help="refuse meshes of more separate pieces (default 256, the node's default)")
+    p.add_argument("--mesh-scale", metavar="S", type=float, nargs="+", default=[1.0],
+                   help="factors of every mesh's coordinates, 1 or 3 (x y z), as a URDF <mesh scale> "
+                        "(0.001 for meshes in millimetres); part of the rows' key (default: 1)")
+    p.add_argument("--largest-body", action="store_true",
+                   help="of bodies that do not touch, plan on the largest (part of the rows' key)")
     p.add_argument("--mesh-timeout", metavar="SECONDS", type=float,
                    help=f"time limit of one mesh, after which it is recorded as failed and the batch goes "
                         f"on (default {LOAD_SECONDS:g} s and {PLAN_TIME_FACTOR:g} x max_planning_time per "
@@ -114,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
             raise UsageError(f"--out {args.out} is a file, not a database folder")
         options = batch_options(args)
         paths = expand_inputs(args.inputs)
-        from formclosure_ros.catalogue.grasp_rows import combinations
+        from formclosure_ros.catalogue.grasp_rows import combinations, load_key
         tty = sys.stderr.isatty()
 
         def progress(done, total, grasps, failed):
@@ -125,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
         summary = run_batch(paths, args.out, combinations(args.fingers, args.mu), options,
                             scheduler=args.scheduler, workers=args.workers, synchronous=args.synchronous,
                             max_triangles=args.max_triangles, max_pieces=args.max_pieces, progress=progress,
-                            mesh_timeout=args.mesh_timeout)
+                            mesh_timeout=args.mesh_timeout, load=load_key(args.mesh_scale, args.largest_body))
         if tty:
             print(file=sys.stderr)
         timed_out = f" ({summary['timed_out']} timed out)" if summary["timed_out"] else ""

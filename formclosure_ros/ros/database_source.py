@@ -582,14 +582,15 @@ class DatabaseSource:
         return sha
 
     def answer(self, mesh_path: str, obj: GraspObject, options: PlanOptions,
-               budget: Budget | None = None) -> PlanResult | None:
-        """The database's answer to automatic faces on ``mesh_path`` with ``options``, or None (plan it);
-        the first check of a key's rows stops when ``budget`` (the request's) has expired."""
+               budget: Budget | None = None, load: tuple = ()) -> PlanResult | None:
+        """The database's answer to automatic faces on ``mesh_path`` with ``options``, the mesh loaded as
+        ``load`` says (:func:`~formclosure_ros.catalogue.grasp_rows.load_key`), or None (plan it); the
+        first check of a key's rows stops when ``budget`` (the request's) has expired."""
         try:
             sha = self.mesh_sha256(mesh_path)
         except OSError:
             return None
-        key = (sha, options_hash(options))
+        key = (sha, options_hash(options, load))
         entry = self.database().get(key)
         if entry is None:
             return None

@@ -44,6 +44,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from formclosure_ros.catalogue.grasp_rows import load_key
 from formclosure_ros.common.budget import Budget
 from formclosure_ros.common.exceptions import InvalidInputError, PlanningStopped
 from formclosure_ros.common.outcomes import PlanStatus
@@ -179,9 +180,10 @@ class GraspPlannerNode(Node):
                 initial_points = convert.initial_points(request, placement)
                 result = None
                 if settings.grasp_database and not settings.face_indices and initial_points is None \
-                        and not inline and settings.unscaled and not settings.largest_body:
+                        and not inline:
                     database = self.objects.database(settings.grasp_database)
-                    result = database.answer(hardware_id, obj, settings.plan, budget)
+                    load = load_key(settings.mesh_scale, settings.largest_body)
+                    result = database.answer(hardware_id, obj, settings.plan, budget, load)
                 if result is None:
                     publisher = self.topics.iterations(obj, placement, settings.plan.fingertip_radius,
                                                        hardware_id, plan.cancel, feedback, goal_handle)

@@ -98,11 +98,6 @@ class NodeSettings:
         check_frame_id(self.frame_id, self.max_frame_id_length, 'frame_id')
         check_scale(self.mesh_scale)
 
-    @property
-    def unscaled(self) -> bool:
-        """The mesh is used at its own scale (``mesh_scale`` is all ones)."""
-        return all(f == 1.0 for f in self.mesh_scale)
-
 
 #: The node's own parameters, then the plan options: every parameter the node declares, in order.
 NODE_OPTIONS: tuple[Option, ...] = declared_options(NodeSettings)

@@ -4,6 +4,7 @@ into one database, a full disk, the max-pieces limit.  (The runner itself is tes
 
 import pathlib
 
+import numpy as np
 import pytest
 
 from formclosure_ros.catalogue import dask_runner, grasp_database, grasp_rows
@@ -203,3 +204,25 @@ def test_a_summary_into_a_closed_pipe_ends_quietly(meshes, tmp_path):
         os.close(write)
     assert proc.returncode == 141, proc.stderr
     assert proc.stderr == ""
+
+
+def test_mesh_scale_and_largest_body_are_part_of_the_rows_key(tmp_path, capsys):
+    import trimesh
+    mesh = tmp_path / "box_mm.stl"
+    trimesh.creation.box(extents=(100.0, 60.0, 40.0)).export(mesh)
+    db = str(tmp_path / "db")
+    assert batch.main([str(mesh), "--out", db, "--synchronous", "--mesh-scale", "0.001"]) == batch.EXIT_OK
+    assert "1 planned" in capsys.readouterr().out
+    assert batch.main([str(mesh), "--out", db, "--synchronous", "--mesh-scale", "0.001"]) == batch.EXIT_OK
+    assert "0 planned" in capsys.readouterr().out                     # the same key: skipped
+    assert batch.main([str(mesh), "--out", db, "--synchronous"]) == batch.EXIT_OK
+    assert "1 planned" in capsys.readouterr().out                     # another object: planned
+    database = grasp_database.GraspDatabase.load(db)
+    keys = database.keys()
+    assert len(keys) == 2 and len({sha for sha, _ in keys}) == 1           # one mesh, two keys
+    rows = database.query(next(iter(keys))[0])
+    scaled = [r for r in rows if '"mesh_scale"' in r["options_json"]]
+    assert scaled and len(scaled) < len(rows)
+    assert all(np.abs(np.asarray(r["contact_points"], dtype=float)).max() < 0.1 for r in scaled)   # metres
+    assert batch.main([str(mesh), "--out", db, "--mesh-scale", "0"]) == batch.EXIT_BAD_INPUT
+    assert "mesh_scale must be 1 or 3 positive numbers" in capsys.readouterr().err

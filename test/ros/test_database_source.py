@@ -194,3 +194,28 @@ def test_the_database_is_read_from_start_up_and_closed_with_the_node(planner_gra
     assert answer.status == FORM_CLOSURE and 'from the grasp database' in answer.message, answer.message
     ros.node.destroy_node()
     assert source._stop.is_set() and not source.loading
+
+
+def test_a_database_of_a_scaled_mesh_answers_requests_of_that_scale_only(
+        planner_graph, tmp_path, monkeypatch):
+    monkeypatch.setattr(database_source, 'RECHECK_SECONDS', 0.0)
+    mesh = tmp_path / 'cylinder_mm.stl'
+    trimesh.creation.cylinder(30.0, 120.0, sections=10).export(mesh)          # millimetres
+    options = PlanOptions(max_grasps=2)
+    load = grasp_rows.load_key(mesh_scale=[0.001])
+    rows = grasp_rows.object_rows(str(mesh), [(options.finger_count, options.friction_coefficient)],
+                                  options, load=load)
+    assert rows[0]['status'] == 'grasp'
+    assert np.abs(np.asarray(rows[0]['contact_points'], dtype=float)).max() < 0.1   # metres
+    assert {r['options_hash'] for r in rows} == {grasp_rows.options_hash(options, load)}
+    assert grasp_rows.options_hash(options, grasp_rows.load_key()) == grasp_rows.options_hash(options)
+    grasp_database.write_rows(tmp_path / 'grasps', rows)
+    ros = planner_graph()
+    assert ros.set_parameter('mesh_path', str(mesh)).successful
+    assert ros.set_parameter('grasp_database', str(tmp_path / 'grasps')).successful
+    _loaded(ros, tmp_path / 'grasps')
+    scaled = ros.plan(max_grasps=2, mesh_scale=[0.001])
+    assert scaled.success and 'from the grasp database' in scaled.message, scaled.message
+    unscaled = ros.plan(max_grasps=2)
+    assert unscaled.success and 'grasp database' not in unscaled.message   # another object: planned
+    assert np.allclose(xyz(unscaled.contact_points) * 0.001, xyz(scaled.contact_points), atol=1e-6)
