@@ -10,78 +10,15 @@ import pytest
 import trimesh
 
 from formclosure_ros import PlanOptions, object_from_mesh, plan_grasp
+from formclosure_ros.benchmarks.soups import box_of_overlapping_quads as _box_of_overlapping_quads
+from formclosure_ros.benchmarks.soups import can as _can
+from formclosure_ros.benchmarks.soups import flipped as _flipped
+from formclosure_ros.benchmarks.soups import mug_with_internal_faces as _mug_with_internal_faces
+from formclosure_ros.benchmarks.soups import touching_decomposition as _touching_decomposition
 from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.solver.verification import contact_problems, winding_number
 
 OPTIONS = PlanOptions(friction_coefficient=0.5, max_grasps=3)
-
-
-def _can(r=0.03, h=0.1, sections=48):
-    """A tube and two caps, not welded: each cap's rim has the tube's vertices and the midpoints of its
-    edges (T-junctions)."""
-    original = trimesh.creation.cylinder(radius=r, height=h, sections=sections)
-    side = np.abs(original.face_normals[:, 2]) < 0.5
-    tube = trimesh.Trimesh(original.vertices, original.faces[side], process=False)
-    tube.remove_unreferenced_vertices()
-    angles = np.linspace(0, 2 * np.pi, 2 * sections, endpoint=False)
-    radius = np.where(np.arange(2 * sections) % 2 == 0, r, r * np.cos(np.pi / sections))  # on the chords
-    caps = []
-    for z, up in ((h / 2, True), (-h / 2, False)):
-        ring = np.c_[radius * np.cos(angles), radius * np.sin(angles), np.full(len(angles), z)]
-        fan = np.array([[0, 1 + k, 1 + (k + 1) % len(angles)] for k in range(len(angles))])
-        caps.append(trimesh.Trimesh(np.vstack([[0, 0, z], ring]), fan if up else fan[:, ::-1], process=False))
-    return trimesh.util.concatenate([tube, *caps]), original
-
-
-def _box_of_overlapping_quads(extents=(0.1, 0.06, 0.04), overlap=0.02):
-    """Six separate quads, each reaching ``overlap`` of the box's size past its edges (not welded)."""
-    original = trimesh.creation.box(extents=extents)
-    half, reach = np.array(extents) / 2, overlap * max(extents)
-    quads = []
-    for axis in range(3):
-        u, v = [k for k in range(3) if k != axis]
-        for sign in (1, -1):
-            corners = np.zeros((4, 3))
-            corners[:, axis] = sign * half[axis]
-            corners[:, u] = np.array([-1, 1, 1, -1]) * (half[u] + reach)
-            corners[:, v] = np.array([-1, -1, 1, 1]) * (half[v] + reach)
-            faces = np.array([[0, 1, 2], [0, 2, 3]])
-            quad = trimesh.Trimesh(corners, faces, process=False)
-            if np.dot(quad.face_normals[0], np.eye(3)[axis] * sign) < 0:
-                quad = trimesh.Trimesh(corners, faces[:, ::-1], process=False)
-            quads.append(quad)
-    return trimesh.util.concatenate(quads), original
-
-
-def _mug_with_internal_faces():
-    """A closed box with an open wall inside it (a modelling leftover): the wall is no surface."""
-    original = trimesh.creation.box(extents=(0.08, 0.08, 0.1))
-    wall = trimesh.Trimesh([[-0.03, -0.03, 0], [0.03, -0.03, 0], [0.03, 0.03, 0], [-0.03, 0.03, 0]],
-                           [[0, 1, 2], [0, 2, 3]], process=False)
-    return trimesh.util.concatenate([original, wall]), original
-
-
-def _flipped(soup, fraction=0.25, seed=0):
-    """The soup with ``fraction`` of its triangles wound the other way."""
-    faces = soup.faces.copy()
-    k = np.random.default_rng(seed).choice(len(faces), int(fraction * len(faces)), replace=False)
-    faces[k] = faces[k][:, ::-1]
-    return trimesh.Trimesh(soup.vertices, faces, process=False)
-
-
-def _touching_decomposition(gap=1e-7):
-    """Two boxes that touch face to face ``gap`` (relative) apart, bridged by a third entering both: the
-    union keeps the slit between the two as a seam."""
-    size = 0.1
-    a = trimesh.creation.box(extents=(0.05, 0.05, 0.05))
-    a.apply_translation((-0.025, 0, 0))
-    b = trimesh.creation.box(extents=(0.05, 0.05, 0.05))
-    b.apply_translation((0.025 + gap * size, 0, 0))
-    bridge = trimesh.creation.box(extents=(0.02, 0.02, 0.02))
-    bridge.apply_translation((0, 0, 0.025))
-    original = trimesh.boolean.union([trimesh.creation.box(extents=(0.1, 0.05, 0.05)), bridge.copy()],
-                                     engine="manifold")
-    return trimesh.util.concatenate([a, b, bridge]), original
 
 
 SOUPS = {
