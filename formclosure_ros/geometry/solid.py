@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import igl
 import numpy as np
+from scipy.spatial import cKDTree
 
 from formclosure_ros.common.budget import Budget
 from formclosure_ros.common.exceptions import InvalidInputError
@@ -227,9 +228,14 @@ def _split(corners: np.ndarray) -> np.ndarray:
 
 def near_other_pieces(corners: np.ndarray, boxes: np.ndarray, owner: np.ndarray | None,
                       reach: float) -> np.ndarray:
-    """``(t,)`` bool: the triangles of ``(t, 3, 3)`` corners whose bounding box, grown by ``reach``,
-    meets the bounding box (``(p, 2, 3)``: low, high) of a piece other than their ``owner`` (``(t,)``
-    piece index; None: of two pieces or more, for a surface made of all of them)."""
+    """``(t,)`` bool: the triangles of ``(t, 3, 3)`` corners another piece may come within ``reach`` of.
+
+    ``boxes`` are the pieces' bounding boxes (``(p, 2, 3)``: low, high) and ``owner`` (``(t,)``) the piece
+    of each triangle; with ``owner`` None (a surface made of all the pieces) a triangle is near when it
+    meets the boxes of two pieces or more.  With owners, a triangle whose box meets another piece's box is
+    near only if a vertex of that piece is within its circumradius, ``reach`` and the piece's longest
+    edge of its centroid (a bound: no piece within ``reach`` is missed).
+    """
     low, high = corners.min(axis=1) - reach, corners.max(axis=1) + reach
     near = np.zeros(len(corners), dtype=bool)
     block = max(1, 4_000_000 // max(1, len(boxes)))  # triangle x piece pairs at a time
@@ -241,7 +247,24 @@ def near_other_pieces(corners: np.ndarray, boxes: np.ndarray, owner: np.ndarray 
         else:
             meets[np.arange(len(lo)), owner[start:start + block]] = False
             near[start:start + block] = meets.any(axis=1)
-    return near
+    if owner is None or not near.any():
+        return near
+    centroid = corners.mean(axis=1)
+    radius = np.linalg.norm(corners - centroid[:, None], axis=2).max(axis=1)
+    refined = np.zeros(len(corners), dtype=bool)
+    for piece in range(len(boxes)):
+        mine = owner == piece
+        meets = np.all((low <= boxes[piece, 1]) & (high >= boxes[piece, 0]), axis=1)
+        candidates = np.flatnonzero(near & ~mine & meets)
+        if len(candidates) == 0:
+            continue
+        theirs = corners[mine]
+        edge = float(np.linalg.norm(theirs - np.roll(theirs, 1, axis=1), axis=2).max())
+        bound = radius[candidates] + reach + edge
+        distance, _ = cKDTree(theirs.reshape(-1, 3)).query(centroid[candidates],
+                                                           distance_upper_bound=bound.max())
+        refined[candidates] |= distance <= bound
+    return refined
 
 
 def solid_center_of_mass(vertices: np.ndarray, triangles: np.ndarray,

@@ -37,8 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
-from scipy.spatial import ConvexHull, QhullError
+from scipy.sparse.csgraph import breadth_first_order, connected_components
+from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from formclosure_ros.common.budget import Budget
 from formclosure_ros.common.exceptions import InvalidInputError, PlanningStopped
@@ -49,6 +49,8 @@ __all__ = ["SurfaceReport", "object_surface"]
 
 #: Bodies listed by name in an error message, at most.
 _LISTED_BODIES = 4
+#: Points along one open edge, at most, when parts of a soup are tested for touching.
+_EDGE_SAMPLES = 64
 #: Convex pieces closer than this, relative to the object's size, rest on each other (the parts of a
 #: convex decomposition are computed one by one and meet with gaps of about 1e-5 of the size; the CoACD
 #: test meshes are still one object at 3e-5).
@@ -307,6 +309,47 @@ def _winding_surface(soup: trimesh.Trimesh, labels: np.ndarray, where: str, budg
     return boundary, found
 
 
+def _consistently_wound(triangles: np.ndarray) -> np.ndarray:
+    """The triangles of one body (connected through edges two triangles share) wound consistently: each
+    turned, if need be, to agree with the one it is reached from in a breadth-first walk from the first
+    (the orientation of the whole is decided by the caller)."""
+    T = np.asarray(triangles, dtype=np.int64)
+    if len(T) < 2:
+        return T
+    directed = np.stack([T, np.roll(T, -1, axis=1)], axis=2).reshape(-1, 2)  # (3t, 2): u -> v
+    key = np.sort(directed, axis=1)
+    order = np.lexsort((key[:, 1], key[:, 0]))
+    key = key[order]
+    same = np.all(key[1:] == key[:-1], axis=1)
+    if len(key) > 2:  # edges of three or more triangles join nothing here
+        same &= ~np.r_[same[1:], False] & ~np.r_[False, same[:-1]]
+    first, second = order[:-1][same], order[1:][same]
+    a, b = first // 3, second // 3
+    agree = directed[first, 0] != directed[second, 0]  # a shared edge runs both ways when consistent
+    n = len(T)
+    graph = coo_matrix((np.where(agree, 1, 2), (a, b)), shape=(n, n)).tocsr()
+    graph = graph + graph.T
+    flip = np.zeros(n, dtype=bool)
+    up = np.arange(n)
+    seen = np.zeros(n, dtype=bool)
+    for start in range(n):
+        if seen[start]:
+            continue
+        visit, parent = breadth_first_order(graph, start, directed=False, return_predecessors=True)
+        seen[visit] = True
+        children = visit[1:]
+        up[children] = parent[children]
+        flip[children] = np.asarray(graph[parent[children], children]).ravel() == 2
+    # the parity of the flips on the path to the walk's start, by pointer jumping (log of the depth)
+    while np.any(up != up[up]):
+        flip, up = flip ^ flip[up], up[up]
+    flip ^= flip[up]
+    sign = np.where(flip, -1, 1)
+    out = T.copy()
+    out[sign < 0] = out[sign < 0][:, ::-1]
+    return out
+
+
 def _oriented(soup: trimesh.Trimesh, labels: np.ndarray, bodies: int, budget: Budget | None) -> np.ndarray:
     """The soup's triangles, each body's winding made consistent and turned outward, so that their
     winding numbers add up: a closed body by its volume, an open one away from the soup's centroid."""
@@ -317,8 +360,7 @@ def _oriented(soup: trimesh.Trimesh, labels: np.ndarray, bodies: int, budget: Bu
     for begin, end in zip(ends[:-1], ends[1:]):
         _go_on(budget)
         rows = order[begin:end]
-        body = trimesh.Trimesh(soup.vertices, triangles[rows], process=False)
-        trimesh.repair.fix_winding(body)
+        body = trimesh.Trimesh(soup.vertices, _consistently_wound(triangles[rows]), process=False)
         faces = np.asarray(body.faces)
         if body.is_watertight:
             outward = body.volume > 0
@@ -347,17 +389,16 @@ def _one_object(boundary: trimesh.Trimesh, tol: float, where: str, budget: Budge
             k = group[k]
         return k
 
-    boxes = np.array([p.bounds for p in parts])
-    for a in range(count):
-        _go_on(budget)
-        points = _edge_samples(parts[a], tol)
-        for b in range(count):
-            if b == a or root(a) == root(b) or np.any(boxes[a, 0] > boxes[b, 1] + tol) or \
-                    np.any(boxes[b, 0] > boxes[a, 1] + tol):
-                continue
-            near = points[np.all((points >= boxes[b, 0] - tol) & (points <= boxes[b, 1] + tol), axis=1)]
-            if len(near) and trimesh.proximity.closest_point(parts[b], near)[1].min() <= tol:
-                group[root(a)] = root(b)
+    # Each part's vertices and points along its open edges; two parts touch where a point of one is
+    # within tol of a point of the other, give or take the samples' spacing (a cap's rim on a tube's).
+    samples = [_edge_samples(part, tol) for part in parts]
+    owner = np.repeat(np.arange(count), [len(s) for s, _ in samples])
+    points = np.concatenate([s for s, _ in samples])
+    reach = tol + max(spacing for _, spacing in samples) / 2
+    _go_on(budget)
+    pairs = owner[cKDTree(points).query_pairs(reach, output_type="ndarray")].reshape(-1, 2)
+    for a, b in np.unique(np.sort(pairs[pairs[:, 0] != pairs[:, 1]], axis=1), axis=0):
+        group[root(int(a))] = root(int(b))
     roots = sorted({root(k) for k in range(count)})
     members = [[k for k in range(count) if root(k) == r] for r in roots]
     if len(roots) > 1 and largest_body:
@@ -378,24 +419,29 @@ def _one_object(boundary: trimesh.Trimesh, tol: float, where: str, budget: Budge
     return boundary, []
 
 
-def _edge_samples(part: trimesh.Trimesh, spacing: float) -> np.ndarray:
-    """The part's vertices and points along its open edges (used by one triangle) every ``spacing``."""
+def _edge_samples(part: trimesh.Trimesh, spacing: float) -> tuple[np.ndarray, float]:
+    """The part's vertices and points along its open edges (used by one triangle), at most ``spacing``
+    apart and at most :data:`_EDGE_SAMPLES` to an edge; and the largest spacing they have."""
     edges = part.edges_sorted
     unique, counts = np.unique(edges, axis=0, return_counts=True)
-    open_edges = part.vertices[unique[counts == 1]]  # (e, 2, 3)
-    samples = [part.vertices.view(np.ndarray)]
-    if len(open_edges):
-        lengths = np.linalg.norm(open_edges[:, 1] - open_edges[:, 0], axis=1)
-        steps = np.minimum(np.ceil(lengths / spacing).astype(int), 64)
-        for (a, b), n in zip(open_edges, steps):
-            s = (np.arange(1, n) / n)[:, None]
-            samples.append(a + s * (b - a))
-    return np.concatenate(samples)
+    open_edges = part.vertices.view(np.ndarray)[unique[counts == 1]]  # (e, 2, 3)
+    if len(open_edges) == 0:
+        return part.vertices.view(np.ndarray), 0.0
+    lengths = np.linalg.norm(open_edges[:, 1] - open_edges[:, 0], axis=1)
+    steps = np.clip(np.ceil(lengths / spacing).astype(int), 1, _EDGE_SAMPLES)
+    edge = np.repeat(np.arange(len(open_edges)), steps - 1)
+    first = np.repeat(np.cumsum(steps - 1) - (steps - 1), steps - 1)  # each edge's first sample
+    along = (np.arange(len(edge)) - first + 1) / steps[edge]
+    a, b = open_edges[edge, 0], open_edges[edge, 1]
+    points = np.concatenate([part.vertices.view(np.ndarray), a + along[:, None] * (b - a)])
+    return points, float((lengths / steps).max())
 
 
 def _closed_file_pieces(mesh: trimesh.Trimesh, file_labels: np.ndarray, where: str,
                         budget: Budget | None) -> list[trimesh.Trimesh] | None:
     """The pieces of the file's own vertex lists, each cleaned, if all are closed; else None."""
+    if np.bincount(file_labels).min() < 4:  # a closed surface has 4 triangles at least (an STL's have 1)
+        return None
     closed = []
     for piece in _pieces(mesh, file_labels, budget):
         closed.append(_cleaned(piece, where)[0])

@@ -126,3 +126,15 @@ def test_bodies_that_do_not_touch_are_refused_or_the_largest_is_planned():
         assert obj.report.left_out[0].endswith("does not touch the largest")
         assert f"left out: {obj.report.left_out[0]}" in obj.notes()
         assert plan_grasp(obj, options=OPTIONS).success
+
+
+def test_a_soup_read_from_an_stl_is_the_soup_of_its_arrays(tmp_path):
+    """An STL holds no shared vertices (every triangle is a piece of the file): the same object."""
+    from formclosure_ros import load_object
+    soup, original = _flipped(_can()[0]), _can()[1]
+    path = tmp_path / "can.stl"
+    soup.export(path)
+    from_file, from_arrays = load_object(path), object_from_mesh(soup)
+    assert from_file.report.solid == from_arrays.report.solid == "winding"
+    assert len(from_file.faces) == len(from_arrays.faces)
+    assert np.allclose(from_file.center_of_mass, original.center_mass, atol=1e-6)
