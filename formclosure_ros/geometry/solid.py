@@ -58,6 +58,9 @@ SLIVER = 1e-3
 #: closed boundary (whatever its T-junctions) has ``sum of area * centroid * normal^T`` equal to its volume
 #: times the identity; the defect is the largest entry of the difference over ``area * size``.
 CLOSURE_TOLERANCE = 1e-9
+#: Largest disagreement, relative to the size, of a nearly closed boundary's centre of mass taken about
+#: two origins for which it is used.
+NEARLY_CLOSED = 1e-5
 #: Points per axis of the grid the centre of mass is taken over when the boundary is not closed.
 GRID = 64
 
@@ -267,14 +270,27 @@ def near_other_pieces(corners: np.ndarray, boxes: np.ndarray, owner: np.ndarray 
     return refined
 
 
+def _boundary_center(a: np.ndarray, b: np.ndarray, c: np.ndarray, origin: np.ndarray) -> np.ndarray | None:
+    """The centre of mass by the divergence theorem over triangles ``a, b, c`` (``(t, 3)`` corners),
+    taken about ``origin``; None when the volume found is not positive."""
+    a, b, c = a - origin, b - origin, c - origin
+    volume = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0   # signed tetrahedra with the origin
+    if not volume.sum() > 0:
+        return None
+    return origin + (volume @ ((a + b + c) / 4.0)) / volume.sum()
+
+
 def solid_center_of_mass(vertices: np.ndarray, triangles: np.ndarray,
                          where: str = "") -> tuple[np.ndarray, str]:
     """The centre of mass of the solid an outward-wound boundary encloses, and how it was found.
 
     A boundary that closes (within :data:`CLOSURE_TOLERANCE`; seams with T-junctions do, holes do not)
-    gives it exactly by the divergence theorem (``"winding solid"``). Otherwise it
-    is the mean of the points of a :data:`GRID`-cubed grid over the bounding box whose winding number is
-    above 1/2 (``"winding solid, grid"``: within about one grid step).
+    gives it exactly by the divergence theorem (``"winding solid"``).  One with small holes (a crack
+    between two pieces) gives it by the same integral when taken about the two far corners of the
+    bounding box it agrees within :data:`NEARLY_CLOSED` of the size (a hole's error depends on the
+    origin; ``"winding solid, nearly closed"``).  Otherwise it is the mean of the points of a
+    :data:`GRID`-cubed grid over the bounding box whose winding number is above 1/2 (``"winding solid,
+    grid"``: within about one grid step).
 
     Raises
     ------
@@ -289,11 +305,15 @@ def solid_center_of_mass(vertices: np.ndarray, triangles: np.ndarray,
     size = float(np.ptp(V[T].reshape(-1, 3), axis=0).max())
     moment = 0.5 * np.einsum("ti,tj->ij", (a + b + c) / 3.0, cross)  # the integral of x n^T
     defect = np.abs(moment - np.trace(moment) / 3.0 * np.eye(3)).max()
-    if defect <= CLOSURE_TOLERANCE * max(area * size, np.finfo(float).tiny):
-        volume = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0   # signed tetrahedra with the origin
-        if volume.sum() > 0:
-            return (volume @ ((a + b + c) / 4.0)) / volume.sum(), "winding solid"
     low, high = V[T].reshape(-1, 3).min(axis=0), V[T].reshape(-1, 3).max(axis=0)
+    if defect <= CLOSURE_TOLERANCE * max(area * size, np.finfo(float).tiny):
+        center = _boundary_center(a, b, c, (low + high) / 2)
+        if center is not None:
+            return center, "winding solid"
+    about_low, about_high = _boundary_center(a, b, c, low), _boundary_center(a, b, c, high)
+    if about_low is not None and about_high is not None and \
+            np.linalg.norm(about_low - about_high) <= NEARLY_CLOSED * size:
+        return (about_low + about_high) / 2, "winding solid, nearly closed"
     axes = [low[k] + (np.arange(GRID) + 0.5) * (high[k] - low[k]) / GRID for k in range(3)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     inside = grid[WindingSolid(V, T).winding(grid) > INSIDE]

@@ -138,3 +138,15 @@ def test_a_soup_read_from_an_stl_is_the_soup_of_its_arrays(tmp_path):
     assert from_file.report.solid == from_arrays.report.solid == "winding"
     assert len(from_file.faces) == len(from_arrays.faces)
     assert np.allclose(from_file.center_of_mass, original.center_mass, atol=1e-6)
+
+
+def test_a_soup_with_a_crack_takes_its_centre_of_mass_from_the_nearly_closed_boundary():
+    """Two open hemispheres 1e-6 apart: the boundary does not close, but its integral about two origins
+    agrees, and is used (no grid)."""
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.05)
+    top = sphere.triangles_center[:, 2] > 0
+    upper = trimesh.Trimesh(sphere.vertices, sphere.faces[top], process=False)
+    lower = trimesh.Trimesh(sphere.vertices - [0, 0, 1e-6], sphere.faces[~top], process=False)
+    obj = object_from_mesh(trimesh.util.concatenate([upper, lower]))
+    assert obj.report.solid == "winding" and obj.center_of_mass_source == "winding solid, nearly closed"
+    assert np.linalg.norm(obj.center_of_mass - sphere.center_mass) <= 1e-4 * obj.characteristic_length
