@@ -53,7 +53,6 @@ from formclosure_ros.common.budget import Budget
 from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.common.files import NotRegularFileError, one_line, open_regular
 from formclosure_ros.geometry.faces import Face, FaceList, check_mesh, frozen_array, segment_faces
-from formclosure_ros.geometry.solid import solid_center_of_mass
 from formclosure_ros.geometry.surface import SurfaceReport, object_surface
 
 #: Characteristic length (in mesh units) above which the object is implausible in metres.
@@ -414,7 +413,7 @@ def _center_of_mass(mesh: trimesh.Trimesh, report: SurfaceReport | None,
                     where: str) -> tuple[np.ndarray, str]:
     """Volume centre of mass if the mesh bounds a solid, else the surface centroid."""
     if report is not None and report.solid == "winding":
-        return solid_center_of_mass(mesh.vertices, mesh.faces, where)
+        return np.array(report.center_of_mass, dtype=float), report.center_of_mass_source
     if mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 1e-12 * mesh.scale**3:
         return np.asarray(mesh.center_mass, dtype=float), "volume"
     areas = mesh.area_faces

@@ -280,8 +280,8 @@ def _boundary_center(a: np.ndarray, b: np.ndarray, c: np.ndarray, origin: np.nda
     return origin + (volume @ ((a + b + c) / 4.0)) / volume.sum()
 
 
-def solid_center_of_mass(vertices: np.ndarray, triangles: np.ndarray,
-                         where: str = "") -> tuple[np.ndarray, str]:
+def solid_center_of_mass(vertices: np.ndarray, triangles: np.ndarray, where: str = "",
+                         solid: WindingSolid | None = None) -> tuple[np.ndarray, str]:
     """The centre of mass of the solid an outward-wound boundary encloses, and how it was found.
 
     A boundary that closes (within :data:`CLOSURE_TOLERANCE`; seams with T-junctions do, holes do not)
@@ -290,7 +290,8 @@ def solid_center_of_mass(vertices: np.ndarray, triangles: np.ndarray,
     bounding box it agrees within :data:`NEARLY_CLOSED` of the size (a hole's error depends on the
     origin; ``"winding solid, nearly closed"``).  Otherwise it is the mean of the points of a
     :data:`GRID`-cubed grid over the bounding box whose winding number is above 1/2 (``"winding solid,
-    grid"``: within about one grid step).
+    grid"``: within about one grid step), the winding number being ``solid``'s (the soup that defines the
+    solid) or, by default, the boundary's.
 
     Raises
     ------
@@ -316,7 +317,8 @@ def solid_center_of_mass(vertices: np.ndarray, triangles: np.ndarray,
         return (about_low + about_high) / 2, "winding solid, nearly closed"
     axes = [low[k] + (np.arange(GRID) + 0.5) * (high[k] - low[k]) / GRID for k in range(3)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    inside = grid[WindingSolid(V, T).winding(grid) > INSIDE]
+    solid = WindingSolid(V, T) if solid is None else solid
+    inside = grid[solid.winding(grid) > INSIDE]
     if len(inside) == 0:
         raise InvalidInputError(f"the mesh's surfaces enclose no volume{where}")
     return inside.mean(axis=0), "winding solid, grid"

@@ -43,7 +43,8 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 from formclosure_ros.common.budget import Budget
 from formclosure_ros.common.exceptions import InvalidInputError, PlanningStopped
 from formclosure_ros.common.outcomes import Termination
-from formclosure_ros.geometry.solid import PROBE, Side, WindingSolid, exposure, near_other_pieces
+from formclosure_ros.geometry.solid import (PROBE, Side, WindingSolid, exposure, near_other_pieces,
+                                            solid_center_of_mass)
 
 __all__ = ["SurfaceReport", "object_surface"]
 
@@ -88,6 +89,9 @@ class SurfaceReport:
     left_out
         The pieces of the file that are not part of the object, each named (triangles and bounding box)
         with the reason.
+    center_of_mass, center_of_mass_source
+        For a winding solid: its centre of mass and how it was found
+        (:func:`~formclosure_ros.geometry.solid.solid_center_of_mass`); empty otherwise.
     """
 
     triangles_in_file: int
@@ -102,6 +106,8 @@ class SurfaceReport:
     partly_graspable: int = 0
     flipped: int = 0
     left_out: tuple[str, ...] = ()
+    center_of_mass: tuple[float, ...] = ()
+    center_of_mass_source: str = ""
 
     @property
     def bounds_solid(self) -> bool:
@@ -282,8 +288,8 @@ def _winding_surface(soup: trimesh.Trimesh, labels: np.ndarray, where: str, budg
     boxes = np.stack([np.minimum.reduceat(corners.min(axis=1)[order], starts),
                       np.maximum.reduceat(corners.max(axis=1)[order], starts)], axis=1)
     near = near_other_pieces(corners, boxes, labels, 2 * PROBE * size)
-    exposed, sides = exposure(soup.vertices, oriented, WindingSolid(soup.vertices, oriented), size, budget,
-                              near)
+    defined = WindingSolid(soup.vertices, oriented)  # the solid: its winding number above 1/2
+    exposed, sides = exposure(soup.vertices, oriented, defined, size, budget, near)
     turned = int(np.any(oriented != soup.faces, axis=1).sum())
     if len(exposed.triangles) == 0:
         raise InvalidInputError(f"mesh holds {bodies} separate surfaces that enclose no solid{where} "
@@ -294,18 +300,21 @@ def _winding_surface(soup: trimesh.Trimesh, labels: np.ndarray, where: str, budg
     # removed: the last split's triangles
     split = exposed.removed_size
     boundary, apart = _one_object(boundary, max(TOUCH_TOLERANCE * size, split), where, budget, largest_body)
-    solid = WindingSolid(boundary.vertices, boundary.faces)
     left_out = list(apart)
     for body in range(bodies):
         side = sides[labels == body]
         if ((side == Side.OUTSIDE) | (side == Side.INSIDE)).all():
             part = _pieces(soup, (labels != body).astype(np.int64), count=1)[0]
+            solid = WindingSolid(boundary.vertices, boundary.faces)
             inside = np.median(solid.winding(part.triangles_center)) > 0.5
             left_out.append(f"a piece of {len(part.faces)} triangles within {_bounds(part)} "
                             + ("is inside the solid" if inside else "encloses nothing"))
+    _go_on(budget)
+    center, source = solid_center_of_mass(boundary.vertices, boundary.faces, where, defined)
     found = {"solid": "winding", "not_graspable": exposed.inside + exposed.outside,
              "partly_graspable": exposed.mixed, "flipped": turned + exposed.flipped,
-             "left_out": tuple(left_out)}
+             "left_out": tuple(left_out), "center_of_mass": tuple(float(x) for x in center),
+             "center_of_mass_source": source}
     return boundary, found
 
 
