@@ -1,5 +1,4 @@
-"""What the benchmarks share: Example 1's faces, start and settings, the installed cube, and medians of
-repeated runs."""
+"""What the benchmarks share: Example 1's setup, the installed cube, medians of runs, a command line."""
 
 from __future__ import annotations
 
@@ -56,3 +55,20 @@ def paper_faces(obj) -> list[int]:
     """Indices of the faces x = +2, y = +2, z = +2, y = -2 of a (subdivided) cube."""
     wanted = [(1, 0, 0), (0, 1, 0), (0, 0, 1), (0, -1, 0)]
     return [next(f.index for f in obj.faces if np.allclose(f.normal, w, atol=1e-6)) for w in wanted]
+
+
+def benchmark_main(module: str, doc: str, quick_help: str, run, text_report, argv=None) -> int:
+    """The command line of a benchmark module: ``python -m MODULE [--quick] [--json FILE]`` runs
+    ``run(quick=...)``, prints ``text_report`` of its figures and, with ``--json``, writes them."""
+    import argparse
+    import json
+
+    parser = argparse.ArgumentParser(prog=f"python -m {module}", description=doc.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help=quick_help)
+    parser.add_argument("--json", help="also write the figures as JSON")
+    args = parser.parse_args(argv)
+    results = run(quick=args.quick)
+    print(text_report(results))
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=1))
+    return 0

@@ -15,8 +15,6 @@ the cases where sampling finds one, median solve under 0.2 s, and no false claim
 
 from __future__ import annotations
 
-import argparse
-import json
 import statistics
 import sys
 import time
@@ -25,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from formclosure_ros.benchmarks.measure import benchmark_main
 from formclosure_ros.common.budget import Budget
 from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.geometry.mesh import load_object, object_from_mesh
@@ -143,16 +142,8 @@ def text_report(results: dict) -> str:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m formclosure_ros.benchmarks.real_objects",
-                                     description=__doc__.split("\n")[0])
-    parser.add_argument("--quick", action="store_true", help="without the 20k-triangle sphere")
-    parser.add_argument("--json", help="also write the figures as JSON")
-    args = parser.parse_args(argv)
-    results = run(quick=args.quick)
-    print(text_report(results))
-    if args.json:
-        Path(args.json).write_text(json.dumps(results, indent=1))
-    return 0
+    return benchmark_main("formclosure_ros.benchmarks.real_objects", __doc__,
+                          "without the 20k-triangle sphere", run, text_report, argv)
 
 
 if __name__ == "__main__":

@@ -20,18 +20,16 @@ benchmark, not a test: it asserts nothing and prints ``met`` or ``not met``.
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import statistics
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 import trimesh
 
+from formclosure_ros.benchmarks.measure import benchmark_main
 from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.geometry.mesh import load_object, object_from_mesh
@@ -334,17 +332,8 @@ def text_report(results: dict) -> str:
 
 def main(argv=None) -> int:
     """Run the benchmark; print the tables and, with ``--json``, write them."""
-    parser = argparse.ArgumentParser(prog="python -m formclosure_ros.benchmarks.soups",
-                                     description=__doc__.split("\n")[0])
-    parser.add_argument("--quick", action="store_true",
-                        help="one load of each 100k soup, 3 plans a soup")
-    parser.add_argument("--json", help="also write the figures as JSON")
-    args = parser.parse_args(argv)
-    results = run(quick=args.quick)
-    print(text_report(results))
-    if args.json:
-        Path(args.json).write_text(json.dumps(results, indent=1))
-    return 0
+    return benchmark_main("formclosure_ros.benchmarks.soups", __doc__,
+                          "one load of each 100k soup, 3 plans a soup", run, text_report, argv)
 
 
 if __name__ == "__main__":
