@@ -48,20 +48,27 @@ def termination_reason(result: PlanResult) -> str:
 
 # -- requests ---------------------------------------------------------------------------------------------
 
+def load_changes(request) -> dict:
+    """The parameters a PlanGrasp, ComputeGrasp or ListFaces request sets for loading its mesh: a
+    non-empty ``mesh_scale``, and ``largest_body`` when true."""
+    changes = {}
+    if len(request.mesh_scale):
+        changes['mesh_scale'] = tuple(float(x) for x in request.mesh_scale)
+    if request.largest_body:
+        changes['largest_body'] = True
+    return changes
+
+
 def apply_plan_request(settings: NodeSettings, request) -> NodeSettings:
     """The settings of one PlanGrasp request: its non-empty, non-zero fields override the parameters.
 
     A NaN ``friction_coefficient`` or ``step_size`` is not zero: it overrides and is refused.
     """
-    changes = {}
+    changes = load_changes(request)
     if request.mesh_path:
         changes['mesh_path'] = request.mesh_path
     if len(request.face_indices):
         changes['face_indices'] = tuple(int(i) for i in request.face_indices)
-    if len(request.mesh_scale):
-        changes['mesh_scale'] = tuple(float(x) for x in request.mesh_scale)
-    if request.largest_body:
-        changes['largest_body'] = True
     for name in ('friction_coefficient', 'step_size'):
         value = float(getattr(request, name))
         if value != 0.0:

@@ -213,11 +213,7 @@ class GraspPlannerNode(Node):
         # registered: shutdown's cancel reaches the mesh's clean-up too
         with self.plans.serving(Plan(watched=False)) as plan:
             try:
-                settings = self.settings()
-                changes = {'largest_body': True} if request.largest_body else {}
-                if len(request.mesh_scale):
-                    changes['mesh_scale'] = tuple(float(x) for x in request.mesh_scale)
-                settings = settings_with(settings, changes)
+                settings = settings_with(self.settings(), convert.load_changes(request))
                 _, obj = self.objects.load(uri, settings, Budget(math.inf, plan.cancel))
             except (InvalidInputError, PlanningStopped) as exc:
                 response.success, response.message = False, ' '.join(str(exc).split())
