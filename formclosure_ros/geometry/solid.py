@@ -90,10 +90,9 @@ class WindingSolid:
     """
 
     def __init__(self, vertices: np.ndarray, triangles: np.ndarray) -> None:
-        self.vertices = np.ascontiguousarray(vertices, dtype=float)
-        self.triangles = np.ascontiguousarray(triangles, dtype=np.int64)
         self._bvh = igl.FastWindingNumberBVH()
-        self._bvh.init(self.vertices, self.triangles)
+        self._bvh.init(np.ascontiguousarray(vertices, dtype=float),
+                       np.ascontiguousarray(triangles, dtype=np.int64))
 
     def winding(self, points: np.ndarray) -> np.ndarray:
         """``(n,)`` winding numbers at ``(n, 3)`` points."""
@@ -110,20 +109,21 @@ class WindingSolid:
         normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
         lengths = np.linalg.norm(normals, axis=1)
         normals = normals / np.where(lengths > 0, lengths, 1.0)[:, None]
-        side = self._probed(corners[:, None], normals[:, None], SAMPLES[:1], step)[:, 0]
+        side = self._probed(corners, normals, SAMPLES[:1], step)[:, 0]
         if full.any():
-            at = self._probed(corners[full][:, None], normals[full][:, None], SAMPLES[1:], step)
+            at = self._probed(corners[full], normals[full], SAMPLES[1:], step)
             agree = (at == side[full][:, None]).all(axis=1)
             side[full] = np.where(agree, side[full], Side.MIXED)
-        edges = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max(axis=1)
+        edges = _longest_edges(corners)
         sliver = (lengths < SLIVER * edges**2) | (edges < step)
         return np.where(sliver, Side.BOUNDARY, side)
 
     def _probed(self, corners: np.ndarray, normals: np.ndarray, samples: np.ndarray,
                 step: float) -> np.ndarray:
-        """``(t, s)`` :class:`Side` seen at each sample of each triangle (corners ``(t, 1, 3, 3)``)."""
-        points = np.einsum("sk,tkd->tsd", samples, corners[:, 0])
-        offset = step * normals
+        """``(t, s)`` :class:`Side` seen at each sample of each triangle (``(t, 3, 3)`` corners, ``(t, 3)``
+        unit normals)."""
+        points = np.einsum("sk,tkd->tsd", samples, corners)
+        offset = step * normals[:, None]
         w = self.winding(np.concatenate([points + offset, points - offset]).reshape(-1, 3))
         front, back = w.reshape(2, len(points), len(samples))
         front_in, back_in = front > INSIDE + MARGIN, back > INSIDE + MARGIN
@@ -140,8 +140,6 @@ class Exposure:
     ----------
     vertices, triangles
         The boundary triangles (the kept ones whole, split ones in pieces), wound outward.
-    source
-        ``(k,)`` index of the surface triangle each one comes from.
     inside, outside, mixed
         Surface triangles dropped: inside the solid (internal faces, seams), with the solid on neither
         side (sheets that enclose nothing), and partly covered ones split (their exposed parts kept).
@@ -154,7 +152,6 @@ class Exposure:
 
     vertices: np.ndarray
     triangles: np.ndarray
-    source: np.ndarray
     inside: int
     outside: int
     mixed: int
@@ -191,14 +188,14 @@ def exposure(vertices: np.ndarray, triangles: np.ndarray, solid: WindingSolid, s
     sides = solid.sides(V[T], step, near)
     keep = (sides == Side.BOUNDARY) | (sides == Side.FLIPPED)
     kept_T = np.where((sides[keep] == Side.FLIPPED)[:, None], T[keep][:, ::-1], T[keep])
-    pieces_V, pieces_T, pieces_source = [V], [kept_T], [np.flatnonzero(keep)]
-    mixed = np.flatnonzero(sides == Side.MIXED)
-    corners, source = V[T[mixed]], mixed
+    pieces_V, pieces_T = [V], [kept_T]
+    mixed = int((sides == Side.MIXED).sum())
+    corners = V[T[sides == Side.MIXED]]
     count = len(V)
     for _ in range(SPLITS):
         if len(corners) == 0 or (budget is not None and budget.expired()):
             break
-        corners, source = _split(corners), np.repeat(source, 4)
+        corners = _split(corners)
         side = solid.sides(corners, step)
         whole = (side == Side.BOUNDARY) | (side == Side.FLIPPED)
         if whole.any():
@@ -207,18 +204,19 @@ def exposure(vertices: np.ndarray, triangles: np.ndarray, solid: WindingSolid, s
             done[flip] = done[flip][:, ::-1]
             pieces_V.append(done.reshape(-1, 3))
             pieces_T.append(count + np.arange(3 * len(done)).reshape(-1, 3))
-            pieces_source.append(source[whole])
             count += 3 * len(done)
-        still = side == Side.MIXED
-        corners, source = corners[still], source[still]
-    removed = float(np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max()) \
-        if len(corners) else 0.0
+        corners = corners[side == Side.MIXED]
+    removed = float(_longest_edges(corners).max()) if len(corners) else 0.0
     result = Exposure(
         vertices=np.concatenate(pieces_V), triangles=np.concatenate(pieces_T).astype(np.int64),
-        source=np.concatenate(pieces_source).astype(np.int64), inside=int((sides == Side.INSIDE).sum()),
-        outside=int((sides == Side.OUTSIDE).sum()), mixed=len(mixed),
+        inside=int((sides == Side.INSIDE).sum()), outside=int((sides == Side.OUTSIDE).sum()), mixed=mixed,
         flipped=int((sides == Side.FLIPPED).sum()), removed_size=removed)
     return result, sides
+
+
+def _longest_edges(corners: np.ndarray) -> np.ndarray:
+    """``(t,)`` longest edge of each triangle of ``(t, 3, 3)`` corners."""
+    return np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max(axis=1)
 
 
 def _split(corners: np.ndarray) -> np.ndarray:
@@ -262,7 +260,7 @@ def near_other_pieces(corners: np.ndarray, boxes: np.ndarray, owner: np.ndarray 
         if len(candidates) == 0:
             continue
         theirs = corners[mine]
-        edge = float(np.linalg.norm(theirs - np.roll(theirs, 1, axis=1), axis=2).max())
+        edge = float(_longest_edges(theirs).max())
         bound = radius[candidates] + reach + edge
         distance, _ = cKDTree(theirs.reshape(-1, 3)).query(centroid[candidates],
                                                            distance_upper_bound=bound.max())
