@@ -43,7 +43,7 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 from formclosure_ros.common.budget import Budget
 from formclosure_ros.common.exceptions import InvalidInputError, PlanningStopped
 from formclosure_ros.common.outcomes import Termination
-from formclosure_ros.geometry.solid import (PROBE, Side, WindingSolid, exposure, near_other_pieces,
+from formclosure_ros.geometry.solid import (INSIDE, PROBE, Side, WindingSolid, exposure, near_other_pieces,
                                             solid_center_of_mass)
 
 __all__ = ["SurfaceReport", "object_surface"]
@@ -267,9 +267,7 @@ def _welded(vertices: np.ndarray, triangles: np.ndarray) -> trimesh.Trimesh:
     """A mesh of the triangles with coincident vertices merged and degenerate ones dropped."""
     mesh = trimesh.Trimesh(vertices, triangles, process=False)
     _merge_vertices(mesh)
-    T = np.asarray(mesh.faces)
-    repeated = (T[:, 0] == T[:, 1]) | (T[:, 1] == T[:, 2]) | (T[:, 0] == T[:, 2])
-    mesh = trimesh.Trimesh(mesh.vertices, T[~repeated & (mesh.area_faces > 0)], process=False)
+    mesh = trimesh.Trimesh(mesh.vertices, np.asarray(mesh.faces)[~_degenerate(mesh)], process=False)
     mesh.remove_unreferenced_vertices()
     return mesh
 
@@ -301,12 +299,13 @@ def _winding_surface(soup: trimesh.Trimesh, labels: np.ndarray, where: str, budg
     split = exposed.removed_size
     boundary, apart = _one_object(boundary, max(TOUCH_TOLERANCE * size, split), where, budget, largest_body)
     left_out = list(apart)
+    solid = None  # the boundary's winding number, for the pieces left out (if any)
     for body in range(bodies):
         side = sides[labels == body]
         if ((side == Side.OUTSIDE) | (side == Side.INSIDE)).all():
             part = _pieces(soup, (labels != body).astype(np.int64), count=1)[0]
-            solid = WindingSolid(boundary.vertices, boundary.faces)
-            inside = np.median(solid.winding(part.triangles_center)) > 0.5
+            solid = solid or WindingSolid(boundary.vertices, boundary.faces)
+            inside = np.median(solid.winding(part.triangles_center)) > INSIDE
             left_out.append(f"a piece of {len(part.faces)} triangles within {_bounds(part)} "
                             + ("is inside the solid" if inside else "encloses nothing"))
     _go_on(budget)
@@ -484,8 +483,7 @@ def _cleaned(mesh: trimesh.Trimesh, where: str) -> tuple[trimesh.Trimesh, int, i
     surface = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
     _merge_vertices(surface)  # new arrays: the input's are only read
     T = np.asarray(surface.faces)
-    repeated = (T[:, 0] == T[:, 1]) | (T[:, 1] == T[:, 2]) | (T[:, 0] == T[:, 2])
-    degenerate = repeated | ~(surface.area_faces > 0)
+    degenerate = _degenerate(surface)
     if degenerate.all():
         raise InvalidInputError(f"mesh has only degenerate triangles{where}")
     kept = np.flatnonzero(~degenerate)
@@ -494,6 +492,12 @@ def _cleaned(mesh: trimesh.Trimesh, where: str) -> tuple[trimesh.Trimesh, int, i
     surface = trimesh.Trimesh(surface.vertices, T[unique], process=False)
     surface.remove_unreferenced_vertices()
     return surface, int(degenerate.sum()), len(kept) - len(unique)
+
+
+def _degenerate(mesh: trimesh.Trimesh) -> np.ndarray:
+    """``(t,)`` bool: the mesh's degenerate triangles (a vertex named twice, or no area)."""
+    T = np.asarray(mesh.faces)
+    return (T[:, 0] == T[:, 1]) | (T[:, 1] == T[:, 2]) | (T[:, 0] == T[:, 2]) | ~(mesh.area_faces > 0)
 
 
 def _merge_vertices(mesh: trimesh.Trimesh) -> None:
