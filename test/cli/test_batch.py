@@ -189,19 +189,10 @@ def test_a_lock_file_that_cannot_be_written_is_one_line(meshes, tmp_path, monkey
                   "No space left on device", err
 
 
-def test_a_summary_into_a_closed_pipe_ends_quietly(meshes, tmp_path):
-    import os
-    import subprocess
-    import sys
+def test_a_summary_into_a_closed_pipe_ends_quietly(meshes, tmp_path, into_closed_pipe):
     db = str(tmp_path / "db")
     assert batch.main([str(meshes / "box.stl"), "--out", db, "--synchronous"]) == batch.EXIT_OK
-    read, write = os.pipe()
-    os.close(read)  # the reader (`| head`) is gone before anything is written
-    try:
-        proc = subprocess.run([sys.executable, "-m", "formclosure_ros.cli.batch", "--summary", db],
-                              stdout=write, stderr=subprocess.PIPE, text=True, timeout=120)
-    finally:
-        os.close(write)
+    proc = into_closed_pipe("formclosure_ros.cli.batch", "--summary", db)
     assert proc.returncode == 141, proc.stderr
     assert proc.stderr == ""
 

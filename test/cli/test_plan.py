@@ -113,14 +113,8 @@ def test_auto_torque_scale_is_accepted_as_a_word():
     assert options.torque_scale == 0.0 == PlanOptions().torque_scale
 
 
-def test_a_closed_output_pipe_ends_quietly(CUBE):
-    read, write = os.pipe()
-    os.close(read)  # the reader (`| head`) is gone before anything is written
-    try:
-        proc = subprocess.run([sys.executable, '-m', 'formclosure_ros.cli.plan', CUBE, '--list-faces'],
-                              stdout=write, stderr=subprocess.PIPE, text=True, timeout=120)
-    finally:
-        os.close(write)
+def test_a_closed_output_pipe_ends_quietly(CUBE, into_closed_pipe):
+    proc = into_closed_pipe('formclosure_ros.cli.plan', CUBE, '--list-faces')
     assert proc.returncode == 141, proc.stderr
     assert proc.stderr == ''
 
