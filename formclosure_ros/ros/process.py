@@ -62,12 +62,24 @@ def domain_id_for(pid: int, offset: int = 0) -> int:
     return 1 + (pid + offset) % 100
 
 
+#: Discovery on this machine only: these variables set, and no static peers.
+LOCAL_DISCOVERY = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'ROS_STATIC_PEERS': None}
+
+
+def _set_environment(env, values: dict) -> None:
+    """``env`` (a mapping, ``os.environ`` too) with ``values`` set, those that are None removed."""
+    for key, value in values.items():
+        if value is None:
+            env.pop(key, None)
+        else:
+            env[key] = value
+
+
 def ros_environment(domain_id: int) -> dict:
     """This process's environment on an isolated domain, discovery on this machine only."""
     env = dict(os.environ)
     env['ROS_DOMAIN_ID'] = str(domain_id)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env.pop('ROS_STATIC_PEERS', None)
+    _set_environment(env, LOCAL_DISCOVERY)
     env['PYTHONUNBUFFERED'] = '1'
     return env
 
@@ -180,14 +192,9 @@ def running_node(*, overrides: Sequence[str] = (), ros_args: Sequence[str] = (),
 @contextlib.contextmanager
 def _local_discovery() -> Iterator[None]:
     """This process's discovery settings as :func:`ros_environment` gives the node, while a Context starts."""
-    saved = {k: os.environ.get(k) for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_STATIC_PEERS')}
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    os.environ.pop('ROS_STATIC_PEERS', None)
+    saved = {key: os.environ.get(key) for key in LOCAL_DISCOVERY}
+    _set_environment(os.environ, LOCAL_DISCOVERY)
     try:
         yield
     finally:
-        for key, value in saved.items():
-            if value is None:
-                os.environ.pop(key, None)
-            else:
-                os.environ[key] = value
+        _set_environment(os.environ, saved)
