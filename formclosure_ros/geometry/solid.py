@@ -61,6 +61,11 @@ CLOSURE_TOLERANCE = 1e-9
 #: Largest disagreement, relative to the size, of a nearly closed boundary's centre of mass taken about
 #: two origins for which it is used.
 NEARLY_CLOSED = 1e-5
+#: libigl's accuracy scale of the fast winding number's far field (its default is 2; larger is more
+#: accurate and slower).  At 1.5 the winding number is within about 0.015 of the exact one at the
+#: probes (measured against ``igl.winding_number`` on the benchmark's soups), well inside
+#: :data:`MARGIN`, in half the time.
+ACCURACY = 1.5
 #: Points per axis of the grid the centre of mass is taken over when the boundary is not closed.
 GRID = 64
 
@@ -99,7 +104,7 @@ class WindingSolid:
         points = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 3))
         if len(points) == 0:
             return np.zeros(0)
-        return np.asarray(self._bvh.winding_number(points), dtype=float)
+        return np.asarray(self._bvh.winding_number(points, ACCURACY), dtype=float)
 
     def sides(self, corners: np.ndarray, step: float, full: np.ndarray | None = None) -> np.ndarray:
         """:class:`Side` of each triangle of ``(t, 3, 3)`` corners, probed ``step`` off its surface: at
@@ -259,9 +264,13 @@ def near_other_pieces(corners: np.ndarray, boxes: np.ndarray, owner: np.ndarray 
         candidates = np.flatnonzero(near & ~mine & meets)
         if len(candidates) == 0:
             continue
-        theirs = corners[mine]
-        edge = float(_longest_edges(theirs).max())
+        edge = float(_longest_edges(corners[mine]).max())
         bound = radius[candidates] + reach + edge
+        # the piece's vertices within the bound of a candidate are those of its triangles that meet
+        # the candidates' box grown by the bound
+        region_low = centroid[candidates].min(axis=0) - bound.max()
+        region_high = centroid[candidates].max(axis=0) + bound.max()
+        theirs = corners[mine & np.all((low <= region_high) & (high >= region_low), axis=1)]
         distance, _ = cKDTree(theirs.reshape(-1, 3)).query(centroid[candidates],
                                                            distance_upper_bound=bound.max())
         refined[candidates] |= distance <= bound

@@ -200,28 +200,31 @@ def object_surface(mesh: trimesh.Trimesh, where: str = "", max_pieces: int | Non
     surface, degenerate, duplicates = _cleaned(mesh, where)
     labels = _bodies(surface)
     count = int(labels.max()) + 1
+    closed = False  # the pieces, more than one, all closed
     if count == 1:
         pieces = [surface]
     else:
-        file_labels = _file_pieces(np.asarray(mesh.faces))
+        file_labels = _vertex_pieces(np.asarray(mesh.faces))
         in_file = int(file_labels.max()) + 1
         by_file = 1 < in_file and (max_pieces is None or in_file <= max_pieces)
         if max_pieces is not None and count > max_pieces:
-            closed = _closed_file_pieces(mesh, file_labels, where, budget) if by_file else None
-            if closed is None:
+            in_file_closed = _closed_file_pieces(mesh, file_labels, where, budget) if by_file else None
+            if in_file_closed is None:
                 shown = min(count, in_file) if in_file > max_pieces else count  # the fewer, if over the limit
                 raise InvalidInputError(f"mesh holds {shown} separate pieces, more than max_pieces = "
                                         f"{max_pieces}{where}: give one object, or fewer pieces of it")
-            pieces = closed
+            pieces, closed = in_file_closed, True
         else:
             pieces = _pieces(surface, labels, budget)
-            if not _all_closed(pieces, budget) and by_file:
+            closed = _all_closed(pieces, budget)
+            if not closed and by_file:
                 # Pieces that touch along a plane, triangulated differently on each side (as the parts of
                 # a convex decomposition are), share edges of three or more triangles; the file's own
                 # vertex lists (OBJ, PLY, OFF: one per piece) may still tell them apart.
-                pieces = _closed_file_pieces(mesh, file_labels, where, budget) or pieces
+                in_file_closed = _closed_file_pieces(mesh, file_labels, where, budget)
+                pieces, closed = (in_file_closed, True) if in_file_closed else (pieces, False)
     graspable, found = None, {"solid": "closed" if surface.is_watertight else "open"}
-    if len(pieces) > 1 and _all_closed(pieces, budget):
+    if closed:
         surface, apart = _union(pieces, where, budget, largest_body)  # which winds each piece outward
         boxes = np.array([p.bounds for p in pieces])
         graspable, found = _graspable(surface, _concatenated(pieces), boxes, budget)
@@ -361,6 +364,7 @@ def _consistently_wound(triangles: np.ndarray) -> np.ndarray:
 def _oriented(soup: trimesh.Trimesh, labels: np.ndarray, bodies: int, budget: Budget | None) -> np.ndarray:
     """The soup's triangles, each body's winding made consistent and turned outward, so that their
     winding numbers add up: a closed body by its volume, an open one away from the soup's centroid."""
+    V = soup.vertices.view(np.ndarray)
     triangles = soup.faces.view(np.ndarray).copy()
     center = soup.area_faces @ soup.triangles_center / soup.area_faces.sum()
     order = np.argsort(labels, kind="stable")
@@ -368,27 +372,33 @@ def _oriented(soup: trimesh.Trimesh, labels: np.ndarray, bodies: int, budget: Bu
     for begin, end in zip(ends[:-1], ends[1:]):
         _go_on(budget)
         rows = order[begin:end]
-        body = trimesh.Trimesh(soup.vertices, _consistently_wound(triangles[rows]), process=False)
-        faces = np.asarray(body.faces)
-        if body.is_watertight:
-            outward = body.volume > 0
-        else:
-            away = np.einsum("ij,ij->i", body.face_normals, body.triangles_center - center)
-            outward = body.area_faces @ away >= 0
+        faces = _consistently_wound(triangles[rows])
+        a, b, c = V[faces[:, 0]], V[faces[:, 1]], V[faces[:, 2]]
+        if _closed(faces, len(V)):
+            outward = np.einsum("ij,ij->", a - center, np.cross(b - center, c - center)) > 0  # 6 x volume
+        else:  # the area-weighted normals point away from the soup's centroid
+            outward = np.einsum("ij,ij->", np.cross(b - a, c - a), (a + b + c) / 3 - center) >= 0
         triangles[rows] = faces if outward else faces[:, ::-1]
     return triangles
+
+
+def _closed(triangles: np.ndarray, vertices: int) -> bool:
+    """Every edge of the consistently wound ``(t, 3)`` triangles is used twice, once each way."""
+    directed = np.stack([triangles, np.roll(triangles, -1, axis=1)], axis=2).reshape(-1, 2)
+    keys = np.sort(directed[:, 0].astype(np.int64) * vertices + directed[:, 1])
+    reverse = directed[:, 1].astype(np.int64) * vertices + directed[:, 0]
+    return bool(np.all(keys[1:] != keys[:-1]) and np.isin(reverse, keys, assume_unique=True).all())
 
 
 def _one_object(boundary: trimesh.Trimesh, tol: float, where: str, budget: Budget | None,
                 largest_body: bool = False) -> tuple[trimesh.Trimesh, list[str]]:
     """The boundary, refused when its parts do not touch (or, with ``largest_body``, its largest body and
-    the others named): parts (triangles connected through edges) are one object when one comes within
+    the others named): parts (triangles connected through vertices) are one object when one comes within
     ``tol`` of another, along its open edges (a cap on a tube, with T-junctions) or at its vertices."""
-    labels = _bodies(boundary)
+    labels = _vertex_pieces(boundary.faces.view(np.ndarray))
     count = int(labels.max()) + 1
     if count == 1:
         return boundary, []
-    parts = _pieces(boundary, labels, budget)
     group = list(range(count))
 
     def root(k):
@@ -399,50 +409,58 @@ def _one_object(boundary: trimesh.Trimesh, tol: float, where: str, budget: Budge
 
     # Each part's vertices and points along its open edges; two parts touch where a point of one is
     # within tol of a point of the other, give or take the samples' spacing (a cap's rim on a tube's).
-    samples = [_edge_samples(part, tol) for part in parts]
-    owner = np.repeat(np.arange(count), [len(s) for s, _ in samples])
-    points = np.concatenate([s for s, _ in samples])
-    reach = tol + max(spacing for _, spacing in samples) / 2
+    points, owner, spacing = _edge_samples(boundary, labels, tol)
     _go_on(budget)
-    pairs = owner[cKDTree(points).query_pairs(reach, output_type="ndarray")].reshape(-1, 2)
+    pairs = owner[cKDTree(points).query_pairs(tol + spacing / 2, output_type="ndarray")].reshape(-1, 2)
     for a, b in np.unique(np.sort(pairs[pairs[:, 0] != pairs[:, 1]], axis=1), axis=0):
         group[root(int(a))] = root(int(b))
     roots = sorted({root(k) for k in range(count)})
+    if len(roots) == 1:
+        return boundary, []
+    parts = _pieces(boundary, labels, budget)
     members = [[k for k in range(count) if root(k) == r] for r in roots]
-    if len(roots) > 1 and largest_body:
+    if largest_body:
         areas = [sum(parts[k].area for k in m) for m in members]
         keep = int(np.argmax(areas))
         apart = [f"a body of {sum(len(parts[k].faces) for k in m)} triangles within "
                  f"{_bounds(_concatenated([parts[k] for k in m]))} does not touch the largest"
                  for i, m in enumerate(members) if i != keep]
         return _concatenated([parts[k] for k in members[keep]]), apart
-    if len(roots) > 1:
-        listed = "; ".join(f"{sum(len(parts[k].faces) for k in m)} triangles within "
-                           f"{_bounds(_concatenated([parts[k] for k in m]))}"
-                           for m in members[:_LISTED_BODIES])
-        more = f"; and {len(members) - _LISTED_BODIES} more" if len(members) > _LISTED_BODIES else ""
-        raise InvalidInputError(f"mesh holds {len(members)} bodies that do not touch{where}: {listed}{more}; "
-                                "a grasp must be on one object: give one body per request, or ask for "
-                                "the largest body (largest_body)")
-    return boundary, []
+    listed = "; ".join(f"{sum(len(parts[k].faces) for k in m)} triangles within "
+                       f"{_bounds(_concatenated([parts[k] for k in m]))}"
+                       for m in members[:_LISTED_BODIES])
+    more = f"; and {len(members) - _LISTED_BODIES} more" if len(members) > _LISTED_BODIES else ""
+    raise InvalidInputError(f"mesh holds {len(members)} bodies that do not touch{where}: {listed}{more}; "
+                            "a grasp must be on one object: give one body per request, or ask for "
+                            "the largest body (largest_body)")
 
 
-def _edge_samples(part: trimesh.Trimesh, spacing: float) -> tuple[np.ndarray, float]:
-    """The part's vertices and points along its open edges (used by one triangle), at most ``spacing``
-    apart and at most :data:`_EDGE_SAMPLES` to an edge; and the largest spacing they have."""
-    edges = part.edges_sorted
-    unique, counts = np.unique(edges, axis=0, return_counts=True)
-    open_edges = part.vertices.view(np.ndarray)[unique[counts == 1]]  # (e, 2, 3)
-    if len(open_edges) == 0:
-        return part.vertices.view(np.ndarray), 0.0
+def _edge_samples(mesh: trimesh.Trimesh, labels: np.ndarray,
+                  spacing: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """Each part's vertices and points along its open edges (used by one triangle), at most ``spacing``
+    apart and at most :data:`_EDGE_SAMPLES` to an edge: ``(n, 3)`` points, ``(n,)`` the part (``labels``
+    of the triangles) of each, and the largest spacing they have (0 without open edges)."""
+    V, T = mesh.vertices.view(np.ndarray), mesh.faces.view(np.ndarray)
+    used = np.unique(T)
+    part = np.zeros(len(V), dtype=labels.dtype)
+    part[T.ravel()] = np.repeat(labels, 3)  # parts share no vertex
+    points, owner = [V[used]], [part[used]]
+    edges = mesh.edges_sorted  # row i belongs to triangle i // 3
+    _, first, counts = np.unique(edges[:, 0].astype(np.int64) * len(V) + edges[:, 1], return_index=True,
+                                 return_counts=True)
+    rows = first[counts == 1]
+    if len(rows) == 0:
+        return points[0], owner[0], 0.0
+    open_edges = V[edges[rows]]  # (e, 2, 3)
     lengths = np.linalg.norm(open_edges[:, 1] - open_edges[:, 0], axis=1)
     steps = np.clip(np.ceil(lengths / spacing).astype(int), 1, _EDGE_SAMPLES)
     edge = np.repeat(np.arange(len(open_edges)), steps - 1)
-    first = np.repeat(np.cumsum(steps - 1) - (steps - 1), steps - 1)  # each edge's first sample
-    along = (np.arange(len(edge)) - first + 1) / steps[edge]
+    start = np.repeat(np.cumsum(steps - 1) - (steps - 1), steps - 1)  # each edge's first sample
+    along = (np.arange(len(edge)) - start + 1) / steps[edge]
     a, b = open_edges[edge, 0], open_edges[edge, 1]
-    points = np.concatenate([part.vertices.view(np.ndarray), a + along[:, None] * (b - a)])
-    return points, float((lengths / steps).max())
+    points.append(a + along[:, None] * (b - a))
+    owner.append(labels[rows // 3][edge])
+    return np.concatenate(points), np.concatenate(owner), float((lengths / steps).max())
 
 
 def _closed_file_pieces(mesh: trimesh.Trimesh, file_labels: np.ndarray, where: str,
@@ -587,8 +605,9 @@ def _pieces(mesh: trimesh.Trimesh, labels: np.ndarray, budget: Budget | None = N
     return pieces
 
 
-def _file_pieces(T: np.ndarray) -> np.ndarray:
-    """Piece label of each triangle by the file's own vertex indices (triangles sharing a vertex index)."""
+def _vertex_pieces(T: np.ndarray) -> np.ndarray:
+    """Piece label of each triangle: components of the triangles sharing a vertex index (the file's own
+    indices, before welding, or a welded surface's)."""
     n = int(T.max()) + 1
     rows = np.repeat(np.arange(len(T)), 3)
     graph = coo_matrix((np.ones(rows.size), (rows, T.ravel() + len(T))), shape=(len(T) + n, len(T) + n))
