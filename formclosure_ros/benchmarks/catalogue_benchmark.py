@@ -77,7 +77,8 @@ def unverified(folder: Path) -> int:
     for sha, key in database.keys():
         for row in database.query(sha, key):
             obj = objects.setdefault(row["mesh_path"], load_object(row["mesh_path"]))
-            options = PlanOptions(**json.loads(row["options_json"]))
+            options = PlanOptions(**{k: v for k, v in json.loads(row["options_json"]).items()
+                                     if k not in dict(grasp_rows.row_load(row))})
             bad += bool(contact_problems(obj, row["face_indices"], row["contact_points"], row["torque_scale"],
                                          options))
     return bad

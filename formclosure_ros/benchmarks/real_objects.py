@@ -4,13 +4,15 @@
 benchmark``).  The objects: curved primitives of hundreds to 20k triangles (cylinder, capsule, torus,
 spheres), in metres and in millimetres; a dome whose largest faces all lie on a creased base; convex
 decompositions made with CoACD (``test/meshes``, by ``tools/make_test_meshes.py``); a surface saved twice;
-an open shell.  Per object: loading with faces (the ``list_faces`` time); then, for 3, 4 and 5 fingers at
-mu 0.5 and 1.0, the default automatic-face plan (success, solve time, epsilon), every claimed grasp checked
-by :mod:`formclosure_ros.benchmarks.checks` (the margin LP on rebuilt wrenches, contacts on the outer
-surface by winding numbers, against the model and against the file's own triangles, contact distance),
-and uniform random sampling of contacts over the whole
-surface (up to 2000 draws) as the baseline of coverage: the target is a verified grasp on at least 95% of
-the cases where sampling finds one, median solve under 0.2 s, and no false claim.
+an open shell; the triangle soups of :mod:`formclosure_ros.benchmarks.soups` (a can of three surfaces, a
+box of six overlapping quads, a mug with internal faces, flipped triangles, a decomposition touching at
+1e-7).  Per object: loading with faces (the ``list_faces`` time); then, for 3, 4 and 5 fingers at mu 0.5
+and 1.0, the default automatic-face plan (success, solve time, epsilon), every claimed grasp checked by
+:func:`formclosure_ros.solver.verification.grasp_problems` (the margin LP on rebuilt wrenches, contacts on
+the outer surface by winding numbers, against the model and against the file's own triangles, or a soup's
+watertight original; contact distance), and uniform random sampling of contacts over the whole surface
+(up to 2000 draws) as the baseline of coverage: the target is a verified grasp on at least 95% of the
+cases where sampling finds one, median solve under 0.2 s, and no false claim.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import numpy as np
 import trimesh
 
 from formclosure_ros.benchmarks.measure import benchmark_main
+from formclosure_ros.benchmarks.soups import SOUPS
 from formclosure_ros.common.budget import Budget
 from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.geometry.mesh import load_object, object_from_mesh
@@ -35,6 +38,9 @@ FINGERS = (3, 4, 5)
 FRICTIONS = (0.5, 1.0)
 BASELINE_DRAWS = 2000
 TEST_MESHES = Path(__file__).resolve().parents[2] / "test" / "meshes"
+#: The watertight original of each soup among :func:`objects`, by name: the truth its claims are checked
+#: against.
+ORIGINALS: dict[str, trimesh.Trimesh] = {}
 
 
 def _dome() -> trimesh.Trimesh:
@@ -51,7 +57,7 @@ def _open_cylinder() -> trimesh.Trimesh:
 
 
 def objects(quick: bool = False) -> list[tuple[str, object]]:
-    """``(name, mesh or path)`` of the benchmark objects."""
+    """``(name, mesh or path)`` of the benchmark objects (the soups' originals are in :data:`ORIGINALS`)."""
     box = trimesh.creation.box(extents=(0.12, 0.08, 0.05))
     found = [
         ("cylinder, m, 256 triangles", trimesh.creation.cylinder(0.04, 0.12, sections=64)),
@@ -64,16 +70,23 @@ def objects(quick: bool = False) -> list[tuple[str, object]]:
         ("torus, CoACD, 11 pieces (OBJ)", TEST_MESHES / "torus_coacd.obj"),
         ("bracket, CoACD, 3 pieces, mm (STL soup)", TEST_MESHES / "bracket_coacd.stl"),
     ]
+    for name, make in SOUPS.items():
+        soup, ORIGINALS[f"soup: {name}"] = make()
+        found.append((f"soup: {name}", soup))
     if not quick:
         found.append(("sphere, mm, 20k triangles", trimesh.creation.icosphere(5, radius=50.0)))
     return found
 
 
-def _load(source):
-    """The object, its load time, and the file's own triangles (for checks against them)."""
+def _load(name, source):
+    """The object, its load time, and the triangles of the truth (for checks against them): a soup's
+    watertight original, else the file's own triangles where they are closed."""
     t0 = time.perf_counter()
     obj = load_object(source) if isinstance(source, Path) else object_from_mesh(source)
     elapsed = time.perf_counter() - t0
+    if name in ORIGINALS:
+        return obj, elapsed, (np.asarray(ORIGINALS[name].vertices, dtype=float),
+                              np.asarray(ORIGINALS[name].faces))
     raw = trimesh.load(source, force="mesh", process=False) if isinstance(source, Path) else source
     if not obj.report.watertight:
         return obj, elapsed, None
@@ -84,7 +97,7 @@ def run(quick: bool = False, seed: int = 0) -> dict:
     """Run every object and case; returns the rows and the summary."""
     rows, loads = [], []
     for name, source in objects(quick):
-        obj, load_s, original = _load(source)
+        obj, load_s, original = _load(name, source)
         loads.append({"object": name, "triangles": obj.report.triangles_in_file, "faces": len(obj.faces),
                       "surface": obj.report.summary(), "load_and_faces_s": load_s})
         for fingers in FINGERS:
@@ -120,12 +133,12 @@ def summary(rows: list[dict]) -> dict:
 
 def text_report(results: dict) -> str:
     lines = ["Real objects: automatic faces at 3/4/5 fingers, mu 0.5/1.0, every claim checked independently",
-             f"{'object':42s}{'tri':>7s}{'faces':>7s}{'load':>8s}   solved/6   median ms   median eps"]
+             f"{'object':50s}{'tri':>7s}{'faces':>7s}{'load':>8s}   solved/6   median ms   median eps"]
     for obj in results["objects"]:
         cases = [r for r in results["cases"] if r["object"] == obj["object"]]
         solved = sum(r["verified"] for r in cases)
         eps = [r["epsilon"] for r in cases if r["verified"]]
-        lines.append(f"{obj['object']:42s}{obj['triangles']:>7d}{obj['faces']:>7d}"
+        lines.append(f"{obj['object']:50s}{obj['triangles']:>7d}{obj['faces']:>7d}"
                      f"{obj['load_and_faces_s']:>7.2f}s   {solved:>4d}/{len(cases)}"
                      f"   {1e3 * statistics.median(r['solve_s'] for r in cases):>9.1f}"
                      f"   {statistics.median(eps) if eps else float('nan'):>10.4f}")

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable, Iterator
 
-from formclosure_ros.catalogue.grasp_rows import COLUMNS
+from formclosure_ros.catalogue.grasp_rows import COLUMNS, describe_load, row_load
 from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.common.files import NotRegularFileError, one_line, open_regular
 
@@ -346,6 +346,9 @@ class ObjectSummary:
     epsilon_min: float
     epsilon_max: float
     reason: str
+    #: How the mesh was loaded (:func:`~formclosure_ros.catalogue.grasp_rows.describe_load`: its scale,
+    #: the largest body); empty for the file as it is.
+    load: str = ""
 
 
 class GraspDatabase:
@@ -445,5 +448,5 @@ class GraspDatabase:
             status = "grasp" if grasps else first["status"]
             out.append(ObjectSummary(first["mesh_sha256"], first["mesh_path"], first["fingers"], first["mu"],
                                      status, len(grasps), min(eps, default=0.0), max(eps, default=0.0),
-                                     "" if grasps else first["reason"]))
+                                     "" if grasps else first["reason"], describe_load(row_load(first))))
         return sorted(out, key=lambda s: (s.mesh_path, s.fingers, s.mu))

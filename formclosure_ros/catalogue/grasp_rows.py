@@ -92,6 +92,19 @@ def load_key(mesh_scale=(1.0,), largest_body: bool = False) -> tuple:
     return tuple(items)
 
 
+def row_load(row: dict) -> tuple:
+    """The :func:`load_key` a row was planned with (read back from its ``options_json``)."""
+    stored = json.loads(row["options_json"]) if row.get("options_json") else {}
+    return load_key(stored.get("mesh_scale", (1.0,)), stored.get("largest_body", False))
+
+
+def describe_load(load: tuple) -> str:
+    """A :func:`load_key` as text (``"mesh_scale 0.001 0.001 0.001, largest_body"``; empty for the file
+    as it is)."""
+    return ", ".join(name if value is True else f"{name} {' '.join(f'{v:g}' for v in value)}"
+                     for name, value in load)
+
+
 def hashed_options(options: PlanOptions, load: tuple = ()) -> dict:
     """The options ``options_hash`` covers (all but :data:`UNHASHED_OPTIONS`) and the mesh's
     :func:`load_key` when it has one, JSON-ready."""

@@ -94,7 +94,8 @@ def print_summary(out: str) -> int:
     for s in summaries:
         what = (f"{s.grasps} grasps, epsilon {s.epsilon_min:.4g} to {s.epsilon_max:.4g}" if s.grasps
                 else f"{s.status}: {s.reason}")
-        print(f"  {s.mesh_path} ({s.mesh_sha256[:12]}) fingers {s.fingers} mu {s.mu:g}: {what}")
+        load = f" [{s.load}]" if s.load else ""
+        print(f"  {s.mesh_path} ({s.mesh_sha256[:12]}){load} fingers {s.fingers} mu {s.mu:g}: {what}")
     return EXIT_OK
 
 

@@ -141,12 +141,14 @@ class SurfaceReport:
         """What a reply must say about the object, one short sentence each (empty for a plain closed
         surface): an open surface, pieces joined, parts not graspable, pieces left out."""
         notes = []
+        but = ", but for those left out" if self.left_out else ""
         if self.solid == "open":
             notes.append("the surface is open: torques are about its surface centroid, not a centre of mass")
         elif self.solid == "union":
-            notes.append(f"{self.bodies_in_file} closed pieces were joined (their union)")
+            notes.append(f"{self.bodies_in_file} closed pieces were joined (their union){but}")
         elif self.solid == "winding":
-            notes.append(f"{self.bodies_in_file} surfaces, some open, were joined by their winding number")
+            notes.append(f"{self.bodies_in_file} surfaces, some open, were joined by their winding "
+                         f"number{but}")
         if self.not_graspable or self.partly_graspable:
             notes.append(f"{self.not_graspable + self.partly_graspable} triangle(s) in seams or inside the "
                          "solid are not graspable")

@@ -215,5 +215,8 @@ def test_mesh_scale_and_largest_body_are_part_of_the_rows_key(tmp_path, capsys):
     scaled = [r for r in rows if '"mesh_scale"' in r["options_json"]]
     assert scaled and len(scaled) < len(rows)
     assert all(np.abs(np.asarray(r["contact_points"], dtype=float)).max() < 0.1 for r in scaled)   # metres
+    assert batch.main(["--summary", db]) == batch.EXIT_OK
+    lines = [line for line in capsys.readouterr().out.splitlines() if "box_mm.stl" in line]
+    assert len(lines) == 2 and sum("[mesh_scale 0.001 0.001 0.001]" in line for line in lines) == 1
     assert batch.main([str(mesh), "--out", db, "--mesh-scale", "0"]) == batch.EXIT_BAD_INPUT
     assert "mesh_scale must be 1 or 3 positive numbers" in capsys.readouterr().err

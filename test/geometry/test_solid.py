@@ -125,6 +125,8 @@ def test_bodies_that_do_not_touch_are_refused_or_the_largest_is_planned():
         assert obj.report.left_out[0].startswith("a body of 12 triangles within [0.29..0.31")
         assert obj.report.left_out[0].endswith("does not touch the largest")
         assert f"left out: {obj.report.left_out[0]}" in obj.notes()
+        assert any(n.endswith("were joined (their union), but for those left out") or
+                   n.endswith("by their winding number, but for those left out") for n in obj.notes())
         assert plan_grasp(obj, options=OPTIONS).success
 
 
