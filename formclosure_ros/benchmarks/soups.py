@@ -13,9 +13,10 @@ load time, ``report.solid``, ``center_of_mass_source``, the centre of mass's err
 relative to the characteristic length, the plan (mu 0.5, 3 grasps: time, status) and how many claimed
 grasps :func:`formclosure_ros.solver.verification.contact_problems` finds a problem with (against the
 original).  Then the two targets of issue 19, each beside its target: loading a ~100k-triangle soup
-(< 2 s), and the median plan with automatic faces (4 fingers, mu 0.5, default options) on soups up to
-10k triangles (<= 0.1 s).  Times are single runs or medians on whatever the machine is doing.  This is a
-benchmark, not a test: it asserts nothing and prints ``met`` or ``not met``.
+(< 2 s; beside it, a 6k-triangle can of long slivers, as CAD exports cylinders), and the median plan
+with automatic faces (4 fingers, mu 0.5, default options) on soups up to 10k triangles (<= 0.1 s).
+Times are single runs or medians on whatever the machine is doing.  This is a benchmark, not a test: it
+asserts nothing and prints ``met`` or ``not met``.
 """
 
 from __future__ import annotations
@@ -225,8 +226,10 @@ def load_target(repeats: int) -> list[dict]:
     rows = []
     with tempfile.TemporaryDirectory() as directory:
         big, original = hemispheres_and_sphere()
-        for name, soup in (("hemispheres 1e-6 apart + sphere", big),
-                           ("the same, a quarter of its triangles flipped", flipped(big))):
+        slivers, can_original = can(sections=1000)
+        for name, soup, original in (("hemispheres 1e-6 apart + sphere", big, original),
+                                     ("the same, a quarter of its triangles flipped", flipped(big), original),
+                                     ("can of 1000 sections: 6k long slivers", slivers, can_original)):
             path = os.path.join(directory, "soup.stl")
             soup.export(path)
             for source, load in (("arrays", lambda: object_from_mesh(soup)),
@@ -314,7 +317,8 @@ def text_report(results: dict) -> str:
             if r["error"]:
                 lines.append(head + f"  REFUSED: {r['error'][:100]}")
                 continue
-            lines.append(head + f"{r['load_s']:>7.2f} s  {_met(r['load_s'] < t['target_s']):8s}"
+            verdict = _met(r["load_s"] < t["target_s"]) if r["triangles"] >= 50_000 else "(not 100k)"
+            lines.append(head + f"{r['load_s']:>7.2f} s  {verdict:11s}"
                          f"{r['solid']:8s}{r['center_of_mass_source']:20s} com err {r['com_error']:.1e}")
     if "solve_target" in results:
         t = results["solve_target"]

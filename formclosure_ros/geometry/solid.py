@@ -23,6 +23,7 @@ covered.
 from __future__ import annotations
 
 import enum
+import functools
 from dataclasses import dataclass
 
 import igl
@@ -66,6 +67,13 @@ NEARLY_CLOSED = 1e-5
 #: probes (measured against ``igl.winding_number`` on the benchmark's soups), well inside
 #: :data:`MARGIN`, in half the time.
 ACCURACY = 1.5
+#: The winding number's hierarchy is built on the soup's triangles cut into pieces no longer than about
+#: the bounding box's largest extent over this: long slivers (a CAD cylinder's sides, a cap's fan) would
+#: give every node of the hierarchy a radius near the object's, and every query an exact sum over all of
+#: them (a 6,000-triangle can of three surfaces loaded in 10 s).
+PIECES = 32
+#: Most pieces the hierarchy is built on (longer pieces beyond it).
+MAX_PIECES = 1_000_000
 #: Points per axis of the grid the centre of mass is taken over when the boundary is not closed.
 GRID = 64
 
@@ -95,9 +103,13 @@ class WindingSolid:
     """
 
     def __init__(self, vertices: np.ndarray, triangles: np.ndarray) -> None:
+        V = np.ascontiguousarray(vertices, dtype=float)
+        T = np.ascontiguousarray(triangles, dtype=np.int64)
+        corners = _subdivided(V[T])
+        if corners is not None:  # the same surface in shorter pieces
+            V, T = corners.reshape(-1, 3), np.arange(3 * len(corners), dtype=np.int64).reshape(-1, 3)
         self._bvh = igl.FastWindingNumberBVH()
-        self._bvh.init(np.ascontiguousarray(vertices, dtype=float),
-                       np.ascontiguousarray(triangles, dtype=np.int64))
+        self._bvh.init(V, T)
 
     def winding(self, points: np.ndarray) -> np.ndarray:
         """``(n,)`` winding numbers at ``(n, 3)`` points."""
@@ -217,6 +229,68 @@ def exposure(vertices: np.ndarray, triangles: np.ndarray, solid: WindingSolid, s
         inside=int((sides == Side.INSIDE).sum()), outside=int((sides == Side.OUTSIDE).sum()), mixed=mixed,
         flipped=int((sides == Side.FLIPPED).sum()), removed_size=removed)
     return result, sides
+
+
+def _subdivided(corners: np.ndarray) -> np.ndarray | None:
+    """``(t, 3, 3)`` triangles cut into pieces no longer than about the bounding box's largest extent over
+    :data:`PIECES` (at most :data:`MAX_PIECES` of them), or None when none is longer: each is cut
+    uniformly until its shortest edge is short enough, then each piece in strips across its longest
+    edges from the corner opposite its shortest.  The pieces tile the triangles, wound as they are."""
+    if len(corners) == 0:
+        return None
+    edges = np.linalg.norm(np.roll(corners, -1, axis=1) - corners, axis=2)  # edge i: corner i to i + 1
+    longest = float(np.ptp(corners.reshape(-1, 3), axis=0).max()) / PIECES
+    if longest <= 0 or edges.max() <= longest:
+        return None
+    while True:
+        uniform = np.maximum(1, np.ceil(edges.min(axis=1) / longest)).astype(int)
+        strips = np.maximum(1, np.ceil(edges.max(axis=1) / (uniform * longest))).astype(int)
+        if np.sum(uniform**2 * (2 * strips - 1)) <= MAX_PIECES:
+            break
+        longest *= 1.5
+    corners = _by_template(corners, uniform, _uniform_template)
+    edges = np.linalg.norm(np.roll(corners, -1, axis=1) - corners, axis=2)
+    shortest = edges.argmin(axis=1)  # corners s -> s + 1; the apex is corner s + 2
+    order = (shortest[:, None] + np.array([2, 0, 1])) % 3  # (apex, a, b), in the triangle's cyclic order
+    corners = corners[np.arange(len(corners))[:, None], order]
+    strips = np.maximum(1, np.ceil(edges.max(axis=1) / longest)).astype(int)
+    return _by_template(corners, strips, _strip_template)
+
+
+@functools.lru_cache(maxsize=None)
+def _uniform_template(k: int) -> np.ndarray:
+    """``(k^2, 3, 3)`` barycentric corners of a triangle cut into ``k^2`` similar ones, wound as it is."""
+    def at(i, j):
+        return (k - i - j) / k, i / k, j / k
+    out = []
+    for i in range(k):
+        for j in range(k - i):
+            out.append((at(i, j), at(i + 1, j), at(i, j + 1)))
+            if j < k - i - 1:
+                out.append((at(i + 1, j), at(i + 1, j + 1), at(i, j + 1)))
+    return np.array(out)
+
+
+@functools.lru_cache(maxsize=None)
+def _strip_template(k: int) -> np.ndarray:
+    """``(2k - 1, 3, 3)`` barycentric corners (of apex, a, b) of a triangle cut in ``k`` strips parallel
+    to the edge ``a b``, wound as it is."""
+    def on_a(i):
+        return 1 - i / k, i / k, 0.0
+
+    def on_b(i):
+        return 1 - i / k, 0.0, i / k
+    out = [(on_a(0), on_a(1), on_b(1))]
+    for i in range(1, k):
+        out += [(on_a(i), on_a(i + 1), on_b(i + 1)), (on_a(i), on_b(i + 1), on_b(i))]
+    return np.array(out)
+
+
+def _by_template(corners: np.ndarray, k: np.ndarray, template) -> np.ndarray:
+    """Each of ``(t, 3, 3)`` triangles cut by ``template(k)`` for its ``k``."""
+    return np.concatenate([np.einsum("psc,tcd->tpsd", template(int(value)), corners[k == value])
+                           .reshape(-1, 3, 3)
+                           for value in np.unique(k)])
 
 
 def _longest_edges(corners: np.ndarray) -> np.ndarray:

@@ -152,3 +152,30 @@ def test_a_soup_with_a_crack_takes_its_centre_of_mass_from_the_nearly_closed_bou
     obj = object_from_mesh(trimesh.util.concatenate([upper, lower]))
     assert obj.report.solid == "winding" and obj.center_of_mass_source == "winding solid, nearly closed"
     assert np.linalg.norm(obj.center_of_mass - sphere.center_mass) <= 1e-4 * obj.characteristic_length
+
+
+def test_a_soup_of_long_slivers_has_the_winding_number_of_its_triangles():
+    """A can of 1000 sections (a CAD cylinder: 6,000 long slivers): the hierarchy is built on shorter
+    pieces of the same triangles, so the winding number is the exact one, and the can loads as the
+    48-section can does."""
+    from formclosure_ros.geometry.solid import WindingSolid, _subdivided
+    soup, original = _can(sections=1000)
+    corners = np.asarray(soup.vertices)[np.asarray(soup.faces)]
+    pieces = _subdivided(corners)
+    assert pieces is not None and len(pieces) > 10 * len(corners)
+    area = np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
+    parts = np.cross(pieces[:, 1] - pieces[:, 0], pieces[:, 2] - pieces[:, 0])
+    assert np.linalg.norm(parts, axis=1).sum() == pytest.approx(area.sum(), rel=1e-9)
+    normal = parts.sum(axis=0)   # the pieces are wound as their triangles: the same vector area
+    whole = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]).sum(axis=0)
+    assert np.allclose(normal, whole, atol=1e-12)
+    rng = np.random.default_rng(0)
+    rows = rng.choice(len(soup.faces), 300, replace=False)
+    near = soup.triangles_center[rows], 1e-4 * soup.face_normals[rows]   # the probes' distance
+    points = np.concatenate([near[0] + near[1], near[0] - near[1],
+                             rng.uniform(soup.bounds[0], soup.bounds[1], (300, 3))])
+    exact = winding_number(np.asarray(soup.vertices), np.asarray(soup.faces), points)
+    assert np.abs(WindingSolid(soup.vertices, soup.faces).winding(points) - exact).max() < 0.02
+    obj = object_from_mesh(soup)
+    assert obj.report.solid == "winding" and obj.report.not_graspable == 0
+    assert np.linalg.norm(obj.center_of_mass - original.center_mass) <= 1e-3 * obj.characteristic_length
