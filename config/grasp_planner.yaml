@@ -38,3 +38,5 @@ grasp_planner:
     min_contact_distance: 0.02   # x characteristic length
     max_grasps: 1                # ranked grasps per plan, best epsilon first
     fingertip_radius: 0.0        # mesh units (m): poses are fingertip centres this far out of the surface
+    approach_distance: 0.0       # mesh units (m): each fingertip's straight approach along the normal
+    min_clearance: 0.0           # mesh units (m): of the fingertip and its approach from object and scene

@@ -34,6 +34,10 @@ _API = {
     "object_from_mesh": "formclosure_ros.geometry.mesh",
     "GraspObject": "formclosure_ros.geometry.mesh",
     "Face": "formclosure_ros.geometry.faces",
+    # the scene and the fingertip's body
+    "Scene": "formclosure_ros.scene.model",
+    "CollisionObject": "formclosure_ros.scene.model",
+    "Primitive": "formclosure_ros.scene.model",
     # options
     "PlanOptions": "formclosure_ros.common.options",
     "PLAN_OPTIONS": "formclosure_ros.common.options",

@@ -16,13 +16,14 @@ ALLOWED = {
     'common': {'common'},
     'geometry': {'common', 'geometry'},
     'solver': {'common', 'geometry', 'solver'},
-    'planning': {'common', 'geometry', 'solver', 'planning'},
-    'catalogue': {'common', 'geometry', 'solver', 'planning', 'catalogue'},
-    'cli': {'common', 'geometry', 'solver', 'planning', 'catalogue', 'cli'},
-    'ros': {'common', 'geometry', 'solver', 'planning', 'catalogue', 'ros'},
-    'benchmarks': {'common', 'geometry', 'solver', 'planning', 'catalogue', 'ros', 'benchmarks'},
+    'scene': {'common', 'geometry', 'solver', 'scene'},
+    'planning': {'common', 'geometry', 'solver', 'scene', 'planning'},
+    'catalogue': {'common', 'geometry', 'solver', 'scene', 'planning', 'catalogue'},
+    'cli': {'common', 'geometry', 'solver', 'scene', 'planning', 'catalogue', 'cli'},
+    'ros': {'common', 'geometry', 'solver', 'scene', 'planning', 'catalogue', 'ros'},
+    'benchmarks': {'common', 'geometry', 'solver', 'scene', 'planning', 'catalogue', 'ros', 'benchmarks'},
 }
-ROS_FREE = ('common', 'geometry', 'solver', 'planning', 'catalogue', 'cli')
+ROS_FREE = ('common', 'geometry', 'solver', 'scene', 'planning', 'catalogue', 'cli')
 
 
 def _modules(layer):
@@ -99,7 +100,7 @@ def test_the_public_api_is_importable_from_the_package():
     assert namespace['PlanOptions'] is PlanOptions and namespace['GraspPlanner'] is GraspPlanner
     for name in formclosure_ros.__all__:  # the API is the ROS-free layers'
         defined_in = getattr(namespace[name], '__module__', None) or formclosure_ros._API[name]
-        assert defined_in.split('.')[1] in ('common', 'geometry', 'solver', 'planning'), name
+        assert defined_in.split('.')[1] in ('common', 'geometry', 'solver', 'scene', 'planning'), name
     with pytest.raises(AttributeError):
         formclosure_ros.no_such_name
 

@@ -68,6 +68,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--largest-body", action="store_true",
                    help="for a mesh of bodies that do not touch, plan on the largest (the others are named) "
                         "instead of refusing it")
+    p.add_argument("--scene", metavar="FILE.yaml",
+                   help="obstacles and support planes around the object, in the mesh's frame (the fields of "
+                        "moveit_msgs/CollisionObject; see docs/scene.md)")
+    p.add_argument("--support-plane", metavar=("A", "B", "C", "D"), type=float, nargs=4,
+                   help="the object rests on the plane Ax + By + Cz + D = 0 of the mesh's frame (the object "
+                        "where it is >= 0): no contact on it, no fingertip below it")
+    p.add_argument("--resting", action="store_true",
+                   help="plan for the object lying in its most stable pose on a plane (trimesh's stable "
+                        "poses): that plane is a support")
     p.add_argument("--preset", choices=sorted(PRESETS),
                    help="named settings under the flags given: 'paper' is the paper's method exactly "
                         f"({', '.join(f'{k}={v}' for k, v in PRESETS['paper'].items())})")
@@ -152,7 +161,8 @@ def plan(args: argparse.Namespace) -> int:
     from formclosure_ros.geometry.mesh import load_object
     from formclosure_ros.planning.request import plan_grasp
     obj = load_object(args.mesh, scale=args.mesh_scale, largest_body=args.largest_body)
-    result = plan_grasp(obj, args.faces, options, initial_points=args.initial)
+    scene, resting = command_line_scene(args, obj)
+    result = plan_grasp(obj, args.faces, options, initial_points=args.initial, scene=scene)
     if args.plot is not None:
         from formclosure_ros.cli.plotting import plot_plan  # imports matplotlib: only when asked for
         try:
@@ -165,10 +175,30 @@ def plan(args: argparse.Namespace) -> int:
         out["surface"] = obj.report.to_dict()
         out["options"] = dict(options.as_dict(), initial_points=args.initial and
                               [list(p) for p in args.initial])
+        out["scene"] = None if scene is None else scene.describe()
+        if resting is not None:
+            out["resting"] = resting
         print(json.dumps(_finite(out), allow_nan=False))
     else:
         print_result(args.mesh, result)
     return EXIT_FORM_CLOSURE if result.success else EXIT_NO_FORM_CLOSURE
+
+
+def command_line_scene(args: argparse.Namespace, obj) -> tuple:
+    """The scene of ``--scene``, ``--support-plane`` and ``--resting`` (None without any), and the resting
+    pose's JSON (``support_plane``, ``transform``, ``probability``) with ``--resting``."""
+    from formclosure_ros.scene.model import Scene
+    scene = Scene.from_yaml(args.scene) if args.scene else None
+    if args.support_plane:
+        scene = (scene or Scene()).with_support(args.support_plane)
+    resting = None
+    if args.resting:
+        from formclosure_ros.scene.resting import resting_support
+        plane, transform, probability = resting_support(obj)
+        scene = (scene or Scene()).with_support(plane)
+        resting = {"support_plane": plane.tolist(), "transform": transform.tolist(),
+                   "probability": probability}
+    return scene, resting
 
 
 # -- output -----------------------------------------------------------------------------------------

@@ -239,6 +239,13 @@ class PlanOptions:
     fingertip_radius: float = option(
         0.0, "Radius of a spherical fingertip: a fingertip pose is its centre, this far along the outward "
         "normal from the contact (the closure test uses the contact).", unit="mesh units (m)", low=0.0)
+    approach_distance: float = option(
+        0.0, "Length of each fingertip's straight approach along its contact's outward normal: the sphere "
+        "swept along it must meet neither the object nor the scene.", unit="mesh units (m)", low=0.0)
+    min_clearance: float = option(
+        0.0, "Clearance of the fingertip's sphere and approach from the object (away from the contact) "
+        "and the scene; a contact is at least this (and 1% of the characteristic length) above a support "
+        "plane.", unit="mesh units (m)", low=0.0)
 
     def __post_init__(self) -> None:
         for opt in PLAN_OPTIONS:

@@ -299,6 +299,11 @@ class FaceList(Sequence):
         """(n, 3) read-only area centroids, ``centroids[i]`` equal to ``faces[i].centroid``."""
         return self._centroids
 
+    def usable(self, index: int) -> bool:
+        """Whether a contact may be planned on face ``index``: always, here (see
+        :class:`formclosure_ros.scene.admissible.AdmissibleFaces`)."""
+        return 0 <= index < len(self)
+
     @property
     def region_vertex_counts(self) -> np.ndarray:
         """(n,) read-only ``len(faces[i].region_vertices)``.
@@ -313,6 +318,23 @@ class FaceList(Sequence):
             counts.flags.writeable = False
             self._region_counts = counts
         return self._region_counts
+
+    def regions_by_corners(self):
+        """``(ids, regions)`` of the faces' contact regions grouped by their number of corners ``k``:
+        ``ids`` ``(f,)`` and ``regions`` ``(f, k, 3)``, counter-clockwise seen from outside; the faces of
+        the vectorized batches come from their arrays, without building them."""
+        counts = self.region_vertex_counts
+        batch = np.asarray(self._batch_corners)
+        for k in np.unique(counts).tolist():
+            ids = np.flatnonzero(counts == k)
+            regions = np.empty((len(ids), k, 3))
+            built = batch[ids] != k
+            if (~built).any():
+                polygons = self._batches[k][0]
+                regions[~built] = polygons[np.asarray(self._rows)[ids[~built]]]
+            for row in np.flatnonzero(built).tolist():
+                regions[row] = self._face(int(ids[row])).region_vertices
+            yield ids, regions
 
     def _face(self, i: int) -> Face:
         face = self._built.get(i)

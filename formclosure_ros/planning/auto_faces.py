@@ -52,11 +52,16 @@ def rank_face_sets(obj: GraspObject, finger_count: int,
                    max_candidate_faces: int = 12) -> list[tuple[int, ...]]:
     """Face sets of ``finger_count`` distinct faces, most promising first."""
     check_finger_count(finger_count)
-    largest = np.lexsort((np.arange(len(obj.faces)), -obj.faces.areas))[:max_candidate_faces]
-    by_area = [obj.faces[i] for i in largest.tolist()]  # by decreasing area, then index
-    if len(by_area) < finger_count:
+    if len(obj.faces) < finger_count:
         raise InvalidInputError(f"the mesh has {len(obj.faces)} faces, fewer than "
                                 f"finger_count = {finger_count}")
+    order = np.lexsort((np.arange(len(obj.faces)), -obj.faces.areas))  # by decreasing area, then index
+    # the largest faces a contact may be on (a fingertip in a scene may leave some out: a few times as
+    # many are looked at, no more)
+    usable = [i for i in order[:4 * max_candidate_faces].tolist() if obj.faces.usable(i)]
+    by_area = [obj.faces[i] for i in usable[:max_candidate_faces]]
+    if len(by_area) < finger_count:
+        return []
     normals = {f.index: -np.asarray(f.normal) for f in by_area}
     areas = {f.index: f.area for f in by_area}
     total = max(areas.values())
@@ -137,6 +142,8 @@ def choose_and_plan(obj: GraspObject, finger_count: int | None = None,
             continue
         result = planner.plan(callback=callback, budget=budget)
         if not result.success and points is not None and not budget.expired():
+            if hasattr(obj.faces, "reach"):   # admissible draws may lie outside a face's cut region
+                points = np.array([face.project(p) for face, p in zip(planner.faces, points)])
             result = planner.plan(points, callback=callback, budget=budget)
         results.append((result, planner))
         if result.success:

@@ -9,23 +9,31 @@ way the request came.
 from __future__ import annotations
 
 import dataclasses
+import time
 from typing import Callable, Sequence
+
+import numpy as np
 
 from formclosure_ros.common.budget import Budget
 from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.common.options import PlanOptions
+from formclosure_ros.common.outcomes import PlanStatus, Termination
 from formclosure_ros.common.result import PlanResult
 from formclosure_ros.geometry.mesh import GraspObject
 from formclosure_ros.planning.auto_faces import choose_and_plan
 from formclosure_ros.planning.ranked import add_distinct, more_grasps, ranked
 from formclosure_ros.planning.refine import refine_grasp
+from formclosure_ros.scene.admissible import admissible_object, admissible_share
+from formclosure_ros.scene.fingertip import Fingertip
+from formclosure_ros.scene.model import Scene
 from formclosure_ros.solver.planner import IterationCallback, cached_planner
 
 
 def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
                options: PlanOptions = PlanOptions(), *, initial_points=None, budget: Budget | None = None,
                callback: IterationCallback | None = None,
-               on_grasp: Callable[[PlanResult], None] | None = None) -> PlanResult:
+               on_grasp: Callable[[PlanResult], None] | None = None,
+               scene: Scene | None = None) -> PlanResult:
     """Plan a form-closure grasp.
 
     Parameters
@@ -50,6 +58,11 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
         Called with each :class:`~formclosure_ros.common.result.IterationRecord` as soon as it is known.
     on_grasp
         Called with each form-closure grasp as soon as it is found (the node sends them as feedback).
+    scene
+        The :class:`~formclosure_ros.scene.model.Scene` around the object (in its frame), or None.  With a
+        scene, or a fingertip with a body (``fingertip_radius``, ``approach_distance``, ``min_clearance``),
+        the plan is on the faces' admissible parts (:mod:`formclosure_ros.scene.admissible`) and every
+        grasp returned is admissible at its contacts.
 
     Returns
     -------
@@ -60,8 +73,58 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
     InvalidInputError
         For unusable faces or initial points (and initial points without faces).
     """
-    return with_object_notes(_planned(obj, face_indices, options, initial_points, budget, callback, on_grasp),
-                             obj)
+    fingertip = Fingertip.of(options)
+    if not fingertip.active and (scene is None or scene.empty):
+        return with_object_notes(_planned(obj, face_indices, options, initial_points, budget, callback,
+                                          on_grasp), obj)
+    budget = Budget.of(budget, options.max_planning_time)
+    t0 = time.perf_counter()
+    view = admissible_object(obj, fingertip, scene)
+    faces = view.faces
+    share = admissible_share(view, np.random.default_rng(options.seed))
+    what = (f"the fingertip (radius {fingertip.radius:g}, approach {fingertip.approach:g}, clearance "
+            f"{fingertip.clearance:g})" + (f" in a scene of {scene.describe()}" if scene is not None and
+                                           not scene.empty else "")
+            + f" leaves about {100 * share:.3g}% of the surface admissible")
+    setup = time.perf_counter() - t0
+    given = [] if face_indices is None else list(face_indices)
+    excluded = [i for i in given if 0 <= i < len(faces) and not faces.usable(i)]
+    if excluded or share == 0:
+        why = (f"face(s) {excluded} have no admissible contact" if excluded else
+               "no contact of the surface is admissible")
+        result = PlanResult(PlanStatus.INFEASIBLE, f"infeasible: {why}: {what}", Termination.INFEASIBLE,
+                            timings={"admissible": setup})
+        return with_object_notes(result, obj)
+    result = _planned(view, face_indices, options, initial_points, budget, callback, on_grasp)
+    result = _admissible_only(result, faces, options.max_grasps)
+    result = dataclasses.replace(result, message=f"{result.message}; {what}",
+                                 timings={**result.timings, "admissible": setup})
+    return with_object_notes(result, obj)
+
+
+def _admissible_only(result: PlanResult, faces, wanted: int) -> PlanResult:
+    """``result`` without the grasps that fail the fingertip's check at their contacts (the regions are
+    cut at the probes' resolution); NOT_FOUND when none is left."""
+    if not result.success:
+        return result
+    normals = np.asarray(faces.normals)
+    kept = [g for g in result.grasps
+            if faces.reach.admissible(g.contact_points, normals[list(g.face_indices)]).all()]
+    if len(kept) == len(result.grasps):
+        return result
+    dropped = len(result.grasps) - len(kept)
+    if not kept:
+        return dataclasses.replace(
+            result, status=PlanStatus.NOT_FOUND, grasps=(), epsilon=0.0,
+            message=f"no admissible form-closure grasp: the {dropped} found failed the fingertip's check at "
+                    f"their contacts ({result.message})")
+    best = kept[0]
+    return dataclasses.replace(
+        result, face_indices=best.face_indices, contact_points=best.contact_points,
+        fingertip_poses=best.fingertip_poses, epsilon=best.epsilon,
+        distance_difference=best.distance_difference,
+        grasps=tuple(kept), message=f"{result.message}; {dropped} grasp(s) failed the fingertip's check at "
+                                    f"their contacts and were dropped")
 
 
 def with_object_notes(result: PlanResult, obj: GraspObject) -> PlanResult:

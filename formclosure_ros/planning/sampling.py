@@ -4,7 +4,8 @@ A curved object meshed with thousands of triangles has thousands of small faces,
 may all lie on one flat base; ranking a few large faces then says nothing about the object.  Here the
 contacts are drawn uniformly over the whole surface instead: each finger on a point drawn with
 probability proportional to area over the contact regions of every face, the fingers on distinct faces
-(and at least ``min_contact_distance`` apart), and each draw's primitive wrenches go through Liu's
+(and at least ``min_contact_distance`` apart; for a fingertip in a scene, each contact admissible), and
+each draw's primitive wrenches go through Liu's
 qualitative test (eqs. 5-8), after a screen against separating directions found by earlier draws
 (a draw that some known direction ``d`` puts entirely on one side, ``d . w < 0`` for every wrench, is
 not form closure: the screen only skips LPs the test would answer "outside").  The form-closure draws
@@ -13,6 +14,7 @@ name face sets, ranked by the best epsilon found on them.
 
 from __future__ import annotations
 
+import math
 import threading
 import weakref
 from dataclasses import dataclass
@@ -28,6 +30,9 @@ from formclosure_ros.solver.wrenches import cone_edges_of_frames, tangent_frames
 
 #: Separating directions kept for the screen.
 _BANK_SIZE = 32
+#: For a fingertip in a scene, objects of at most this many faces have the faces it can use counted before
+#: sampling: no more face sets are wanted than they make.
+_FEW_FACES = 64
 
 
 @dataclass(frozen=True)
@@ -51,10 +56,13 @@ class SurfaceSampler:
     """Uniform random grasps over every face of an object, as wrench sets (see the module docstring)."""
 
     def __init__(self, obj: GraspObject, options: PlanOptions) -> None:
-        geometry = _geometry(obj)
+        # over the whole faces; a fingertip in a scene (AdmissibleFaces) keeps the admissible draws only
+        self.reach = getattr(obj.faces, "reach", None)
+        geometry = _geometry(getattr(obj.faces, "base_object", obj))
         self.triangles, self.triangle_face, self.probability = geometry.triangles, geometry.face, geometry.p
         self.edges = cone_edges_of_frames(geometry.frames, options.friction_coefficient,
                                           options.cone_edges)                   # (F, m, 3)
+        self.normals = np.asarray(obj.faces.normals)
         self.center = obj.center_of_mass
         self.torque_scale = options.torque_scale_for(obj.characteristic_length)
         self.min_distance = options.min_contact_distance * obj.characteristic_length
@@ -71,6 +79,10 @@ class SurfaceSampler:
         points = a + ab[..., :1] * (t[..., 1, :] - a) + ab[..., 1:] * (t[..., 2, :] - a)
         sorted_faces = np.sort(faces, axis=1)
         keep = (np.diff(sorted_faces, axis=1) > 0).all(axis=1)
+        if self.reach is not None and keep.any():
+            normals = self.normals[faces[keep]]
+            fine = self.reach.admissible(points[keep].reshape(-1, 3), normals.reshape(-1, 3))
+            keep[keep] = fine.reshape(-1, fingers).all(axis=1)
         if self.min_distance > 0:
             gaps = np.linalg.norm(points[:, :, None] - points[:, None], axis=3)
             gaps[:, np.arange(fingers), np.arange(fingers)] = np.inf
@@ -91,6 +103,8 @@ def sample_face_sets(obj: GraspObject, fingers: int, options: PlanOptions, rng: 
     draws found at least one, or ``max_draws`` draws were made, or ``budget`` expired: while nothing is
     found, the sampling goes on to the deadline."""
     sampler = SurfaceSampler(obj, options)
+    if sampler.reach is not None and len(obj.faces) <= _FEW_FACES:   # no more face sets exist than
+        wanted = min(wanted, math.comb(sum(obj.faces.usable(i) for i in range(len(obj.faces))), fingers))
     test = shared_test(options.boundary_tol)
     bank = np.zeros((6, 0))
     found: dict[tuple[int, ...], SampledSet] = {}

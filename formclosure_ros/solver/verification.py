@@ -13,7 +13,11 @@ grasp with (the planner never calls them).
 * the same against the triangles of the file itself (``original``: a convex decomposition's pieces, a
   shell saved twice), so that the object model cannot vouch for itself: the winding number of the file's
   closed pieces counts the pieces around a point, 0 just outside a true contact and at least 1 just inside;
-* no two contacts are closer than the options' ``min_contact_distance``.
+* no two contacts are closer than the options' ``min_contact_distance``;
+* with a fingertip body or a scene (:func:`fingertip_problems`): the fingertip's sphere grown by the
+  clearance holds no point of the object, its approach swept in steps of an eighth of its radius meets
+  neither the object (distances by trimesh's closest points, not the planner's libigl tree) nor the
+  scene, and no contact is on a support.
 """
 
 from __future__ import annotations
@@ -101,4 +105,42 @@ def contact_problems(obj: GraspObject, face_indices, contact_points, torque_scal
     gaps = np.linalg.norm(points[:, None] - points[None], axis=2)[np.triu_indices(len(points), 1)]
     if gaps.min() < options.min_contact_distance * obj.characteristic_length:
         problems.append(f"two contacts {gaps.min():.3g} apart, below min_contact_distance")
+    return problems
+
+
+def fingertip_problems(obj: GraspObject, face_indices, contact_points, options: PlanOptions, scene=None,
+                       support_clearance: float = 0.0) -> list[str]:
+    """What is wrong with contacts for a fingertip of ``options.fingertip_radius`` coming in along
+    ``options.approach_distance`` with ``options.min_clearance`` in ``scene`` (a
+    :class:`~formclosure_ros.scene.model.Scene` or None); empty: nothing found.
+
+    The sphere of radius ``R = r + c`` centred at ``p + (R + t) n`` must hold no point of the object for
+    ``t`` in ``[0, a]`` (it touches the contact at ``t = 0``: allowed within ``1e-6`` of the size), nor of
+    the scene's obstacles; each contact is at least ``support_clearance`` above every support."""
+    import trimesh
+    points = np.asarray(contact_points, dtype=float).reshape(-1, 3)
+    normals = np.array([obj.face(int(i)).normal for i in face_indices])
+    R = options.fingertip_radius + options.min_clearance
+    a = options.approach_distance
+    spacing = max(R / 8, 1e-6 * obj.characteristic_length)
+    steps = np.linspace(0.0, a, max(2, int(np.ceil(a / spacing)) + 1)) if a > 0 else np.zeros(1)
+    centres = points[:, None] + (R + steps[None, :, None]) * normals[:, None]      # (n, s, 3)
+    query = trimesh.proximity.ProximityQuery(obj.mesh)
+    _, distance, _ = query.on_surface(centres.reshape(-1, 3))
+    distance = np.asarray(distance).reshape(len(points), len(steps))
+    tolerance = 1e-6 * obj.characteristic_length
+    problems = []
+    for k, row in enumerate(distance):
+        if row[0] < R - tolerance:
+            problems.append(f"finger {k}: its fingertip enters the object ({R - row[0]:.3g} deep)")
+        elif (row < R - tolerance).any():
+            where = steps[np.argmax(row < R - tolerance)]
+            problems.append(f"finger {k}: its approach meets the object {where:.3g} out")
+    if scene is not None and not scene.empty:
+        inside = scene.distance(centres.reshape(-1, 3)).reshape(len(points), len(steps)) < R - tolerance
+        for k in np.flatnonzero(inside.any(axis=1)):
+            problems.append(f"finger {k}: its fingertip or approach meets the scene")
+        heights = scene.support_distance(points)
+        for k in np.flatnonzero(heights < support_clearance - tolerance):
+            problems.append(f"finger {k}: its contact is {heights[k]:.3g} above a support")
     return problems

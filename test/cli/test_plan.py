@@ -324,3 +324,45 @@ def test_largest_body_plans_on_the_largest_of_bodies_that_do_not_touch(capsys, t
     assert code == 2 and 'bodies that do not touch' in err and 'largest_body' in err
     code, result, _ = _run_json(capsys, path, '--largest-body', '--mu', '0.5')
     assert code == 0 and result['surface']['left_out'][0].endswith('does not touch the largest')
+
+
+def _box_file(tmp_path):
+    import trimesh
+    path = tmp_path / 'box.stl'
+    trimesh.creation.box(extents=(0.12, 0.08, 0.05)).export(path)
+    return str(path)
+
+
+def test_a_support_plane_keeps_every_contact_off_the_table(capsys, tmp_path):
+    box = _box_file(tmp_path)
+    code, result, err = _run_json(capsys, box, '--mu', '0.5', '--grasps', '4', '--fingertip-radius', '0.005',
+                                  '--approach-distance', '0.03', '--support-plane', '0', '0', '1', '0.025')
+    assert code == 0, err
+    assert result['scene'] == '1 support plane(s), 0 collision object(s) of 0 shape(s)'
+    lowest = min(min(p[2] for p in g['contact_points']) for g in result['grasps'])
+    assert lowest > -0.025 + 0.005 and len(result['grasps']) == 4
+    assert result['options']['approach_distance'] == 0.03
+
+
+def test_resting_plans_for_the_most_stable_pose(capsys, tmp_path):
+    code, result, err = _run_json(capsys, _box_file(tmp_path), '--mu', '0.5', '--grasps', '3', '--resting')
+    assert code == 0, err
+    a, b, c, d = result['resting']['support_plane']
+    assert abs(c) == pytest.approx(1.0) and d == pytest.approx(0.025)   # on one of its two largest faces
+    for grasp in result['grasps']:
+        heights = [a * p[0] + b * p[1] + c * p[2] + d for p in grasp['contact_points']]
+        assert min(heights) >= 0.01 * np.linalg.norm([0.06, 0.04, 0.025]) - 1e-12   # 1% of its size above
+
+
+def test_a_scene_file_and_its_errors(capsys, tmp_path):
+    box = _box_file(tmp_path)
+    scene = tmp_path / 'scene.yaml'
+    scene.write_text('collision_objects:\n  - id: wall\n    pose: {position: [0.08, 0, 0]}\n'
+                     '    primitives: [{type: box, dimensions: [0.01, 0.3, 0.3]}]\n')
+    code, result, err = _run_json(capsys, box, '--mu', '0.5', '--grasps', '3', '--fingertip-radius', '0.005',
+                                  '--approach-distance', '0.03', '--scene', str(scene))
+    assert code == 0, err
+    assert all(max(p[0] for p in g['contact_points']) < 0.06 - 1e-9 for g in result['grasps'])
+    scene.write_text('collision_objects:\n  - id: wall\n    primitives: [{type: box, dimensions: [1]}]\n')
+    code, out, err = _run(capsys, box, '--scene', str(scene))
+    assert code == 2 and err.count('\n') == 1 and "'wall': a box has 3 positive dimensions" in err

@@ -1,0 +1,114 @@
+"""Planning for a fingertip with a body in a scene (scene/fingertip.py, scene/admissible.py): every grasp
+returned is checked by the verification module's own fingertip check (trimesh's distances)."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from formclosure_ros import PlanOptions, object_from_mesh, plan_grasp
+from formclosure_ros.common.outcomes import PlanStatus
+from formclosure_ros.scene.admissible import admissible_object
+from formclosure_ros.scene.fingertip import SUPPORT_CLEARANCE, Fingertip, Reach
+from formclosure_ros.scene.model import Scene
+from formclosure_ros.solver.verification import contact_problems, fingertip_problems
+
+BOX = (0.12, 0.08, 0.05)
+TABLE = [0.0, 0.0, 1.0, BOX[2] / 2]          # z = -0.025: the box's bottom face rests on it
+
+
+def _box():
+    return object_from_mesh(trimesh.creation.box(extents=BOX))
+
+
+def _u_block():
+    """A block with a slot 1 cm wide and 4 cm deep cut into its top."""
+    block = trimesh.creation.box(extents=(0.1, 0.06, 0.06))
+    slot = trimesh.creation.box(extents=(0.01, 0.08, 0.04))
+    slot.apply_translation((0, 0, 0.03))
+    return object_from_mesh(trimesh.boolean.difference([block, slot], engine="manifold"))
+
+
+def _checked(obj, result, options, scene):
+    assert result.success, result.message
+    for grasp in result.grasps:
+        assert contact_problems(obj, grasp.face_indices, grasp.contact_points, result.torque_scale,
+                                options) == []
+        support = max(options.min_clearance, SUPPORT_CLEARANCE * obj.characteristic_length)
+        assert fingertip_problems(obj, grasp.face_indices, grasp.contact_points, options, scene,
+                                  support) == [], grasp.face_indices
+
+
+def test_a_box_on_a_table_is_never_touched_on_or_near_the_table():
+    obj, scene = _box(), Scene().with_support(TABLE)
+    options = PlanOptions(friction_coefficient=0.5, max_grasps=5, fingertip_radius=0.005,
+                          approach_distance=0.03)
+    plain = plan_grasp(obj, options=PlanOptions(friction_coefficient=0.5, max_grasps=5))
+    assert any(np.isclose(g.contact_points[:, 2], -BOX[2] / 2).any() for g in plain.grasps)  # without it
+    result = plan_grasp(obj, options=options, scene=scene)
+    _checked(obj, result, options, scene)
+    lowest = min(g.contact_points[:, 2].min() for g in result.grasps)
+    assert lowest >= -BOX[2] / 2 + options.fingertip_radius + SUPPORT_CLEARANCE * obj.characteristic_length
+    assert "leaves" in result.message and "% of the surface admissible" in result.message
+
+
+def test_the_support_cuts_a_side_face_to_a_convex_region_above_the_fingertip():
+    obj = _box()
+    view = admissible_object(obj, Fingertip(0.005, 0.03, 0.001), Scene().with_support(TABLE))
+    bottom = int(np.argmin(obj.faces.normals[:, 2]))
+    assert not view.faces.usable(bottom) and view.faces.usable(int(np.argmax(obj.faces.normals[:, 2])))
+    side = int(np.argmax(obj.faces.normals[:, 0]))
+    region = view.faces[side].region_vertices
+    assert region[:, 2].min() == pytest.approx(-BOX[2] / 2 + 0.006)    # r + c above the table
+    assert region[:, 2].max() == pytest.approx(BOX[2] / 2) and np.ptp(region[:, 1]) == pytest.approx(BOX[1])
+    face = view.faces[side]
+    assert np.all(face.inequality_matrix @ region.T <= face.inequality_offsets[:, None] + 1e-12)
+
+
+def test_no_fingertip_goes_into_a_slot_narrower_than_it():
+    obj = _u_block()
+    options = PlanOptions(friction_coefficient=0.5, max_grasps=4, fingertip_radius=0.008,
+                          approach_distance=0.02)
+    result = plan_grasp(obj, options=options)
+    _checked(obj, result, options, None)
+    in_slot = [p for g in result.grasps for p in g.contact_points
+               if abs(p[0]) <= 0.005 + 1e-9 and p[2] >= 0.01 - 1e-9 and abs(p[1]) < 0.03 - 1e-9]
+    assert in_slot == []
+    view = admissible_object(obj, Fingertip(0.008, 0.02), None)
+    slot = [f.index for f in obj.faces if abs(f.centroid[0]) <= 0.005 + 1e-9 and f.centroid[2] > 0.005]
+    assert len(slot) == 3 and not any(view.faces.usable(i) for i in slot)    # its two walls and its floor
+    reach = Reach(obj.mesh.vertices, obj.mesh.faces, obj.characteristic_length, Fingertip(0.008, 0.02))
+    wall = np.array([[0.005, 0.0, 0.02]])     # on the slot's right wall, facing -x into the slot
+    assert reach.reasons(wall, np.array([[-1.0, 0, 0]]))[0] == 1     # the sphere would enter the far wall
+
+
+def test_an_obstacle_beside_a_face_keeps_every_fingertip_off_it():
+    obj = _box()
+    scene = Scene.from_dict({"collision_objects": [{
+        "id": "wall", "pose": {"position": [0.08, 0.0, 0.0]},
+        "primitives": [{"type": "box", "dimensions": [0.01, 0.3, 0.3]}]}]})
+    options = PlanOptions(friction_coefficient=0.5, max_grasps=5, fingertip_radius=0.005,
+                          approach_distance=0.03)
+    result = plan_grasp(obj, options=options, scene=scene)
+    _checked(obj, result, options, scene)
+    right = int(np.argmax(obj.faces.normals[:, 0]))
+    assert all(right not in g.face_indices for g in result.grasps)
+    refused = plan_grasp(obj, [right, 0, 1, 2], options, scene=scene)
+    assert refused.status is PlanStatus.INFEASIBLE and "no admissible contact" in refused.message
+
+
+def test_without_a_scene_or_a_body_the_answers_are_today_s():
+    obj = _box()
+    options = PlanOptions(friction_coefficient=0.5, max_grasps=3)
+    a, b = plan_grasp(obj, options=options), plan_grasp(obj, options=options, scene=Scene())
+    assert a.message == b.message and [g.face_indices for g in a.grasps] == [g.face_indices for g in b.grasps]
+    assert all(np.array_equal(x.contact_points, y.contact_points) for x, y in zip(a.grasps, b.grasps))
+
+
+def test_a_concave_corner_is_no_place_for_a_round_fingertip():
+    block = trimesh.creation.box(extents=(0.1, 0.1, 0.1))
+    step = trimesh.creation.box(extents=(0.05, 0.1, 0.05))
+    step.apply_translation((0.025, 0, 0.025))
+    obj = object_from_mesh(trimesh.boolean.difference([block, step], engine="manifold"))   # an L
+    reach = Reach(obj.mesh.vertices, obj.mesh.faces, obj.characteristic_length, Fingertip(0.005))
+    near_corner = np.array([[0.002, 0.0, 0.0], [0.02, 0.0, 0.0]])   # on the step's floor z = 0, facing up
+    assert reach.reasons(near_corner, np.array([[0, 0, 1.0]] * 2)).tolist() == [1, 0]
