@@ -42,13 +42,14 @@
   <exec_depend>python3-dask</exec_depend>
   <exec_depend>python3-distributed</exec_depend>
   <exec_depend>python3-pyarrow-pip</exec_depend>
+  <!-- scene files of the command lines (formclosure-plan, formclosure-batch) -->
+  <exec_depend>python3-yaml</exec_depend>
 
   <!-- Tests, and the optional parts the tests run: the CLI's figure (setup.py extra "plot") and the
        benchmarks (extra "benchmark"). -->
   <test_depend>ament_flake8</test_depend>
   <test_depend>python3-flake8</test_depend>
   <test_depend>python3-pytest</test_depend>
-  <test_depend>python3-yaml</test_depend>
   <test_depend>python3-matplotlib</test_depend>
   <test_depend>python3-psutil</test_depend>
   <test_depend>unique_identifier_msgs</test_depend>

@@ -37,7 +37,10 @@ from formclosure_ros.common.outcomes import Termination
 from formclosure_ros.geometry.mesh import GraspObject, check_scale, load_object
 from formclosure_ros.planning.auto_faces import SAMPLING_SHARE
 from formclosure_ros.planning.request import plan_grasp
-from formclosure_ros.solver.verification import contact_problems
+from formclosure_ros.scene.fingertip import SUPPORT_CLEARANCE, Fingertip
+from formclosure_ros.scene.model import Scene
+from formclosure_ros.scene.resting import resting_support
+from formclosure_ros.solver.verification import contact_problems, fingertip_problems
 
 #: The packages whose code makes a row: a change to any of them makes earlier rows another version's.
 PLANNING_PACKAGES = ("common", "geometry", "solver", "planning", "catalogue")
@@ -80,29 +83,51 @@ def timeout_reason(seconds: float) -> str:
     return f"timed out after {seconds:g} s"
 
 
-def load_key(mesh_scale=(1.0,), largest_body: bool = False) -> tuple:
-    """How a mesh was loaded, as a key part: ``()`` for the file as it is, else its ``(name, value)``
-    pairs that differ from that (a mesh scale other than 1, the largest body)."""
+def load_key(mesh_scale=(1.0,), largest_body: bool = False, scene: str | None = None,
+             resting: bool = False) -> tuple:
+    """How a mesh was loaded and placed, as a key part: ``()`` for the file as it is, else its ``(name,
+    value)`` pairs that differ from that (a mesh scale other than 1, the largest body, a scene's YAML
+    text, resting in its most stable pose)."""
     scale = tuple(float(f) for f in check_scale(mesh_scale))
     items = []
     if scale != (1.0, 1.0, 1.0):
         items.append(("mesh_scale", scale))
     if largest_body:
         items.append(("largest_body", True))
+    if scene:
+        Scene.from_text(scene)   # refused here, not by every task
+        items.append(("scene", scene))
+    if resting:
+        items.append(("resting", True))
     return tuple(items)
+
+
+def placed_scene(obj: GraspObject, load: tuple) -> Scene | None:
+    """The scene of a :func:`load_key` for a loaded object (None without one)."""
+    loading = dict(load)
+    scene = Scene.from_text(loading["scene"]) if loading.get("scene") else None
+    if loading.get("resting"):
+        scene = (scene or Scene()).with_support(resting_support(obj)[0])
+    return scene
 
 
 def row_load(row: dict) -> tuple:
     """The :func:`load_key` a row was planned with (read back from its ``options_json``)."""
     stored = json.loads(row["options_json"]) if row.get("options_json") else {}
-    return load_key(stored.get("mesh_scale", (1.0,)), stored.get("largest_body", False))
+    return load_key(stored.get("mesh_scale", (1.0,)), stored.get("largest_body", False), stored.get("scene"),
+                    stored.get("resting", False))
 
 
 def describe_load(load: tuple) -> str:
     """A :func:`load_key` as text (``"mesh_scale 0.001 0.001 0.001, largest_body"``; empty for the file
     as it is)."""
-    return ", ".join(name if value is True else f"{name} {' '.join(f'{v:g}' for v in value)}"
-                     for name, value in load)
+    def text(name, value):
+        if value is True:
+            return name
+        if name == "scene":
+            return f"scene {Scene.from_text(value).describe()}"
+        return f"{name} {' '.join(f'{v:g}' for v in value)}"
+    return ", ".join(text(name, value) for name, value in load)
 
 
 def hashed_options(options: PlanOptions, load: tuple = ()) -> dict:
@@ -223,7 +248,8 @@ def _combination_rows(obj: GraspObject, base: dict, options: PlanOptions,
     key = _key(options, load)
     t0 = time.perf_counter()
     try:
-        result = plan_grasp(obj, None, options, budget=Budget(options.max_planning_time, cancel))
+        scene = placed_scene(obj, load)
+        result = plan_grasp(obj, None, options, budget=Budget(options.max_planning_time, cancel), scene=scene)
     except InvalidInputError as exc:
         return [_row(base, **key, status="failed", reason=" ".join(str(exc).split()))]
     except Exception as exc:  # a bug or no memory: this mesh's reason, and the batch goes on
@@ -237,8 +263,12 @@ def _combination_rows(obj: GraspObject, base: dict, options: PlanOptions,
                time_limited=result.termination is Termination.TIME_LIMIT
                or seconds >= SAMPLING_SHARE * options.max_planning_time)
     rows, dropped = [], 0
+    checked = Fingertip.of(options).active or scene is not None
+    support = max(options.min_clearance, SUPPORT_CLEARANCE * obj.characteristic_length)
     for grasp in result.grasps if result.success else ():
-        if contact_problems(obj, grasp.face_indices, grasp.contact_points, result.torque_scale, options):
+        if contact_problems(obj, grasp.face_indices, grasp.contact_points, result.torque_scale, options) or \
+                (checked and fingertip_problems(obj, grasp.face_indices, grasp.contact_points, options, scene,
+                                                support)):
             dropped += 1
             continue
         rows.append(_row(base, **key, status="grasp", rank=len(rows), epsilon=float(grasp.epsilon),

@@ -60,6 +60,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "(0.001 for meshes in millimetres); part of the rows' key (default: 1)")
     p.add_argument("--largest-body", action="store_true",
                    help="of bodies that do not touch, plan on the largest (part of the rows' key)")
+    p.add_argument("--scene", metavar="FILE.yaml",
+                   help="obstacles and support planes around every mesh, in its frame (as formclosure-plan "
+                        "--scene); part of the rows' key")
+    p.add_argument("--resting", action="store_true",
+                   help="plan each mesh lying in its most stable pose on a plane (part of the rows' key)")
     p.add_argument("--mesh-timeout", metavar="SECONDS", type=float,
                    help=f"time limit of one mesh, after which it is recorded as failed and the batch goes "
                         f"on (default {LOAD_SECONDS:g} s and {PLAN_TIME_FACTOR:g} x max_planning_time per "
@@ -82,6 +87,17 @@ def batch_options(args: argparse.Namespace) -> PlanOptions:
     for mu in args.mu:
         PlanOptions(friction_coefficient=mu)
     return options
+
+
+def scene_text(path: str | None) -> str | None:
+    """The text of a ``--scene`` file (None without one)."""
+    if path is None:
+        return None
+    try:
+        with open(path, encoding="utf-8") as f:
+            return f.read()
+    except OSError as exc:
+        raise UsageError(f"cannot read the scene file {path}: {exc.strerror or exc}") from None
 
 
 def print_summary(out: str) -> int:
@@ -131,7 +147,9 @@ def main(argv: list[str] | None = None) -> int:
         summary = run_batch(paths, args.out, combinations(args.fingers, args.mu), options,
                             scheduler=args.scheduler, workers=args.workers, synchronous=args.synchronous,
                             max_triangles=args.max_triangles, max_pieces=args.max_pieces, progress=progress,
-                            mesh_timeout=args.mesh_timeout, load=load_key(args.mesh_scale, args.largest_body))
+                            mesh_timeout=args.mesh_timeout,
+                            load=load_key(args.mesh_scale, args.largest_body, scene_text(args.scene),
+                                          args.resting))
         if tty:
             print(file=sys.stderr)
         timed_out = f" ({summary['timed_out']} timed out)" if summary["timed_out"] else ""

@@ -246,13 +246,19 @@ class Scene:
     @classmethod
     def from_yaml(cls, path: str | Path) -> "Scene":
         """A scene from a YAML file (:meth:`from_dict`)."""
-        import yaml
-        where = f" ({path})"
         try:
             with open(path, encoding="utf-8") as f:
-                data = yaml.safe_load(f)
+                text = f.read()
         except OSError as exc:
-            raise InvalidInputError(f"cannot read the scene file{where}: {exc.strerror or exc}") from None
+            raise InvalidInputError(f"cannot read the scene file ({path}): {exc.strerror or exc}") from None
+        return cls.from_text(text, f" ({path})")
+
+    @classmethod
+    def from_text(cls, text: str, where: str = "") -> "Scene":
+        """A scene from its YAML text (:meth:`from_dict`)."""
+        import yaml
+        try:
+            data = yaml.safe_load(text)
         except yaml.YAMLError as exc:
             first = str(exc).splitlines()[0]
             raise InvalidInputError(f"the scene file is not YAML{where}: {first}") from None

@@ -220,3 +220,37 @@ def test_mesh_scale_and_largest_body_are_part_of_the_rows_key(tmp_path, capsys):
     assert len(lines) == 2 and sum("[mesh_scale 0.001 0.001 0.001]" in line for line in lines) == 1
     assert batch.main([str(mesh), "--out", db, "--mesh-scale", "0"]) == batch.EXIT_BAD_INPUT
     assert "mesh_scale must be 1 or 3 positive numbers" in capsys.readouterr().err
+
+
+def test_a_scene_and_resting_are_part_of_the_rows_key_and_keep_every_grasp_off_the_support(tmp_path, capsys):
+    import trimesh
+    from formclosure_ros import load_object
+    mesh = tmp_path / "box.stl"
+    trimesh.creation.box(extents=(0.12, 0.08, 0.05)).export(mesh)
+    scene = tmp_path / "scene.yaml"
+    scene.write_text("support_planes: [[0, 0, 1, 0.025]]\n")
+    db = str(tmp_path / "db")
+    common = [str(mesh), "--out", db, "--synchronous", "--fingers", "4", "--mu", "0.5", "--grasps", "3"]
+    assert batch.main(common + ["--scene", str(scene), "--fingertip-radius", "0.005"]) == batch.EXIT_OK
+    assert batch.main(common + ["--resting"]) == batch.EXIT_OK
+    assert batch.main(common + ["--resting"]) == batch.EXIT_OK
+    assert "0 planned" in capsys.readouterr().out.splitlines()[-1]        # the same key: skipped
+    database = grasp_database.GraspDatabase.load(db)
+    rows = database.query(next(iter(database.keys()))[0])
+    assert len(database.keys()) == 2 and len(rows) == 6
+    scened = [r for r in rows if '"scene"' in r["options_json"]]
+    assert len(scened) == 3 and all(min(p[2] for p in r["contact_points"]) > -0.025 + 0.005 for r in scened)
+    from formclosure_ros.scene.resting import resting_support
+    obj = load_object(str(mesh))
+    plane = resting_support(obj)[0]
+    resting = [r for r in rows if '"resting"' in r["options_json"]]
+    assert len(resting) == 3
+    for row in resting:   # no contact on the plane it rests on, nor within 1% of its size
+        heights = np.asarray(row["contact_points"]) @ plane[:3] + plane[3]
+        assert heights.min() >= 0.01 * obj.characteristic_length
+    assert batch.main(["--summary", db]) == batch.EXIT_OK
+    out = capsys.readouterr().out
+    assert "[scene 1 support plane(s), 0 collision object(s) of 0 shape(s)]" in out and "[resting]" in out
+    scene.write_text("support_planes: [[0, 0, 1\n")
+    assert batch.main(common + ["--scene", str(scene)]) == batch.EXIT_BAD_INPUT
+    assert "the scene file is not YAML" in capsys.readouterr().err
