@@ -6,13 +6,15 @@ find_package(rosidl_default_generators REQUIRED)
 find_package(geometry_msgs REQUIRED)
 find_package(shape_msgs REQUIRED)
 find_package(action_msgs REQUIRED)
+find_package(rcl_interfaces REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Grasp.msg"
+  "msg/CollisionObject.msg"
   "srv/PlanGrasp.srv"
   "srv/ListFaces.srv"
   "action/ComputeGrasp.action"
-  DEPENDENCIES geometry_msgs shape_msgs action_msgs
+  DEPENDENCIES geometry_msgs shape_msgs action_msgs rcl_interfaces
 )
 
 ament_export_dependencies(rosidl_default_runtime)

@@ -13,6 +13,7 @@
   <depend>geometry_msgs</depend>
   <depend>shape_msgs</depend>
   <depend>action_msgs</depend>
+  <depend>rcl_interfaces</depend>
 
   <exec_depend>rosidl_default_runtime</exec_depend>
 

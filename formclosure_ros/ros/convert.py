@@ -22,13 +22,17 @@ from formclosure_interfaces.action import ComputeGrasp
 from formclosure_interfaces.msg import Grasp as GraspMsg
 from formclosure_interfaces.srv import PlanGrasp
 from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion, Vector3
+from rclpy.parameter import Parameter
+from shape_msgs.msg import SolidPrimitive
 
 from formclosure_ros.common.exceptions import InvalidInputError
+from formclosure_ros.common.options import PLAN_OPTIONS
 from formclosure_ros.common.outcomes import PlanStatus, Termination
 from formclosure_ros.common.result import FingertipPose, IterationRecord, PlanResult
 from formclosure_ros.geometry.mesh import GraspObject
-from formclosure_ros.ros.parameters import NodeSettings, settings_with
+from formclosure_ros.ros.parameters import PARAMETER_NAMES, NodeSettings, coerced, settings_with
 from formclosure_ros.ros.placement import Placement
+from formclosure_ros.scene.model import CollisionObject, Mesh, Plane, Primitive, Scene, pose_matrix
 
 #: PlanGrasp.Response.status of each plan status.
 STATUS_CODES = {
@@ -59,8 +63,33 @@ def load_changes(request) -> dict:
     return changes
 
 
+#: The parameters a request's ``options`` may set: the plan options and how the mesh is loaded (not the
+#: node's own: its frame, database, limits).
+REQUEST_OPTIONS = frozenset([*(o.name for o in PLAN_OPTIONS), 'mesh_scale', 'largest_body'])
+
+
+def request_options(request) -> dict:
+    """The request's ``options`` (``rcl_interfaces/Parameter[]``) as parameter values by name, coerced as
+    a parameter set is (an integer for a double); a name given twice, unknown, or not a plan option is
+    refused."""
+    changes = {}
+    for message in request.options:
+        name = message.name
+        if name not in REQUEST_OPTIONS:
+            known = name in PARAMETER_NAMES
+            raise InvalidInputError(f"options: {name!r} is " + (
+                "a node parameter, not a plan option: set it on the node" if known else
+                "not an option (see the node's parameters)"))
+        if name in changes:
+            raise InvalidInputError(f"options: {name!r} given twice")
+        changes[name] = coerced(Parameter.from_parameter_msg(message)).value
+    return changes
+
+
 def apply_plan_request(settings: NodeSettings, request) -> NodeSettings:
-    """The settings of one PlanGrasp request: its non-empty, non-zero fields override the parameters.
+    """The settings of one PlanGrasp request: its non-empty, non-zero fields override the parameters, and
+    its ``options`` override those (checked by the option spec: a friction coefficient of 0 given there
+    is refused, not "the parameter").
 
     A NaN ``friction_coefficient`` or ``step_size`` is not zero: it overrides and is refused.
     """
@@ -77,7 +106,74 @@ def apply_plan_request(settings: NodeSettings, request) -> NodeSettings:
         value = int(getattr(request, name))
         if value != 0:
             changes[name] = value
-    return settings_with(settings, changes)
+    try:
+        return settings_with(settings, {**changes, **request_options(request)})
+    except (TypeError, ValueError) as exc:   # a value of the wrong type (a string for a double)
+        raise InvalidInputError(f"options: {exc}") from None
+
+
+def _pose_matrix(pose: Pose) -> np.ndarray:
+    """The ``(4, 4)`` transform of a ``geometry_msgs/Pose`` (checked: finite, a unit quaternion)."""
+    o = pose.orientation
+    return pose_matrix((pose.position.x, pose.position.y, pose.position.z), (o.x, o.y, o.z, o.w))
+
+
+#: shape_msgs/SolidPrimitive's types the scene has.
+PRIMITIVE_KINDS = {SolidPrimitive.BOX: 'box', SolidPrimitive.SPHERE: 'sphere',
+                   SolidPrimitive.CYLINDER: 'cylinder', SolidPrimitive.CONE: 'cone'}
+
+
+def request_scene(request, placement: Placement) -> Scene | None:
+    """The request's ``collision_objects`` and ``support_planes`` as a :class:`Scene` in the mesh frame
+    (they are given in the answer's frame, ``object_pose``'s); None when it has neither."""
+    if not len(request.collision_objects) and not len(request.support_planes):
+        return None
+    to_mesh = np.linalg.inv(pose_matrix(placement.translation, placement.quaternion))
+    objects = []
+    for k, obstacle in enumerate(request.collision_objects):
+        what = f"collision_objects[{k}] ({obstacle.id!r})"
+        try:
+            frame = to_mesh @ _pose_matrix(obstacle.pose)
+
+            def placed(shapes, poses, field):
+                return zip(shapes, (frame @ pose for pose in _shape_poses(poses, len(shapes), field)))
+            objects.append(CollisionObject(
+                obstacle.id or str(k),
+                tuple(_primitive(p, pose) for p, pose in
+                      placed(obstacle.primitives, obstacle.primitive_poses, 'primitive_poses')),
+                tuple(_mesh(m, pose) for m, pose in
+                      placed(obstacle.meshes, obstacle.mesh_poses, 'mesh_poses')),
+                tuple(Plane.of(p.coef, pose) for p, pose in
+                      placed(obstacle.planes, obstacle.plane_poses, 'plane_poses'))))
+        except InvalidInputError as exc:
+            raise InvalidInputError(f"{what}: {exc}") from None
+    supports = []
+    for k, plane in enumerate(request.support_planes):
+        try:
+            supports.append(Plane.of(plane.coef, to_mesh))
+        except InvalidInputError as exc:
+            raise InvalidInputError(f"support_planes[{k}]: {exc}") from None
+    return Scene(tuple(objects), tuple(supports))
+
+
+def _shape_poses(poses, count: int, field: str) -> list[np.ndarray]:
+    if not len(poses):
+        return [np.eye(4)] * count
+    if len(poses) != count:
+        raise InvalidInputError(f"{len(poses)} {field} for {count} shapes: give one per shape, or none")
+    return [_pose_matrix(p) for p in poses]
+
+
+def _primitive(message, pose: np.ndarray) -> Primitive:
+    if message.type not in PRIMITIVE_KINDS:
+        raise InvalidInputError(f"primitive type {message.type} is not one of BOX, SPHERE, CYLINDER, CONE")
+    return Primitive(PRIMITIVE_KINDS[message.type], tuple(message.dimensions), pose)
+
+
+def _mesh(message, pose: np.ndarray) -> Mesh:
+    V = np.array([(p.x, p.y, p.z) for p in message.vertices], dtype=float).reshape(-1, 3)
+    T = np.array([t.vertex_indices for t in message.triangles], dtype=np.int64).reshape(-1, 3)
+    return Mesh(V @ pose[:3, :3].T + pose[:3, 3], T)
 
 
 def points_to_array(points: Sequence[Point]) -> np.ndarray:

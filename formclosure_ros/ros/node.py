@@ -178,9 +178,10 @@ class GraspPlannerNode(Node):
                 budget = Budget(settings.plan.max_planning_time, plan.cancel, started)
                 hardware_id, obj = self.objects.of_request(request, inline, settings, budget)
                 initial_points = convert.initial_points(request, placement)
+                scene = convert.request_scene(request, placement)
                 result = None
                 if settings.grasp_database and not settings.face_indices and initial_points is None \
-                        and not inline:
+                        and not inline and scene is None:
                     database = self.objects.database(settings.grasp_database)
                     load = load_key(settings.mesh_scale, settings.largest_body)
                     result = database.answer(hardware_id, obj, settings.plan, budget, load)
@@ -189,7 +190,7 @@ class GraspPlannerNode(Node):
                                                        hardware_id, plan.cancel, feedback, goal_handle)
                     result = plan_grasp(obj, settings.face_indices, settings.plan,
                                         initial_points=initial_points, budget=budget, callback=publisher,
-                                        on_grasp=publisher.found)
+                                        on_grasp=publisher.found, scene=scene)
             except InvalidInputError as exc:
                 result = PlanResult.invalid(' '.join(str(exc).split()))
             except PlanningStopped as exc:  # the mesh's clean-up, cancelled or out of time: nothing planned

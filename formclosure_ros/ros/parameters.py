@@ -213,7 +213,7 @@ class NodeParameters:
     def _coerce(self, parameters: list[Parameter]) -> list[Parameter]:
         """``ros2 param set /grasp_planner step_size 1`` sends an integer, and ``... face_indices "[]"``
         an empty bool array."""
-        return [_coerced(p) for p in parameters]
+        return [coerced(p) for p in parameters]
 
     def _validate(self, parameters: list[Parameter]) -> SetParametersResult:
         """Refuse, with the reason, a set of values that would make the settings unusable."""
@@ -248,7 +248,9 @@ class NodeParameters:
             self._on_database(changes['grasp_database'])  # read in the background from now
 
 
-def _coerced(p: Parameter) -> Parameter:
+def coerced(p: Parameter) -> Parameter:
+    """A parameter as a set coerces it: an integer for a double (or its array), any empty array for
+    ``face_indices``."""
     if p.name in DOUBLE_PARAMETERS and p.type_ == Parameter.Type.INTEGER:
         return Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
     if p.name in DOUBLE_ARRAY_PARAMETERS and p.type_ == Parameter.Type.INTEGER_ARRAY:
