@@ -20,7 +20,8 @@ from formclosure_ros.solver.wrenches import friction_cone_edges
 CONE_LENGTH = 0.25
 
 
-def plot_plan(obj: GraspObject, result: PlanResult, options: PlanOptions, path: str | os.PathLike) -> None:
+def plot_plan(obj: GraspObject, result: PlanResult, options: PlanOptions, path: str | os.PathLike,
+              scene=None) -> None:
     """Write a two-panel figure of a plan to ``path`` (PNG).
 
     Left: ``|PO| - |PQ|`` against the iteration, one line per start, with
@@ -38,9 +39,13 @@ def plot_plan(obj: GraspObject, result: PlanResult, options: PlanOptions, path: 
     result
         The plan's result.
     options
-        The options of the plan (friction coefficient and cone edges).
+        The options of the plan (friction coefficient and cone edges; the fingertip's radius and
+        approach, drawn as a line from each fingertip's centre out along its normal).
     path
         Output file.
+    scene
+        The plan's :class:`~formclosure_ros.scene.model.Scene` (its primitives and meshes drawn as
+        meshes, its planes as squares 3 characteristic lengths wide under the object), or None.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -76,6 +81,17 @@ def plot_plan(obj: GraspObject, result: PlanResult, options: PlanOptions, path: 
         ax3.plot(*np.vstack([tails, tails[:1]]).T, color="tab:orange", linewidth=0.6)
         ax3.text(*(tails.mean(axis=0)), f" {j}", color="tab:red", fontsize=9)
         extent.append(tails)
+    if options.approach_distance > 0:
+        for j, (face, p) in enumerate(zip(chosen, points)):
+            centre = p + options.fingertip_radius * np.asarray(face.normal)
+            way = np.stack([centre, centre + options.approach_distance * np.asarray(face.normal)])
+            ax3.plot(*way.T, color="tab:green", linewidth=1.5, label="approaches" if j == 0 else None)
+            extent.append(way)
+    if scene is not None:
+        for shape in _scene_meshes(scene, obj):
+            sx, sy, sz = np.asarray(shape.vertices, dtype=float).T
+            ax3.plot_trisurf(sx, sy, sz, triangles=shape.faces, color="tab:brown", alpha=0.25,
+                             edgecolor="none")
     if len(points):
         ax3.scatter(*points.T, color="tab:red", s=25, depthshade=False, label="contact points")
         ax3.legend(loc="upper left", fontsize=8)
@@ -124,3 +140,33 @@ def _equal_axes(ax, points: np.ndarray) -> None:
     ax.set_ylim(centre[1] - half, centre[1] + half)
     ax.set_zlim(centre[2] - half, centre[2] + half)
     ax.set_box_aspect((1, 1, 1))
+
+
+def _scene_meshes(scene, obj: GraspObject) -> list:
+    """The scene's shapes as trimesh meshes (planes: squares under the object)."""
+    import trimesh
+    out = []
+    for obstacle in scene.objects:
+        for p in obstacle.primitives:
+            d = p.dimensions
+            if p.kind == "box":
+                shape = trimesh.creation.box(extents=d)
+            elif p.kind == "sphere":
+                shape = trimesh.creation.icosphere(2, radius=d[0])
+            elif p.kind == "cylinder":
+                shape = trimesh.creation.cylinder(radius=d[1], height=d[0], sections=24)
+            else:
+                shape = trimesh.creation.cone(radius=d[1], height=d[0], sections=24)
+                shape.apply_translation((0, 0, -d[0] / 2))
+            shape.apply_transform(p.pose)
+            out.append(shape)
+        out += [trimesh.Trimesh(m.vertices, m.triangles, process=False) for m in obstacle.meshes]
+    half = 1.5 * obj.characteristic_length
+    for plane in (*scene.supports, *(p for o in scene.objects for p in o.planes)):
+        foot = obj.center_of_mass - plane.distance(obj.center_of_mass[None])[0] * plane.normal
+        u = np.cross(plane.normal, np.eye(3)[int(np.argmin(np.abs(plane.normal)))])
+        u /= np.linalg.norm(u)
+        v = np.cross(plane.normal, u)
+        corners = [foot + half * (a * u + b * v) for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+        out.append(trimesh.Trimesh(corners, [[0, 1, 2], [0, 2, 3]], process=False))
+    return out

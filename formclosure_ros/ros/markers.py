@@ -9,7 +9,12 @@ the markers of the previous plan go), then
 * per finger ``j`` (id ``j``, one colour per finger): ``contacts`` (a sphere at the contact, or, for a
   fingertip with a radius, the fingertip itself on its centre), ``friction_cones`` (a ``LINE_LIST`` of
   the linearized cone's edges, outside the surface, apex at the contact), ``normals`` (an arrow along
-  the inward normal, ending at the contact) and ``labels`` (``finger j: face f``).
+  the inward normal, ending at the contact), ``labels`` (``finger j: face f``) and, with an
+  ``approach_distance``, ``approaches`` (a line from the fingertip's centre out along the normal, as far
+  as it comes from);
+* with a scene, ``scene`` (ids from 0): each obstacle's primitives (``CUBE``, ``SPHERE``, ``CYLINDER``,
+  a cone as a ``TRIANGLE_LIST``), meshes (``TRIANGLE_LIST``) and planes, and each support plane, as a
+  thin square slab under the plane, 3 characteristic lengths wide, centred under the object.
 
 Lengths are fractions of the object's characteristic length, so that any object's markers read the same.
 """
@@ -20,14 +25,18 @@ import os
 import weakref
 
 import numpy as np
+import trimesh
 from geometry_msgs.msg import Point, Pose, Vector3
+from scipy.spatial.transform import Rotation
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from formclosure_ros.common.result import PlanResult
 from formclosure_ros.geometry.mesh import GraspObject
 from formclosure_ros.ros.convert import point_msg, quaternion_msg
+from formclosure_ros.geometry.polygons import plane_basis
 from formclosure_ros.ros.placement import Placement
+from formclosure_ros.scene.model import Scene, pose_matrix
 from formclosure_ros.solver.wrenches import friction_cone_edges
 
 #: Most triangles drawn as a TRIANGLE_LIST (60,000 points, kept per object and built once): it bounds the
@@ -38,7 +47,7 @@ ARROW_LENGTH = 0.15
 #: One colour per finger (matplotlib's tab10), RGB.
 PALETTE = ((0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16), (0.58, 0.4, 0.74),
            (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5), (0.74, 0.74, 0.13), (0.09, 0.75, 0.81))
-NAMESPACES = ('object', 'contacts', 'friction_cones', 'normals', 'labels')
+NAMESPACES = ('object', 'contacts', 'friction_cones', 'normals', 'labels', 'approaches', 'scene')
 
 _OBJECT_POINTS: 'weakref.WeakKeyDictionary[GraspObject, list]' = weakref.WeakKeyDictionary()
 
@@ -50,7 +59,8 @@ def delete_all(frame_id: str, stamp) -> Marker:
 
 
 def plan_markers(obj: GraspObject | None, result: PlanResult, placement: Placement, stamp,
-                 friction_coefficient: float, cone_edges: int, fingertip_radius: float = 0.0) -> MarkerArray:
+                 friction_coefficient: float, cone_edges: int, fingertip_radius: float = 0.0,
+                 approach_distance: float = 0.0, scene: Scene | None = None) -> MarkerArray:
     """The markers of a plan's grasp (its best grasp when not form closure; only DELETEALL when it has
     none or there is no object)."""
     frame = placement.frame_id
@@ -99,7 +109,68 @@ def plan_markers(obj: GraspObject | None, result: PlanResult, placement: Placeme
         label.scale.z = 0.06 * obj.characteristic_length
         label.text = f'finger {j}: face {face_index}'
         markers += [sphere, cone, arrow, label]
+        if approach_distance > 0:
+            way = marker('approaches', j, Marker.LINE_LIST, rgb, 0.8)
+            way.scale.x = 0.005 * obj.characteristic_length
+            ends = placement.points(np.vstack([centre, centre - approach_distance * n_in]))
+            way.points = [point_msg(p) for p in ends]
+            markers.append(way)
+    if scene is not None:
+        markers += _scene_markers(scene, obj, placement, marker)
     return MarkerArray(markers=markers)
+
+
+#: Colour of the scene's obstacles and supports.
+SCENE_RGB = (0.55, 0.45, 0.35)
+#: Marker type of each primitive drawn as itself (a cone is drawn as triangles).
+_PRIMITIVE_MARKERS = {'box': Marker.CUBE, 'sphere': Marker.SPHERE, 'cylinder': Marker.CYLINDER}
+
+
+def _scene_markers(scene: Scene, obj: GraspObject, placement: Placement, marker) -> list[Marker]:
+    """The scene's shapes, in the answer's frame (see the module docstring)."""
+    frame = pose_matrix(placement.translation, placement.quaternion)
+    out = []
+
+    def shape(type_: int, pose: np.ndarray, scale) -> Marker:
+        m = marker('scene', len(out), type_, SCENE_RGB, 0.5)
+        placed = frame @ pose
+        m.pose = Pose(position=point_msg(placed[:3, 3]),
+                      orientation=quaternion_msg(Rotation.from_matrix(placed[:3, :3]).as_quat()))
+        m.scale = Vector3(x=float(scale[0]), y=float(scale[1]), z=float(scale[2]))
+        out.append(m)
+        return m
+
+    def triangles(pose: np.ndarray, corners: np.ndarray) -> None:
+        m = shape(Marker.TRIANGLE_LIST, pose, (1.0, 1.0, 1.0))
+        m.points = [point_msg(p) for p in corners.reshape(-1, 3)]
+
+    for obstacle in scene.objects:
+        for p in obstacle.primitives:
+            d = p.dimensions
+            if p.kind == 'cone':
+                cone = trimesh.creation.cone(radius=d[1], height=d[0], sections=32)
+                triangles(p.pose, cone.triangles - [0.0, 0.0, d[0] / 2])   # trimesh's base at z = 0
+            else:
+                scale = {'box': d, 'sphere': (2 * d[0],) * 3}.get(p.kind, (2 * d[-1], 2 * d[-1], d[0]))
+                shape(_PRIMITIVE_MARKERS[p.kind], p.pose, scale)
+        for mesh in obstacle.meshes:
+            triangles(np.eye(4), mesh.vertices[mesh.triangles])
+    width = 3 * obj.characteristic_length
+    for plane in (*scene.supports, *(p for o in scene.objects for p in o.planes)):
+        # a slab under the plane, centred under the object's centre of mass
+        thickness = 0.01 * obj.characteristic_length
+        foot = obj.center_of_mass - plane.distance(obj.center_of_mass[None])[0] * plane.normal
+        pose = np.eye(4)
+        pose[:3, :3] = _frame_of(plane.normal)
+        pose[:3, 3] = foot - 0.5 * thickness * plane.normal
+        shape(Marker.CUBE, pose, (width, width, thickness))
+    return out
+
+
+def _frame_of(normal: np.ndarray) -> np.ndarray:
+    """A rotation whose z axis is ``normal``."""
+    u, v = plane_basis(np.asarray(normal, dtype=float))
+    return np.column_stack([u, v, normal])
 
 
 def _object_marker(obj: GraspObject, placement: Placement, marker) -> Marker | None:

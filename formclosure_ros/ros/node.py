@@ -167,7 +167,7 @@ class GraspPlannerNode(Node):
         settings = self.settings()
         hardware_id = request.mesh_path or settings.mesh_path
         placement = Placement(settings.frame_id)
-        obj = None
+        obj = scene = None
         started = time.perf_counter()  # the time limit covers loading the mesh too
         with self.plans.serving(plan):  # came in as the node stops: answered at once, cancelled
             try:
@@ -205,7 +205,7 @@ class GraspPlannerNode(Node):
                                    'has gone')
         stamp = self.topics.now()
         poses = convert.result_pose_array(result, placement, stamp)  # published and answered: one message
-        self.topics.result(result, placement, hardware_id, planning_time, obj, settings, stamp, poses)
+        self.topics.result(result, placement, hardware_id, planning_time, obj, settings, stamp, poses, scene)
         self._log_outcome(result)
         return Answer(result, placement, stamp, planning_time, poses, obj)
 

@@ -19,6 +19,7 @@ from formclosure_ros.ros import convert, diagnostics, markers
 from formclosure_ros.ros.parameters import NodeSettings
 from formclosure_ros.ros.placement import Placement
 from formclosure_ros.ros.plans import PlanRegister
+from formclosure_ros.scene.model import Scene
 from formclosure_ros.solver.planner import fingertip_pose
 
 #: The last grasp stays available to late subscribers.
@@ -65,14 +66,15 @@ class Publishers:
         return IterationPublisher(self, obj, placement, radius, hardware_id, cancel, feedback, goal_handle)
 
     def result(self, result: PlanResult, placement: Placement, hardware_id: str, planning_time: float,
-               obj: GraspObject | None, settings: NodeSettings, stamp, poses: PoseArray) -> None:
+               obj: GraspObject | None, settings: NodeSettings, stamp, poses: PoseArray,
+               scene: Scene | None = None) -> None:
         """A plan's final messages: its poses, its final diagnostics, its markers (after the answer)."""
         if result.fingertip_poses:
             self.poses.publish(poses)
         if self.diagnostics.get_subscription_count() > 0:  # volatile: nobody would get it
             self.diagnostics.publish(diagnostics.result_diagnostics(result, DIAGNOSTIC_NAME, hardware_id,
                                                                     stamp, planning_time))
-        markers_of_plan = (obj, result, placement, stamp, settings.plan)
+        markers_of_plan = (obj, result, placement, stamp, settings.plan, scene)
         executor = self._node.executor
         with self._markers_lock:
             if self.markers.get_subscription_count() == 0:
@@ -94,13 +96,14 @@ class Publishers:
             self._pending_markers = None
         self._publish_markers(*pending)
 
-    def _publish_markers(self, obj, result: PlanResult, placement: Placement, stamp, plan) -> None:
+    def _publish_markers(self, obj, result: PlanResult, placement: Placement, stamp, plan,
+                         scene: Scene | None = None) -> None:
         if self._plans.stopping:
             return
         try:
             self.markers.publish(markers.plan_markers(obj, result, placement, stamp,
                                                       plan.friction_coefficient, plan.cone_edges,
-                                                      plan.fingertip_radius))
+                                                      plan.fingertip_radius, plan.approach_distance, scene))
         except Exception:  # the context is shutting down
             if self.ok():
                 raise

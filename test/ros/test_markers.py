@@ -48,3 +48,39 @@ def test_markers_show_the_object_and_the_grasp_after_a_deleteall(ros, cube):
     assert ros.plan(mesh_path='/no/such/mesh.obj').status == INVALID_REQUEST
     assert ros.spin_until(lambda: len(ros.markers) >= 3)
     assert [m.action for m in ros.markers[-1].markers] == [Marker.DELETEALL]
+
+
+def test_markers_show_the_scene_the_fingertips_and_their_approaches(ros, tmp_path):
+    import trimesh
+    from formclosure_interfaces.msg import CollisionObject
+    from geometry_msgs.msg import Pose
+    from rclpy.parameter import Parameter
+    from shape_msgs.msg import Plane, SolidPrimitive
+    path = tmp_path / 'box.stl'
+    trimesh.creation.box(extents=(0.12, 0.08, 0.05)).export(path)
+    wall = CollisionObject(id='wall', pose=Pose(), primitives=[
+        SolidPrimitive(type=SolidPrimitive.BOX, dimensions=[0.01, 0.3, 0.3]),
+        SolidPrimitive(type=SolidPrimitive.CONE, dimensions=[0.1, 0.02])])
+    wall.pose.position.x = 0.09
+    wall.pose.orientation.w = 1.0
+    options = [Parameter(n, value=v).to_parameter_msg() for n, v in
+               (('friction_coefficient', 0.5), ('fingertip_radius', 0.005), ('approach_distance', 0.03))]
+    ros.markers.clear()
+    response = ros.plan(mesh_path=str(path), options=options, collision_objects=[wall],
+                        support_planes=[Plane(coef=[0.0, 0.0, 1.0, 0.025])])
+    assert response.success, response.message
+    assert ros.spin_until(lambda: len(ros.markers) >= 1)
+    by_ns = {}
+    for m in ros.markers[-1].markers[1:]:
+        by_ns.setdefault(m.ns, []).append(m)
+    box, cone, table = by_ns['scene']
+    assert box.type == Marker.CUBE and (box.scale.x, box.scale.y, box.scale.z) == (0.01, 0.3, 0.3)
+    assert box.pose.position.x == 0.09
+    assert cone.type == Marker.TRIANGLE_LIST and abs(xyz(cone.points)[:, 2].max() - 0.05) < 1e-12  # tip up
+    assert table.type == Marker.CUBE and table.pose.position.z < -0.025 < table.pose.position.z + 0.01
+    for j, way in enumerate(by_ns['approaches']):   # from the fingertip's centre, 3 cm out along the normal
+        start, end = xyz(way.points)
+        np.testing.assert_allclose(start, xyz([by_ns['contacts'][j].pose.position])[0])
+        assert abs(np.linalg.norm(end - start) - 0.03) < 1e-12
+    diameters = {m.scale.x for m in by_ns['contacts']}
+    assert diameters == {max(0.01, 0.04 * np.linalg.norm([0.06, 0.04, 0.025]))}
