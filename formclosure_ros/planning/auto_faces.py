@@ -58,7 +58,10 @@ def rank_face_sets(obj: GraspObject, finger_count: int,
     order = np.lexsort((np.arange(len(obj.faces)), -obj.faces.areas))  # by decreasing area, then index
     # the largest faces a contact may be on (a fingertip in a scene may leave some out: a few times as
     # many are looked at, no more)
-    usable = [i for i in order[:4 * max_candidate_faces].tolist() if obj.faces.usable(i)]
+    looked_at = order[:4 * max_candidate_faces].tolist()
+    if hasattr(obj.faces, "prepare"):
+        obj.faces.prepare(looked_at)   # a fingertip in a scene: their regions cut together
+    usable = [i for i in looked_at if obj.faces.usable(i)]
     by_area = [obj.faces[i] for i in usable[:max_candidate_faces]]
     if len(by_area) < finger_count:
         return []

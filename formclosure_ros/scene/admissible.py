@@ -103,23 +103,41 @@ class AdmissibleFaces(Sequence):
         """The admissible part of face ``index``'s contact region (``(k, 3)``; the face's own array when
         it is all admissible), or None."""
         if index not in self._regions:
-            self._regions[index] = self._cut(self._base[index])
+            self.prepare([index])
         return self._regions[index]
 
-    def _cut(self, face: Face) -> np.ndarray | None:
-        whole = np.asarray(face.region_vertices, dtype=float)
-        region = whole
-        for N, bound in self._planes:
-            region = _clipped(region, face.normal, N, bound(face.normal))
-            if region is None:
-                return None
-        probes, _ = _grids(region[None], face.normal[None], self._spacing)
-        ok = self.reach.admissible(probes, np.repeat(face.normal[None], len(probes), axis=0))
-        if not ok.all():
-            region = _separated(region, face.normal, probes, ok) if ok.any() else None
-        if region is None or _area(region, face.normal) < _SLIVER * face.area:
-            return None
-        return face.region_vertices if region is whole else region
+    def prepare(self, indices) -> None:
+        """Cut the regions of the faces ``indices`` now, together (one probing of them all)."""
+        faces = [self._base[int(i)] for i in dict.fromkeys(indices) if int(i) not in self._regions]
+        clipped, grids = [], []
+        for face in faces:
+            region = np.asarray(face.region_vertices, dtype=float)
+            for N, bound in self._planes:
+                region = _clipped(region, face.normal, N, bound(face.normal))
+                if region is None:
+                    break
+            clipped.append(region)
+            grids.append(None if region is None else
+                         _grids(region[None], face.normal[None], self._spacing)[0])
+        probed = [g for g in grids if g is not None]
+        if probed:
+            normals = np.concatenate([np.repeat(f.normal[None], len(g), axis=0)
+                                      for f, g in zip(faces, grids) if g is not None])
+            passed = self.reach.admissible(np.concatenate(probed), normals)
+        start = 0
+        for face, region, probes in zip(faces, clipped, grids):
+            if region is not None:
+                ok = passed[start:start + len(probes)]
+                start += len(probes)
+                whole = region
+                if not ok.all():
+                    region = _separated(region, face.normal, probes, ok) if ok.any() else None
+                if region is not None and _area(region, face.normal) < _SLIVER * face.area:
+                    region = None
+                elif region is whole and len(region) == len(face.region_vertices) and \
+                        np.array_equal(region, face.region_vertices):
+                    region = face.region_vertices
+            self._regions[face.index] = region
 
 
 def admissible_object(obj: GraspObject, fingertip: Fingertip, scene: Scene | None) -> GraspObject:
