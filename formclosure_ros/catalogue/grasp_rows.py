@@ -43,7 +43,7 @@ from formclosure_ros.scene.resting import resting_support
 from formclosure_ros.solver.verification import contact_problems, fingertip_problems
 
 #: The packages whose code makes a row: a change to any of them makes earlier rows another version's.
-PLANNING_PACKAGES = ("common", "geometry", "solver", "planning", "catalogue")
+PLANNING_PACKAGES = ("common", "geometry", "solver", "scene", "planning", "catalogue")
 
 
 def _solver_version() -> str:

@@ -52,19 +52,20 @@ def rank_face_sets(obj: GraspObject, finger_count: int,
                    max_candidate_faces: int = 12) -> list[tuple[int, ...]]:
     """Face sets of ``finger_count`` distinct faces, most promising first."""
     check_finger_count(finger_count)
-    if len(obj.faces) < finger_count:
+    order = np.lexsort((np.arange(len(obj.faces)), -obj.faces.areas))  # by decreasing area, then index
+    if hasattr(obj.faces, "prepare"):
+        # a fingertip in a scene may leave faces out: of a few times as many, the largest it can use
+        looked_at = order[:4 * max_candidate_faces].tolist()
+        obj.faces.prepare(looked_at)   # their regions cut together
+        usable = [i for i in looked_at if obj.faces.usable(i)][:max_candidate_faces]
+        if len(usable) < finger_count:
+            return []
+    else:
+        usable = order[:max_candidate_faces].tolist()
+    by_area = [obj.faces[i] for i in usable]
+    if len(by_area) < finger_count:
         raise InvalidInputError(f"the mesh has {len(obj.faces)} faces, fewer than "
                                 f"finger_count = {finger_count}")
-    order = np.lexsort((np.arange(len(obj.faces)), -obj.faces.areas))  # by decreasing area, then index
-    # the largest faces a contact may be on (a fingertip in a scene may leave some out: a few times as
-    # many are looked at, no more)
-    looked_at = order[:4 * max_candidate_faces].tolist()
-    if hasattr(obj.faces, "prepare"):
-        obj.faces.prepare(looked_at)   # a fingertip in a scene: their regions cut together
-    usable = [i for i in looked_at if obj.faces.usable(i)]
-    by_area = [obj.faces[i] for i in usable[:max_candidate_faces]]
-    if len(by_area) < finger_count:
-        return []
     normals = {f.index: -np.asarray(f.normal) for f in by_area}
     areas = {f.index: f.area for f in by_area}
     total = max(areas.values())

@@ -16,14 +16,14 @@ import numpy as np
 
 from formclosure_ros.common.budget import Budget
 from formclosure_ros.common.exceptions import InvalidInputError
-from formclosure_ros.common.options import PlanOptions
+from formclosure_ros.common.options import PlanOptions, is_integer
 from formclosure_ros.common.outcomes import PlanStatus, Termination
 from formclosure_ros.common.result import PlanResult
 from formclosure_ros.geometry.mesh import GraspObject
 from formclosure_ros.planning.auto_faces import choose_and_plan
 from formclosure_ros.planning.ranked import add_distinct, more_grasps, ranked
 from formclosure_ros.planning.refine import refine_grasp
-from formclosure_ros.scene.admissible import admissible_object, admissible_share
+from formclosure_ros.scene.admissible import SHARE_SAMPLES, admissible_object, admissible_share
 from formclosure_ros.scene.fingertip import Fingertip
 from formclosure_ros.scene.model import Scene
 from formclosure_ros.solver.planner import IterationCallback, cached_planner
@@ -88,14 +88,19 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
             + f" leaves about {100 * share:.3g}% of the surface admissible")
     setup = time.perf_counter() - t0
     given = [] if face_indices is None else list(face_indices)
-    excluded = [i for i in given if 0 <= i < len(faces) and not faces.usable(i)]
-    if excluded or share == 0:
-        why = (f"face(s) {excluded} have no admissible contact" if excluded else
-               "no contact of the surface is admissible")
-        result = PlanResult(PlanStatus.INFEASIBLE, f"infeasible: {why}: {what}", Termination.INFEASIBLE,
-                            timings={"admissible": setup})
+    excluded = [int(i) for i in given if is_integer(i) and 0 <= i < len(faces) and not faces.usable(int(i))]
+    if excluded or share == 0:   # found by probes and samples, not proved: not found, not infeasible
+        why = (f"face(s) {excluded} have no admissible contact the probes found" if excluded else
+               f"none of {SHARE_SAMPLES} random contacts over the surface is admissible")
+        result = PlanResult(PlanStatus.NOT_FOUND, f"no admissible grasp: {why}: {what}",
+                            Termination.INFEASIBLE, timings={"admissible": setup})
         return with_object_notes(result, obj)
-    result = _planned(view, face_indices, options, initial_points, budget, callback, on_grasp)
+
+    def admissible_found(found: PlanResult) -> None:   # feedback only of grasps that pass at their contacts
+        normals = np.asarray(faces.normals)[list(found.face_indices)]
+        if on_grasp is not None and faces.reach.admissible(found.contact_points, normals).all():
+            on_grasp(found)
+    result = _planned(view, face_indices, options, initial_points, budget, callback, admissible_found)
     result = _admissible_only(result, faces, options.max_grasps)
     result = dataclasses.replace(result, message=f"{result.message}; {what}",
                                  timings={**result.timings, "admissible": setup})

@@ -63,9 +63,13 @@ def load_changes(request) -> dict:
     return changes
 
 
-#: The parameters a request's ``options`` may set: the plan options and how the mesh is loaded (not the
-#: node's own: its frame, database, limits).
-REQUEST_OPTIONS = frozenset([*(o.name for o in PLAN_OPTIONS), 'mesh_scale', 'largest_body'])
+#: The plan options that bound a request's work (the epsilon hull is not interruptible): the node's to
+#: set, not a request's.
+LIMITS = frozenset({'max_fingers', 'max_wrenches'})
+#: The parameters a request's ``options`` may set: the plan options but the limits, and how the mesh is
+#: loaded (not the node's own: its frame, database, limits).
+REQUEST_OPTIONS = frozenset([*(o.name for o in PLAN_OPTIONS if o.name not in LIMITS), 'mesh_scale',
+                             'largest_body'])
 
 
 def request_options(request) -> dict:
@@ -78,6 +82,7 @@ def request_options(request) -> dict:
         if name not in REQUEST_OPTIONS:
             known = name in PARAMETER_NAMES
             raise InvalidInputError(f"options: {name!r} is " + (
+                "a limit of the node's, not set per request" if name in LIMITS else
                 "a node parameter, not a plan option: set it on the node" if known else
                 "not an option (see the node's parameters)"))
         if name in changes:

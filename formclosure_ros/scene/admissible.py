@@ -7,8 +7,9 @@ its face's admissible region (constraint (13)).  A face's region is cut when the
 the face (a curved mesh has thousands of faces; a plan looks at a few dozen), and stays convex:
 
 * **planes** (supports and the scene's planes) cut it exactly, by half-planes: the swept sphere of
-  :mod:`formclosure_ros.scene.fingertip` stays above a plane ``N . x + d = 0`` iff ``N . p + d >= R -
-  (R + t) N . n`` at ``t = 0`` and ``t = a`` (it is linear in ``t``), and a contact is at least the
+  :mod:`formclosure_ros.scene.fingertip` (centre ``p + (R + t) n``, radius ``min(S, R + t)``) stays
+  above a plane ``N . x + d = 0`` iff ``N . p + d >= S - S N . n`` and ``>= S - (R + a) N . n`` (the
+  margin is convex in ``t``: least at ``t = S - R`` or ``t = a``), and a contact is at least the
   support clearance above a support: each a half-plane of the face;
 * **everything else** (the object itself: concave corners, rims, handles in the way; the scene's
   primitives and meshes) is probed at a grid of points of the region (spaced about ``R / 2``, at most
@@ -64,7 +65,7 @@ class AdmissibleFaces(Sequence):
     def __init__(self, obj: GraspObject, reach: Reach, spacing: float) -> None:
         self.base_object, self.reach, self._spacing = obj, reach, spacing
         self._base = obj.faces
-        self._planes = _plane_cuts(reach.scene, reach.fingertip, reach.support_clearance)
+        self._planes = _plane_cuts(reach.scene, reach.fingertip, reach)
         self._regions: dict[int, np.ndarray | None] = {}
         self._faces: dict[int, Face] = {}
         base = self._base
@@ -96,8 +97,8 @@ class AdmissibleFaces(Sequence):
         return f"AdmissibleFaces({len(self)} faces, {len(self._regions)} cut so far)"
 
     def usable(self, index: int) -> bool:
-        """Whether face ``index`` has an admissible part."""
-        return self.region(index) is not None
+        """Whether face ``index`` (an index of the object's faces) has an admissible part."""
+        return 0 <= index < len(self) and self.region(int(index)) is not None
 
     def region(self, index: int) -> np.ndarray | None:
         """The admissible part of face ``index``'s contact region (``(k, 3)``; the face's own array when
@@ -164,22 +165,22 @@ def admissible_share(view: GraspObject, rng: np.random.Generator, samples: int =
     return float(view.faces.reach.admissible(points, np.asarray(mesh.face_normals)[rows]).mean())
 
 
-def _plane_cuts(scene: Scene | None, fingertip: Fingertip, support_clearance: float) -> list:
+def _plane_cuts(scene: Scene | None, fingertip: Fingertip, reach: Reach) -> list:
     """``(N, bound(n))`` per plane: a contact ``p`` on a face of normal ``n`` is admissible for that plane
     only if ``N . p >= bound(n)``."""
     if scene is None or scene.empty:
         return []
-    R, a = fingertip.reach, fingertip.approach
+    R, a, S = fingertip.reach, fingertip.approach, reach.swept_reach
     cuts = []
 
     def swept(plane: Plane, floor: float):
-        def bound(n):   # n: (f, 3) face normals
-            along = n @ plane.normal
-            return np.maximum(np.maximum(R - R * along, R - (R + a) * along), floor) - plane.offset
+        def bound(n):   # n: (f, 3) face normals; the centre p + (R + t) n, the radius min(S, R + t)
+            along = n @ plane.normal   # convex in t: the least margin at t = S - R or t = a
+            return np.maximum(np.maximum(S - S * along, S - (R + a) * along), floor) - plane.offset
         return bound
 
     for plane in scene.supports:
-        cuts.append((plane.normal, swept(plane, support_clearance)))
+        cuts.append((plane.normal, swept(plane, reach.support_clearance)))
     for plane in (p for o in scene.objects for p in o.planes):
         cuts.append((plane.normal, swept(plane, 0.0)))
     return cuts

@@ -11,11 +11,17 @@ by it, so that it still touches ``p`` only.  A contact is admissible when
   object and of every obstacle of the scene, the supports' half-spaces included;
 * the contact is at least ``max(c, SUPPORT_CLEARANCE x size)`` above every support plane.
 
-The sweep is checked by sphere tracing: from a centre whose distance to everything is ``d >= R`` the
-next is ``max(d - R, floor)`` further, ``floor = max(R, a / 8) / 4`` (distances are 1-Lipschitz, so a
-step of ``d - R`` passes nothing closer than ``R``; a step held at the floor can pass at most
-``floor^2 / (8 R)`` closer, ``R / 128`` for a short approach).  Distances to the object are libigl's
-(an AABB tree, unsigned: a centre cannot get inside without first coming within ``R`` of the surface).
+The sweep is checked by sphere tracing with a sphere of radius ``S = max(R, a / 128)``: a thinner
+fingertip's approach is checked as that, the radius growing from ``R`` at the contact as the centre
+moves out. From a centre whose signed distance to everything is ``d >= S``, the next centre is
+``max(d - S, S / 4)`` further:
+
+* a step of ``d - S`` passes nothing closer than ``S`` (distances are 1-Lipschitz);
+* a step held at ``S / 4`` can pass at most ``S / 128`` closer, and a surface the path crosses is
+  always within ``S / 8`` of a centre.
+
+Distances to the object are libigl's (an AABB tree), negative where the object's generalized winding
+number is above 1/2. A contact or normal that is not finite is not admissible.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ import igl
 import numpy as np
 
 from formclosure_ros.common.options import PlanOptions
+from formclosure_ros.geometry.solid import INSIDE, WindingSolid
 from formclosure_ros.scene.model import Scene
 
 __all__ = ["SUPPORT_CLEARANCE", "Fingertip", "Reach"]
@@ -35,8 +42,8 @@ __all__ = ["SUPPORT_CLEARANCE", "Fingertip", "Reach"]
 SUPPORT_CLEARANCE = 0.01
 #: Distance tolerance of the touch at the contact, relative to the characteristic length.
 _TOUCH = 1e-7
-#: Most sphere-tracing steps along one approach.
-_MAX_STEPS = 64
+#: Most sphere-tracing steps along one approach (steps are at least a / 512: 513 reach its end).
+_MAX_STEPS = 600
 
 
 @dataclass(frozen=True)
@@ -79,7 +86,8 @@ class Reach:
 
     #: Why a contact is not admissible, by code (:meth:`reasons`).
     REASONS = ("", "the fingertip enters the object", "the approach meets the object",
-               "the fingertip or its approach meets the scene", "the contact is on a support")
+               "the fingertip or its approach meets the scene", "the contact is on a support",
+               "the contact or its normal is not finite")
 
     def __init__(self, vertices: np.ndarray, triangles: np.ndarray, length: float, fingertip: Fingertip,
                  scene: Scene | None = None) -> None:
@@ -88,16 +96,19 @@ class Reach:
         self._T = np.ascontiguousarray(triangles, dtype=np.int64)
         self._tree = igl.AABB()
         self._tree.init(self._V, self._T)
+        self._solid = WindingSolid(self._V, self._T)
         self.touch = _TOUCH * length
         self.support_clearance = max(fingertip.clearance, SUPPORT_CLEARANCE * length)
 
     def object_distance(self, points: np.ndarray) -> np.ndarray:
-        """``(n,)`` unsigned distances of ``(n, 3)`` points from the object's surface."""
+        """``(n,)`` signed distances of ``(n, 3)`` points from the object's surface (negative inside:
+        winding number above 1/2)."""
         points = np.ascontiguousarray(points, dtype=float).reshape(-1, 3)
         if len(points) == 0:
             return np.zeros(0)
         d2, _, _ = self._tree.squared_distance(self._V, self._T, points)
-        return np.sqrt(np.maximum(np.asarray(d2, dtype=float), 0.0))
+        d = np.sqrt(np.maximum(np.asarray(d2, dtype=float), 0.0))
+        return np.where(self._solid.winding(points) > INSIDE, -d, d)
 
     def reasons(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """``(n,)`` codes into :data:`REASONS` (0: admissible) of contacts at ``(n, 3)`` points with
@@ -105,35 +116,42 @@ class Reach:
         points = np.asarray(points, dtype=float).reshape(-1, 3)
         normals = np.asarray(normals, dtype=float).reshape(-1, 3)
         code = np.zeros(len(points), dtype=np.int8)
+        finite = np.isfinite(points).all(axis=1) & np.isfinite(normals).all(axis=1)
+        code[~finite] = 5
+        points, normals = np.where(finite[:, None], points, 0.0), np.where(finite[:, None], normals, 0.0)
         if self.scene is not None:
-            code[self.scene.support_distance(points) < self.support_clearance] = 4
+            near = self.scene.support_distance(points) < self.support_clearance - self.touch
+            code[(code == 0) & near] = 4
         R, a = self.fingertip.reach, self.fingertip.approach
         if R == 0 and a == 0 and self.scene is None:
             return code
-        floor = max(max(R, a / 8) / 4, self.touch)
+        swept = self.swept_reach
         t = np.zeros(len(points))
         live = code == 0
         for step in range(_MAX_STEPS):
             if not live.any():
                 break
             rows = np.flatnonzero(live)
+            radius = np.minimum(swept, R + t[rows])   # R at the contact, growing to the approach's sphere
             centres = points[rows] + (R + t[rows, None]) * normals[rows]
-            d_object = self.object_distance(centres)
-            d = d_object
-            if step == 0:
-                code[rows[d_object < R - self.touch]] = 1
-            else:
-                code[rows[d_object < R - self.touch]] = 2
+            d = self.object_distance(centres)
+            code[rows[d < radius - self.touch]] = 1 if step == 0 else 2
             if self.scene is not None:
                 d_scene = self.scene.distance(centres)
-                code[rows[(d_scene < R) & (code[rows] == 0)]] = 3
+                code[rows[(d_scene < radius - self.touch) & (code[rows] == 0)]] = 3
                 d = np.minimum(d, d_scene)
             blocked = code[rows] != 0
             done = t[rows] >= a
             live[rows[blocked | done]] = False
-            go = rows[~blocked & ~done]
-            t[go] = np.minimum(a, t[go] + np.maximum((d[~blocked & ~done] - R), floor))
+            go = ~blocked & ~done
+            t[rows[go]] = np.minimum(a, t[rows[go]] + np.maximum(d[go] - swept, swept / 4))
+        code[live] = 2   # not traced to the end in the steps allowed: not shown free
         return code
+
+    @property
+    def swept_reach(self) -> float:
+        """The radius of the sphere swept along the approach: ``R``, and at least ``a / 128``."""
+        return max(self.fingertip.reach, self.fingertip.approach / 128, self.touch)
 
     def admissible(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """``(n,)`` bool: the contacts the fingertip can take."""

@@ -42,7 +42,7 @@ def pose_matrix(position=(0.0, 0.0, 0.0), orientation=(0.0, 0.0, 0.0, 1.0)) -> n
         raise InvalidInputError(f"a pose is a position [x, y, z] and an orientation [x, y, z, w] of finite "
                                 f"numbers, got {p.tolist()} and {q.tolist()}")
     length = float(np.linalg.norm(q))
-    if abs(length - 1.0) > 1e-6:
+    if abs(length - 1.0) > 1e-3:   # as object_pose is checked; normalized below
         raise InvalidInputError(f"an orientation must be a unit quaternion [x, y, z, w], got norm "
                                 f"{length:.6g}")
     x, y, z, w = q / length

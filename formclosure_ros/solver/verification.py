@@ -114,30 +114,36 @@ def fingertip_problems(obj: GraspObject, face_indices, contact_points, options: 
     ``options.approach_distance`` with ``options.min_clearance`` in ``scene`` (a
     :class:`~formclosure_ros.scene.model.Scene` or None); empty: nothing found.
 
-    The sphere of radius ``R = r + c`` centred at ``p + (R + t) n`` must hold no point of the object for
-    ``t`` in ``[0, a]`` (it touches the contact at ``t = 0``: allowed within ``1e-6`` of the size), nor of
-    the scene's obstacles; each contact is at least ``support_clearance`` above every support."""
+    The sphere of radius ``R = r + c`` centred at ``p + R n`` must hold no point of the object (it
+    touches the contact: allowed within ``1e-6`` of the size), nor, swept to ``p + (R + a) n`` with a
+    radius of at least ``a / 128``, of the object (a centre inside it counts) or the scene's obstacles;
+    each contact is at least ``support_clearance`` above every support."""
     import trimesh
     points = np.asarray(contact_points, dtype=float).reshape(-1, 3)
     normals = np.array([obj.face(int(i)).normal for i in face_indices])
     R = options.fingertip_radius + options.min_clearance
     a = options.approach_distance
-    spacing = max(R / 8, 1e-6 * obj.characteristic_length)
+    S = max(R, a / 128)   # the approach's sphere: at least a / 128, as the planner checks it
+    spacing = max(S / 8, 1e-6 * obj.characteristic_length)
     steps = np.linspace(0.0, a, max(2, int(np.ceil(a / spacing)) + 1)) if a > 0 else np.zeros(1)
     centres = points[:, None] + (R + steps[None, :, None]) * normals[:, None]      # (n, s, 3)
     query = trimesh.proximity.ProximityQuery(obj.mesh)
     _, distance, _ = query.on_surface(centres.reshape(-1, 3))
-    distance = np.asarray(distance).reshape(len(points), len(steps))
+    # a centre inside the object (winding number above 1/2, by this module's own formula) is 'in' it
+    inside = winding_number(np.asarray(obj.mesh.vertices), np.asarray(obj.mesh.faces), centres.reshape(-1, 3))
+    distance = np.where(inside > 0.5, -1.0, 1.0) * np.asarray(distance)
+    distance = distance.reshape(len(points), len(steps))
+    radius = np.minimum(S, R + steps)   # R at the contact, growing to the approach's sphere
     tolerance = 1e-6 * obj.characteristic_length
     problems = []
     for k, row in enumerate(distance):
         if row[0] < R - tolerance:
             problems.append(f"finger {k}: its fingertip enters the object ({R - row[0]:.3g} deep)")
-        elif (row < R - tolerance).any():
-            where = steps[np.argmax(row < R - tolerance)]
+        elif (row < radius - tolerance).any():
+            where = steps[np.argmax(row < radius - tolerance)]
             problems.append(f"finger {k}: its approach meets the object {where:.3g} out")
     if scene is not None and not scene.empty:
-        inside = scene.distance(centres.reshape(-1, 3)).reshape(len(points), len(steps)) < R - tolerance
+        inside = scene.distance(centres.reshape(-1, 3)).reshape(len(points), len(steps)) < radius - tolerance
         for k in np.flatnonzero(inside.any(axis=1)):
             problems.append(f"finger {k}: its fingertip or approach meets the scene")
         heights = scene.support_distance(points)

@@ -75,6 +75,7 @@ def test_bad_options_and_shapes_are_refused_with_the_reason(ros, tmp_path):
         (dict(options=_options(no_such_option=1)), "'no_such_option' is not an option"),
         (dict(options=_options(fingertip_radius='big')), 'fingertip_radius'),
         (dict(options=_options(finger_count=4) * 2), 'given twice'),
+        (dict(options=_options(max_wrenches=100000)), "'max_wrenches' is a limit of the node's"),
         (dict(support_planes=[Plane(coef=[0.0, 0.0, 0.0, 1.0])]), 'support_planes[0]'),
         (dict(collision_objects=[CollisionObject(id='w', primitives=[
             SolidPrimitive(type=SolidPrimitive.BOX, dimensions=[1.0])])]),

@@ -93,7 +93,7 @@ def test_an_obstacle_beside_a_face_keeps_every_fingertip_off_it():
     right = int(np.argmax(obj.faces.normals[:, 0]))
     assert all(right not in g.face_indices for g in result.grasps)
     refused = plan_grasp(obj, [right, 0, 1, 2], options, scene=scene)
-    assert refused.status is PlanStatus.INFEASIBLE and "no admissible contact" in refused.message
+    assert refused.status is PlanStatus.NOT_FOUND and "no admissible contact" in refused.message
 
 
 def test_without_a_scene_or_a_body_the_answers_are_today_s():
@@ -112,3 +112,44 @@ def test_a_concave_corner_is_no_place_for_a_round_fingertip():
     reach = Reach(obj.mesh.vertices, obj.mesh.faces, obj.characteristic_length, Fingertip(0.005))
     near_corner = np.array([[0.002, 0.0, 0.0], [0.02, 0.0, 0.0]])   # on the step's floor z = 0, facing up
     assert reach.reasons(near_corner, np.array([[0, 0, 1.0]] * 2)).tolist() == [1, 0]
+
+
+def test_a_long_approach_sees_a_sheet_and_a_thin_wall_it_would_pass_through():
+    from formclosure_ros.scene.model import CollisionObject, Mesh, Primitive, pose_matrix
+    obj = _box()
+    sheet = Mesh(np.array([[0.081, -1, -1], [0.081, 1, -1], [0.081, 0, 1]]), np.array([[0, 1, 2]]))
+    wall = Primitive('box', (0.0005, 1, 1), pose_matrix([0.081, 0, 0]))
+    options = PlanOptions(friction_coefficient=0.5, max_grasps=3, fingertip_radius=0.001,
+                          approach_distance=0.1)
+    for scene in (Scene((CollisionObject('sheet', meshes=(sheet,)),)),
+                  Scene((CollisionObject('wall', primitives=(wall,)),))):
+        reach = Reach(obj.mesh.vertices, obj.mesh.faces, obj.characteristic_length, Fingertip.of(options),
+                      scene)
+        assert reach.reasons(np.array([[0.06, 0, 0]]), np.array([[1.0, 0, 0]]))[0] == 3   # 100 R out
+        _checked(obj, plan_grasp(obj, options=options, scene=scene), options, scene)
+
+
+def test_a_thin_fingertip_s_approach_never_passes_through_the_object():
+    obj = _u_block()
+    for radius in (0.0, 0.0003):
+        options = PlanOptions(friction_coefficient=0.5, max_grasps=3, fingertip_radius=radius,
+                              approach_distance=0.05)
+        result = plan_grasp(obj, options=options)
+        _checked(obj, result, options, None)
+        assert "failed the fingertip's check" not in result.message
+
+
+def test_contacts_on_exactly_cut_regions_pass_the_check_and_bad_contacts_fail_it():
+    obj, rng = _box(), np.random.default_rng(3)
+    options = PlanOptions(friction_coefficient=0.5, max_grasps=3, fingertip_radius=0.004,
+                          approach_distance=0.02)
+    for _ in range(6):   # tilted tables under the box: regions cut exactly, corners on the cut
+        normal = np.array([*rng.normal(scale=0.3, size=2), 1.0])
+        normal /= np.linalg.norm(normal)
+        scene = Scene().with_support([*normal, 0.03])
+        result = plan_grasp(obj, options=options, scene=scene)
+        _checked(obj, result, options, scene)
+        assert "failed the fingertip's check" not in result.message
+    reach = Reach(obj.mesh.vertices, obj.mesh.faces, obj.characteristic_length, Fingertip(0.004))
+    codes = reach.reasons(np.array([[np.nan, 0, 0], [0.06, 0, 0]]), np.array([[1.0, 0, 0]] * 2))
+    assert codes.tolist() == [5, 0]
