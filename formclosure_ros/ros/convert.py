@@ -128,11 +128,16 @@ PRIMITIVE_KINDS = {SolidPrimitive.BOX: 'box', SolidPrimitive.SPHERE: 'sphere',
                    SolidPrimitive.CYLINDER: 'cylinder', SolidPrimitive.CONE: 'cone'}
 
 
-def request_scene(request, placement: Placement) -> Scene | None:
+def request_scene(request, placement: Placement, max_triangles: int | None = None) -> Scene | None:
     """The request's ``collision_objects`` and ``support_planes`` as a :class:`Scene` in the mesh frame
-    (they are given in the answer's frame, ``object_pose``'s); None when it has neither."""
+    (they are given in the answer's frame, ``object_pose``'s); None when it has neither.  Their meshes
+    together may have at most ``max_triangles`` triangles (the object's own limit)."""
     if not len(request.collision_objects) and not len(request.support_planes):
         return None
+    triangles = sum(len(m.triangles) for o in request.collision_objects for m in o.meshes)
+    if max_triangles is not None and triangles > max_triangles:
+        raise InvalidInputError(f"collision_objects: their meshes have {triangles} triangles, more than "
+                                f"max_triangles = {max_triangles}")
     to_mesh = np.linalg.inv(pose_matrix(placement.translation, placement.quaternion))
     objects = []
     for k, obstacle in enumerate(request.collision_objects):

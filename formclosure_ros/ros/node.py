@@ -178,7 +178,7 @@ class GraspPlannerNode(Node):
                 budget = Budget(settings.plan.max_planning_time, plan.cancel, started)
                 hardware_id, obj = self.objects.of_request(request, inline, settings, budget)
                 initial_points = convert.initial_points(request, placement)
-                scene = convert.request_scene(request, placement)
+                scene = convert.request_scene(request, placement, settings.max_triangles)
                 result = None
                 if settings.grasp_database and not settings.face_indices and initial_points is None \
                         and not inline and scene is None:

@@ -8,7 +8,7 @@ from geometry_msgs.msg import Pose, PoseStamped
 from rclpy.parameter import Parameter
 from shape_msgs.msg import Plane, SolidPrimitive
 
-from node_testing import INVALID_REQUEST, xyz
+from node_testing import INVALID_REQUEST, mesh_msg, xyz
 
 HALF = (0.06, 0.04, 0.025)   # the box's half extents
 
@@ -81,6 +81,11 @@ def test_bad_options_and_shapes_are_refused_with_the_reason(ros, tmp_path):
             SolidPrimitive(type=SolidPrimitive.BOX, dimensions=[1.0])])]),
          "collision_objects[0] ('w'): a box has 3 positive dimensions"),
     ]
+    big = trimesh.creation.icosphere(3)   # 1280 triangles: the scene's meshes are held to max_triangles
+    heavy = CollisionObject(id='big', meshes=[mesh_msg(big.vertices, big.faces)])
+    cases.append((dict(collision_objects=[heavy]),
+                  'their meshes have 1280 triangles, more than max_triangles = 1000'))
+    assert ros.set_parameter('max_triangles', 1000).successful
     for fields, words in cases:
         answer = ros.plan(mesh_path=box, **fields)
         assert answer.status == INVALID_REQUEST and words in answer.message, (words, answer.message)
