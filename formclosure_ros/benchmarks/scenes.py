@@ -41,7 +41,7 @@ from formclosure_ros.geometry.mesh import load_object, object_from_mesh
 from formclosure_ros.planning.request import plan_grasp
 from formclosure_ros.planning.sampling import sample_face_sets
 from formclosure_ros.scene.admissible import admissible_object
-from formclosure_ros.scene.fingertip import SUPPORT_CLEARANCE, Fingertip
+from formclosure_ros.scene.fingertip import Fingertip, support_clearance
 from formclosure_ros.scene.model import Scene
 from formclosure_ros.scene.resting import resting_support
 from formclosure_ros.solver.verification import contact_problems, fingertip_problems
@@ -66,11 +66,11 @@ def run(quick: bool = False, seed: int = 0, only: tuple[str, ...] | None = None)
             rows.append({"object": name, "error": str(exc)})
             continue
         scene = Scene().with_support(plane)
-        support = SUPPORT_CLEARANCE * length
         for fingers in FINGERS:
             for mu in FRICTIONS:
                 options = PlanOptions(friction_coefficient=mu, finger_count=fingers, seed=seed, max_grasps=3,
                                       fingertip_radius=RADIUS * length, approach_distance=APPROACH * length)
+                support = support_clearance(options.min_clearance, length)
                 t0 = time.perf_counter()
                 result = plan_grasp(obj, options=options, scene=scene)
                 solve = time.perf_counter() - t0

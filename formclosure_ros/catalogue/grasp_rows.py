@@ -37,7 +37,7 @@ from formclosure_ros.common.outcomes import Termination
 from formclosure_ros.geometry.mesh import GraspObject, check_scale, load_object
 from formclosure_ros.planning.auto_faces import SAMPLING_SHARE
 from formclosure_ros.planning.request import plan_grasp
-from formclosure_ros.scene.fingertip import SUPPORT_CLEARANCE, Fingertip
+from formclosure_ros.scene.fingertip import Fingertip, support_clearance
 from formclosure_ros.scene.model import Scene
 from formclosure_ros.scene.resting import resting_support
 from formclosure_ros.solver.verification import contact_problems, fingertip_problems
@@ -264,7 +264,7 @@ def _combination_rows(obj: GraspObject, base: dict, options: PlanOptions,
                or seconds >= SAMPLING_SHARE * options.max_planning_time)
     rows, dropped = [], 0
     checked = Fingertip.of(options).active or scene is not None
-    support = max(options.min_clearance, SUPPORT_CLEARANCE * obj.characteristic_length)
+    support = support_clearance(options.min_clearance, obj.characteristic_length)
     for grasp in result.grasps if result.success else ():
         if contact_problems(obj, grasp.face_indices, grasp.contact_points, result.torque_scale, options) or \
                 (checked and fingertip_problems(obj, grasp.face_indices, grasp.contact_points, options, scene,

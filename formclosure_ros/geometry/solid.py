@@ -33,7 +33,7 @@ from scipy.spatial import cKDTree
 from formclosure_ros.common.budget import Budget
 from formclosure_ros.common.exceptions import InvalidInputError
 
-__all__ = ["PROBE", "Exposure", "Side", "WindingSolid", "exposure", "near_other_pieces",
+__all__ = ["PROBE", "Exposure", "Side", "SignedDistance", "WindingSolid", "exposure", "near_other_pieces",
            "solid_center_of_mass"]
 
 #: Distance of the probes from the surface, relative to the object's size: a crack narrower than this
@@ -147,6 +147,34 @@ class WindingSolid:
         front_out, back_out = front < INSIDE - MARGIN, back < INSIDE - MARGIN
         return np.where(front_out & back_in, Side.BOUNDARY, np.where(front_in & back_out, Side.FLIPPED,
                         np.where(front_in & back_in, Side.INSIDE, Side.OUTSIDE)))
+
+
+class SignedDistance:
+    """The signed distance to a triangle soup: libigl's exact distance to its triangles (an AABB tree
+    built once), negative where its generalized winding number is above 1/2 (so a soup need not be
+    closed).
+
+    Parameters
+    ----------
+    vertices : (v, 3) float array
+    triangles : (t, 3) int array
+    """
+
+    def __init__(self, vertices: np.ndarray, triangles: np.ndarray) -> None:
+        self._V = np.ascontiguousarray(vertices, dtype=float)
+        self._T = np.ascontiguousarray(triangles, dtype=np.int64)
+        self._tree = igl.AABB()
+        self._tree.init(self._V, self._T)
+        self._solid = WindingSolid(self._V, self._T)
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        """``(n,)`` signed distances of ``(n, 3)`` points."""
+        points = np.ascontiguousarray(points, dtype=float).reshape(-1, 3)
+        if len(points) == 0:
+            return np.zeros(0)
+        squared, _, _ = self._tree.squared_distance(self._V, self._T, points)
+        d = np.sqrt(np.maximum(np.asarray(squared, dtype=float), 0.0))
+        return np.where(self._solid.winding(points) > INSIDE, -d, d)
 
 
 @dataclass(frozen=True)

@@ -97,24 +97,21 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
         return with_object_notes(result, obj)
 
     def admissible_found(found: PlanResult) -> None:   # feedback only of grasps that pass at their contacts
-        normals = np.asarray(faces.normals)[list(found.face_indices)]
-        if on_grasp is not None and faces.reach.admissible(found.contact_points, normals).all():
+        if on_grasp is not None and faces.takes(found.face_indices, found.contact_points):
             on_grasp(found)
     result = _planned(view, face_indices, options, initial_points, budget, callback, admissible_found)
-    result = _admissible_only(result, faces, options.max_grasps)
+    result = _admissible_only(result, faces)
     result = dataclasses.replace(result, message=f"{result.message}; {what}",
                                  timings={**result.timings, "admissible": setup})
     return with_object_notes(result, obj)
 
 
-def _admissible_only(result: PlanResult, faces, wanted: int) -> PlanResult:
+def _admissible_only(result: PlanResult, faces) -> PlanResult:
     """``result`` without the grasps that fail the fingertip's check at their contacts (the regions are
     cut at the probes' resolution); NOT_FOUND when none is left."""
     if not result.success:
         return result
-    normals = np.asarray(faces.normals)
-    kept = [g for g in result.grasps
-            if faces.reach.admissible(g.contact_points, normals[list(g.face_indices)]).all()]
+    kept = [g for g in result.grasps if faces.takes(g.face_indices, g.contact_points)]
     if len(kept) == len(result.grasps):
         return result
     dropped = len(result.grasps) - len(kept)

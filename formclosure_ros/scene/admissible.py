@@ -65,7 +65,7 @@ class AdmissibleFaces(Sequence):
     def __init__(self, obj: GraspObject, reach: Reach, spacing: float) -> None:
         self.base_object, self.reach, self._spacing = obj, reach, spacing
         self._base = obj.faces
-        self._planes = _plane_cuts(reach.scene, reach.fingertip, reach)
+        self._planes = _plane_cuts(reach)
         self._regions: dict[int, np.ndarray | None] = {}
         self._faces: dict[int, Face] = {}
         base = self._base
@@ -99,6 +99,12 @@ class AdmissibleFaces(Sequence):
     def usable(self, index: int) -> bool:
         """Whether face ``index`` (an index of the object's faces) has an admissible part."""
         return 0 <= index < len(self) and self.region(int(index)) is not None
+
+    def takes(self, face_indices, points) -> bool:
+        """Whether the fingertip can take every one of the contacts ``points`` (``(n, 3)``) on the faces
+        ``face_indices`` (checked at the points themselves, not by the cut regions)."""
+        normals = np.asarray(self.normals)[[int(i) for i in face_indices]]
+        return bool(self.reach.admissible(points, normals).all())
 
     def region(self, index: int) -> np.ndarray | None:
         """The admissible part of face ``index``'s contact region (``(k, 3)``; the face's own array when
@@ -144,7 +150,7 @@ class AdmissibleFaces(Sequence):
 def admissible_object(obj: GraspObject, fingertip: Fingertip, scene: Scene | None) -> GraspObject:
     """``obj`` with :class:`AdmissibleFaces` for ``fingertip`` in ``scene`` (the same mesh, centre of mass
     and size: the answers' face indices are the object's)."""
-    reach = Reach(obj.mesh.vertices, obj.mesh.faces, obj.characteristic_length, fingertip, scene)
+    reach = Reach.of(obj, fingertip, scene)
     spacing = max(fingertip.reach, 1e-3 * obj.characteristic_length)
     return dataclasses.replace(obj, faces=AdmissibleFaces(obj, reach, spacing))
 
@@ -165,12 +171,13 @@ def admissible_share(view: GraspObject, rng: np.random.Generator, samples: int =
     return float(view.faces.reach.admissible(points, np.asarray(mesh.face_normals)[rows]).mean())
 
 
-def _plane_cuts(scene: Scene | None, fingertip: Fingertip, reach: Reach) -> list:
-    """``(N, bound(n))`` per plane: a contact ``p`` on a face of normal ``n`` is admissible for that plane
-    only if ``N . p >= bound(n)``."""
-    if scene is None or scene.empty:
+def _plane_cuts(reach: Reach) -> list:
+    """``(N, bound(n))`` per plane of the reach's scene: a contact ``p`` on a face of normal ``n`` is
+    admissible for that plane only if ``N . p >= bound(n)``."""
+    scene = reach.scene
+    if scene is None:   # (Reach keeps no empty scene)
         return []
-    R, a, S = fingertip.reach, fingertip.approach, reach.swept_reach
+    R, a, S = reach.fingertip.reach, reach.fingertip.approach, reach.swept_reach
     cuts = []
 
     def swept(plane: Plane, floor: float):

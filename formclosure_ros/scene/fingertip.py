@@ -26,16 +26,18 @@ number is above 1/2. A contact or normal that is not finite is not admissible.
 
 from __future__ import annotations
 
+import threading
+import weakref
 from dataclasses import dataclass
 
-import igl
 import numpy as np
 
 from formclosure_ros.common.options import PlanOptions
-from formclosure_ros.geometry.solid import INSIDE, WindingSolid
+from formclosure_ros.geometry.mesh import GraspObject
+from formclosure_ros.geometry.solid import SignedDistance
 from formclosure_ros.scene.model import Scene
 
-__all__ = ["SUPPORT_CLEARANCE", "Fingertip", "Reach"]
+__all__ = ["SUPPORT_CLEARANCE", "Fingertip", "Reach", "support_clearance"]
 
 #: Least distance of a contact from a support plane, as a fraction of the characteristic length (when
 #: ``min_clearance`` is smaller): a contact on the table, or a hair above it, is not one a hand can take.
@@ -44,6 +46,15 @@ SUPPORT_CLEARANCE = 0.01
 _TOUCH = 1e-7
 #: Most sphere-tracing steps along one approach (steps are at least a / 512: 513 reach its end).
 _MAX_STEPS = 600
+#: Each object's signed distance (:meth:`Reach.of`), built once.
+_DISTANCES: "weakref.WeakKeyDictionary[GraspObject, SignedDistance]" = weakref.WeakKeyDictionary()
+_DISTANCES_LOCK = threading.Lock()
+
+
+def support_clearance(clearance: float, length: float) -> float:
+    """The least distance of a contact from a support: ``min_clearance``, and at least
+    :data:`SUPPORT_CLEARANCE` of the characteristic length ``length``."""
+    return max(clearance, SUPPORT_CLEARANCE * length)
 
 
 @dataclass(frozen=True)
@@ -74,8 +85,9 @@ class Reach:
 
     Parameters
     ----------
-    vertices, triangles
-        The object's surface.
+    distance
+        The object's :class:`~formclosure_ros.geometry.solid.SignedDistance` (:meth:`of` keeps one per
+        object).
     length
         The object's characteristic length (for the tolerances and the support's clearance).
     fingertip
@@ -89,26 +101,24 @@ class Reach:
                "the fingertip or its approach meets the scene", "the contact is on a support",
                "the contact or its normal is not finite")
 
-    def __init__(self, vertices: np.ndarray, triangles: np.ndarray, length: float, fingertip: Fingertip,
+    def __init__(self, distance: SignedDistance, length: float, fingertip: Fingertip,
                  scene: Scene | None = None) -> None:
         self.fingertip, self.scene = fingertip, scene if scene is not None and not scene.empty else None
-        self._V = np.ascontiguousarray(vertices, dtype=float)
-        self._T = np.ascontiguousarray(triangles, dtype=np.int64)
-        self._tree = igl.AABB()
-        self._tree.init(self._V, self._T)
-        self._solid = WindingSolid(self._V, self._T)
+        self.object_distance = distance
         self.touch = _TOUCH * length
-        self.support_clearance = max(fingertip.clearance, SUPPORT_CLEARANCE * length)
+        self.support_clearance = support_clearance(fingertip.clearance, length)
 
-    def object_distance(self, points: np.ndarray) -> np.ndarray:
-        """``(n,)`` signed distances of ``(n, 3)`` points from the object's surface (negative inside:
-        winding number above 1/2)."""
-        points = np.ascontiguousarray(points, dtype=float).reshape(-1, 3)
-        if len(points) == 0:
-            return np.zeros(0)
-        d2, _, _ = self._tree.squared_distance(self._V, self._T, points)
-        d = np.sqrt(np.maximum(np.asarray(d2, dtype=float), 0.0))
-        return np.where(self._solid.winding(points) > INSIDE, -d, d)
+    @classmethod
+    def of(cls, obj: GraspObject, fingertip: Fingertip, scene: Scene | None = None) -> "Reach":
+        """The reach of ``fingertip`` on ``obj`` in ``scene``; the object's distance is built once per
+        object (the node plans on one object many times)."""
+        with _DISTANCES_LOCK:
+            distance = _DISTANCES.get(obj)
+        if distance is None:
+            distance = SignedDistance(obj.mesh.vertices, obj.mesh.faces)
+            with _DISTANCES_LOCK:
+                _DISTANCES[obj] = distance
+        return cls(distance, obj.characteristic_length, fingertip, scene)
 
     def reasons(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """``(n,)`` codes into :data:`REASONS` (0: admissible) of contacts at ``(n, 3)`` points with

@@ -20,11 +20,10 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import igl
 import numpy as np
 
 from formclosure_ros.common.exceptions import InvalidInputError
-from formclosure_ros.geometry.solid import INSIDE, WindingSolid
+from formclosure_ros.geometry.solid import SignedDistance
 
 __all__ = ["PRIMITIVE_DIMENSIONS", "CollisionObject", "Mesh", "Plane", "Primitive", "Scene", "pose_matrix"]
 
@@ -108,7 +107,8 @@ class Primitive:
 
 @dataclass(frozen=True, eq=False)
 class Mesh:
-    """A triangle mesh obstacle, its vertices already in the object's frame."""
+    """A triangle mesh obstacle, its vertices already in the object's frame; ``distance(points)`` is its
+    :class:`~formclosure_ros.geometry.solid.SignedDistance`."""
 
     vertices: np.ndarray
     triangles: np.ndarray
@@ -122,18 +122,7 @@ class Mesh:
                                     "indexing them")
         object.__setattr__(self, "vertices", V)
         object.__setattr__(self, "triangles", T)
-        tree = igl.AABB()
-        tree.init(V, T)
-        object.__setattr__(self, "_tree", tree)
-        object.__setattr__(self, "_solid", WindingSolid(V, T))
-
-    def distance(self, points: np.ndarray) -> np.ndarray:
-        """``(n,)`` signed distances: libigl's exact distance to the triangles, negative where the
-        generalized winding number is above 1/2."""
-        points = np.ascontiguousarray(points, dtype=float).reshape(-1, 3)
-        squared, _, _ = self._tree.squared_distance(self.vertices, self.triangles, points)
-        d = np.sqrt(np.maximum(np.asarray(squared, dtype=float), 0.0))
-        return np.where(self._solid.winding(points) > INSIDE, -d, d)
+        object.__setattr__(self, "distance", SignedDistance(V, T))
 
 
 @dataclass(frozen=True, eq=False)

@@ -76,7 +76,7 @@ def test_no_fingertip_goes_into_a_slot_narrower_than_it():
     view = admissible_object(obj, Fingertip(0.008, 0.02), None)
     slot = [f.index for f in obj.faces if abs(f.centroid[0]) <= 0.005 + 1e-9 and f.centroid[2] > 0.005]
     assert len(slot) == 3 and not any(view.faces.usable(i) for i in slot)    # its two walls and its floor
-    reach = Reach(obj.mesh.vertices, obj.mesh.faces, obj.characteristic_length, Fingertip(0.008, 0.02))
+    reach = Reach.of(obj, Fingertip(0.008, 0.02))
     wall = np.array([[0.005, 0.0, 0.02]])     # on the slot's right wall, facing -x into the slot
     assert reach.reasons(wall, np.array([[-1.0, 0, 0]]))[0] == 1     # the sphere would enter the far wall
 
@@ -109,7 +109,7 @@ def test_a_concave_corner_is_no_place_for_a_round_fingertip():
     step = trimesh.creation.box(extents=(0.05, 0.1, 0.05))
     step.apply_translation((0.025, 0, 0.025))
     obj = object_from_mesh(trimesh.boolean.difference([block, step], engine="manifold"))   # an L
-    reach = Reach(obj.mesh.vertices, obj.mesh.faces, obj.characteristic_length, Fingertip(0.005))
+    reach = Reach.of(obj, Fingertip(0.005))
     near_corner = np.array([[0.002, 0.0, 0.0], [0.02, 0.0, 0.0]])   # on the step's floor z = 0, facing up
     assert reach.reasons(near_corner, np.array([[0, 0, 1.0]] * 2)).tolist() == [1, 0]
 
@@ -123,8 +123,7 @@ def test_a_long_approach_sees_a_sheet_and_a_thin_wall_it_would_pass_through():
                           approach_distance=0.1)
     for scene in (Scene((CollisionObject('sheet', meshes=(sheet,)),)),
                   Scene((CollisionObject('wall', primitives=(wall,)),))):
-        reach = Reach(obj.mesh.vertices, obj.mesh.faces, obj.characteristic_length, Fingertip.of(options),
-                      scene)
+        reach = Reach.of(obj, Fingertip.of(options), scene)
         assert reach.reasons(np.array([[0.06, 0, 0]]), np.array([[1.0, 0, 0]]))[0] == 3   # 100 R out
         _checked(obj, plan_grasp(obj, options=options, scene=scene), options, scene)
 
@@ -150,6 +149,6 @@ def test_contacts_on_exactly_cut_regions_pass_the_check_and_bad_contacts_fail_it
         result = plan_grasp(obj, options=options, scene=scene)
         _checked(obj, result, options, scene)
         assert "failed the fingertip's check" not in result.message
-    reach = Reach(obj.mesh.vertices, obj.mesh.faces, obj.characteristic_length, Fingertip(0.004))
+    reach = Reach.of(obj, Fingertip(0.004))
     codes = reach.reasons(np.array([[np.nan, 0, 0], [0.06, 0, 0]]), np.array([[1.0, 0, 0]] * 2))
     assert codes.tolist() == [5, 0]
