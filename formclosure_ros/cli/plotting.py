@@ -147,26 +147,11 @@ def _scene_meshes(scene, obj: GraspObject) -> list:
     import trimesh
     out = []
     for obstacle in scene.objects:
-        for p in obstacle.primitives:
-            d = p.dimensions
-            if p.kind == "box":
-                shape = trimesh.creation.box(extents=d)
-            elif p.kind == "sphere":
-                shape = trimesh.creation.icosphere(2, radius=d[0])
-            elif p.kind == "cylinder":
-                shape = trimesh.creation.cylinder(radius=d[1], height=d[0], sections=24)
-            else:
-                shape = trimesh.creation.cone(radius=d[1], height=d[0], sections=24)
-                shape.apply_translation((0, 0, -d[0] / 2))
-            shape.apply_transform(p.pose)
-            out.append(shape)
+        out += [p.mesh() for p in obstacle.primitives]
         out += [trimesh.Trimesh(m.vertices, m.triangles, process=False) for m in obstacle.meshes]
     half = 1.5 * obj.characteristic_length
+    square = np.array([[-half, -half, 0, 1], [half, -half, 0, 1], [half, half, 0, 1], [-half, half, 0, 1]])
     for plane in (*scene.supports, *(p for o in scene.objects for p in o.planes)):
-        foot = obj.center_of_mass - plane.distance(obj.center_of_mass[None])[0] * plane.normal
-        u = np.cross(plane.normal, np.eye(3)[int(np.argmin(np.abs(plane.normal)))])
-        u /= np.linalg.norm(u)
-        v = np.cross(plane.normal, u)
-        corners = [foot + half * (a * u + b * v) for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+        corners = (square @ plane.frame_under(obj.center_of_mass).T)[:, :3]
         out.append(trimesh.Trimesh(corners, [[0, 1, 2], [0, 2, 3]], process=False))
     return out

@@ -27,6 +27,7 @@ __all__ = [
     "largest_convex_piece",
     "norm",
     "plane_basis",
+    "points_on_triangles",
     "remove_collinear",
     "signed_area",
 ]
@@ -65,6 +66,17 @@ def norm(x: np.ndarray) -> np.ndarray:
     total = squares[..., 0] + squares[..., 1]
     total += squares[..., 2]
     return np.sqrt(total, out=total)
+
+
+def points_on_triangles(corners: np.ndarray, uniform: np.ndarray) -> np.ndarray:
+    """``(..., 3)`` points of triangles ``(..., 3, 3)``, one per pair of uniform numbers ``(..., 2)`` in
+    [0, 1): the pair folded into the triangle's half of the unit square, so that points drawn uniformly
+    there are uniform over the triangle."""
+    ab = np.array(uniform, dtype=float)
+    flip = ab.sum(axis=-1) > 1.0
+    ab[flip] = 1.0 - ab[flip]
+    a = corners[..., 0, :]
+    return a + ab[..., :1] * (corners[..., 1, :] - a) + ab[..., 1:] * (corners[..., 2, :] - a)
 
 
 def plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

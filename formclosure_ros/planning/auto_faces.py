@@ -53,7 +53,7 @@ def rank_face_sets(obj: GraspObject, finger_count: int,
     """Face sets of ``finger_count`` distinct faces, most promising first."""
     check_finger_count(finger_count)
     order = np.lexsort((np.arange(len(obj.faces)), -obj.faces.areas))  # by decreasing area, then index
-    if hasattr(obj.faces, "prepare"):
+    if hasattr(obj.faces, "reach"):
         # a fingertip in a scene may leave faces out: of a few times as many, the largest it can use
         looked_at = order[:4 * max_candidate_faces].tolist()
         obj.faces.prepare(looked_at)   # their regions cut together

@@ -24,6 +24,7 @@ import numpy as np
 from formclosure_ros.common.budget import Budget
 from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.geometry.mesh import GraspObject
+from formclosure_ros.geometry.polygons import points_on_triangles
 from formclosure_ros.solver.closure import shared_test
 from formclosure_ros.solver.quality import ferrari_canny_epsilon
 from formclosure_ros.solver.wrenches import cone_edges_of_frames, tangent_frames
@@ -71,12 +72,7 @@ class SurfaceSampler:
         """Up to ``count`` grasps of ``fingers`` contacts on distinct faces: ``(faces, points)``."""
         tri = rng.choice(len(self.triangles), size=(count, fingers), p=self.probability)
         faces = self.triangle_face[tri]
-        ab = rng.random((count, fingers, 2))
-        flip = ab.sum(axis=2) > 1.0
-        ab[flip] = 1.0 - ab[flip]
-        t = self.triangles[tri]
-        a = t[..., 0, :]
-        points = a + ab[..., :1] * (t[..., 1, :] - a) + ab[..., 1:] * (t[..., 2, :] - a)
+        points = points_on_triangles(self.triangles[tri], rng.random((count, fingers, 2)))
         sorted_faces = np.sort(faces, axis=1)
         keep = (np.diff(sorted_faces, axis=1) > 0).all(axis=1)
         if self.reach is not None and keep.any():

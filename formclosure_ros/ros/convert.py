@@ -32,7 +32,7 @@ from formclosure_ros.common.result import FingertipPose, IterationRecord, PlanRe
 from formclosure_ros.geometry.mesh import GraspObject
 from formclosure_ros.ros.parameters import PARAMETER_NAMES, NodeSettings, coerced, settings_with
 from formclosure_ros.ros.placement import Placement
-from formclosure_ros.scene.model import CollisionObject, Mesh, Plane, Primitive, Scene, pose_matrix
+from formclosure_ros.scene.model import CollisionObject, Plane, Scene, pose_matrix
 
 #: PlanGrasp.Response.status of each plan status.
 STATUS_CODES = {
@@ -128,6 +128,12 @@ PRIMITIVE_KINDS = {SolidPrimitive.BOX: 'box', SolidPrimitive.SPHERE: 'sphere',
                    SolidPrimitive.CYLINDER: 'cylinder', SolidPrimitive.CONE: 'cone'}
 
 
+def _primitive_kind(message) -> str:
+    if message.type not in PRIMITIVE_KINDS:
+        raise InvalidInputError(f"primitive type {message.type} is not one of BOX, SPHERE, CYLINDER, CONE")
+    return PRIMITIVE_KINDS[message.type]
+
+
 def request_scene(request, placement: Placement, max_triangles: int | None = None) -> Scene | None:
     """The request's ``collision_objects`` and ``support_planes`` as a :class:`Scene` in the mesh frame
     (they are given in the answer's frame, ``object_pose``'s); None when it has neither.  Their meshes
@@ -135,7 +141,8 @@ def request_scene(request, placement: Placement, max_triangles: int | None = Non
     if not len(request.collision_objects) and not len(request.support_planes):
         return None
     triangles = sum(len(m.triangles) for o in request.collision_objects for m in o.meshes)
-    if max_triangles is not None and triangles > max_triangles:
+    limit = max_triangles if max_triangles is not None else 1 << 62
+    if triangles > limit:
         raise InvalidInputError(f"collision_objects: their meshes have {triangles} triangles, more than "
                                 f"max_triangles = {max_triangles}")
     to_mesh = np.linalg.inv(pose_matrix(placement.translation, placement.quaternion))
@@ -143,18 +150,13 @@ def request_scene(request, placement: Placement, max_triangles: int | None = Non
     for k, obstacle in enumerate(request.collision_objects):
         what = f"collision_objects[{k}] ({obstacle.id!r})"
         try:
-            frame = to_mesh @ _pose_matrix(obstacle.pose)
-
-            def placed(shapes, poses, field):
-                return zip(shapes, (frame @ pose for pose in _shape_poses(poses, len(shapes), field)))
-            objects.append(CollisionObject(
-                obstacle.id or str(k),
-                tuple(_primitive(p, pose) for p, pose in
-                      placed(obstacle.primitives, obstacle.primitive_poses, 'primitive_poses')),
-                tuple(_mesh(m, pose) for m, pose in
-                      placed(obstacle.meshes, obstacle.mesh_poses, 'mesh_poses')),
-                tuple(Plane.of(p.coef, pose) for p, pose in
-                      placed(obstacle.planes, obstacle.plane_poses, 'plane_poses'))))
+            objects.append(CollisionObject.placed(
+                obstacle.id or str(k), to_mesh @ _pose_matrix(obstacle.pose),
+                [(_primitive_kind(p), p.dimensions) for p in obstacle.primitives],
+                [_pose_matrix(p) for p in obstacle.primitive_poses],
+                [mesh_arrays(m, limit) for m in obstacle.meshes],
+                [_pose_matrix(p) for p in obstacle.mesh_poses],
+                [p.coef for p in obstacle.planes], [_pose_matrix(p) for p in obstacle.plane_poses]))
         except InvalidInputError as exc:
             raise InvalidInputError(f"{what}: {exc}") from None
     supports = []
@@ -164,26 +166,6 @@ def request_scene(request, placement: Placement, max_triangles: int | None = Non
         except InvalidInputError as exc:
             raise InvalidInputError(f"support_planes[{k}]: {exc}") from None
     return Scene(tuple(objects), tuple(supports))
-
-
-def _shape_poses(poses, count: int, field: str) -> list[np.ndarray]:
-    if not len(poses):
-        return [np.eye(4)] * count
-    if len(poses) != count:
-        raise InvalidInputError(f"{len(poses)} {field} for {count} shapes: give one per shape, or none")
-    return [_pose_matrix(p) for p in poses]
-
-
-def _primitive(message, pose: np.ndarray) -> Primitive:
-    if message.type not in PRIMITIVE_KINDS:
-        raise InvalidInputError(f"primitive type {message.type} is not one of BOX, SPHERE, CYLINDER, CONE")
-    return Primitive(PRIMITIVE_KINDS[message.type], tuple(message.dimensions), pose)
-
-
-def _mesh(message, pose: np.ndarray) -> Mesh:
-    V = np.array([(p.x, p.y, p.z) for p in message.vertices], dtype=float).reshape(-1, 3)
-    T = np.array([t.vertex_indices for t in message.triangles], dtype=np.int64).reshape(-1, 3)
-    return Mesh(V @ pose[:3, :3].T + pose[:3, 3], T)
 
 
 def points_to_array(points: Sequence[Point]) -> np.ndarray:

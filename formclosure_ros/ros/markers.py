@@ -25,7 +25,6 @@ import os
 import weakref
 
 import numpy as np
-import trimesh
 from geometry_msgs.msg import Point, Pose, Vector3
 from scipy.spatial.transform import Rotation
 from std_msgs.msg import ColorRGBA
@@ -34,7 +33,6 @@ from visualization_msgs.msg import Marker, MarkerArray
 from formclosure_ros.common.result import PlanResult
 from formclosure_ros.geometry.mesh import GraspObject
 from formclosure_ros.ros.convert import point_msg, quaternion_msg
-from formclosure_ros.geometry.polygons import plane_basis
 from formclosure_ros.ros.placement import Placement
 from formclosure_ros.scene.model import Scene, pose_matrix
 from formclosure_ros.solver.wrenches import friction_cone_edges
@@ -148,8 +146,7 @@ def _scene_markers(scene: Scene, obj: GraspObject, placement: Placement, marker)
         for p in obstacle.primitives:
             d = p.dimensions
             if p.kind == 'cone':
-                cone = trimesh.creation.cone(radius=d[1], height=d[0], sections=32)
-                triangles(p.pose, cone.triangles - [0.0, 0.0, d[0] / 2])   # trimesh's base at z = 0
+                triangles(np.eye(4), p.mesh().triangles)
             else:
                 scale = {'box': d, 'sphere': (2 * d[0],) * 3}.get(p.kind, (2 * d[-1], 2 * d[-1], d[0]))
                 shape(_PRIMITIVE_MARKERS[p.kind], p.pose, scale)
@@ -159,18 +156,10 @@ def _scene_markers(scene: Scene, obj: GraspObject, placement: Placement, marker)
     for plane in (*scene.supports, *(p for o in scene.objects for p in o.planes)):
         # a slab under the plane, centred under the object's centre of mass
         thickness = 0.01 * obj.characteristic_length
-        foot = obj.center_of_mass - plane.distance(obj.center_of_mass[None])[0] * plane.normal
-        pose = np.eye(4)
-        pose[:3, :3] = _frame_of(plane.normal)
-        pose[:3, 3] = foot - 0.5 * thickness * plane.normal
+        pose = plane.frame_under(obj.center_of_mass)
+        pose[:3, 3] -= 0.5 * thickness * plane.normal
         shape(Marker.CUBE, pose, (width, width, thickness))
     return out
-
-
-def _frame_of(normal: np.ndarray) -> np.ndarray:
-    """A rotation whose z axis is ``normal``."""
-    u, v = plane_basis(np.asarray(normal, dtype=float))
-    return np.column_stack([u, v, normal])
 
 
 def _object_marker(obj: GraspObject, placement: Placement, marker) -> Marker | None:

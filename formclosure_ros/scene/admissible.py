@@ -30,7 +30,7 @@ import numpy as np
 
 from formclosure_ros.geometry.faces import Face, frozen_array
 from formclosure_ros.geometry.mesh import GraspObject
-from formclosure_ros.geometry.polygons import halfspaces
+from formclosure_ros.geometry.polygons import halfspaces, points_on_triangles
 from formclosure_ros.scene.fingertip import Fingertip, Reach
 from formclosure_ros.scene.model import Plane, Scene
 
@@ -162,12 +162,7 @@ def admissible_share(view: GraspObject, rng: np.random.Generator, samples: int =
     mesh = view.mesh
     area = np.asarray(mesh.area_faces, dtype=float)
     rows = rng.choice(len(area), size=samples, p=area / area.sum())
-    ab = rng.random((samples, 2))
-    flip = ab.sum(axis=1) > 1
-    ab[flip] = 1 - ab[flip]
-    corners = np.asarray(mesh.triangles)[rows]
-    a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
-    points = a + ab[:, :1] * (b - a) + ab[:, 1:] * (c - a)
+    points = points_on_triangles(np.asarray(mesh.triangles)[rows], rng.random((samples, 2)))
     return float(view.faces.reach.admissible(points, np.asarray(mesh.face_normals)[rows]).mean())
 
 

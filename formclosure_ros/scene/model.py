@@ -21,8 +21,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 from formclosure_ros.common.exceptions import InvalidInputError
+from formclosure_ros.geometry.polygons import plane_basis
 from formclosure_ros.geometry.solid import SignedDistance
 
 __all__ = ["PRIMITIVE_DIMENSIONS", "CollisionObject", "Mesh", "Plane", "Primitive", "Scene", "pose_matrix"]
@@ -83,6 +85,21 @@ class Primitive:
             raise InvalidInputError(f"a {self.kind} has {len(names)} positive dimensions "
                                     f"({', '.join(names)}), got {list(self.dimensions)}")
         object.__setattr__(self, "dimensions", dims)
+
+    def mesh(self) -> trimesh.Trimesh:
+        """The primitive as triangles (curved ones in 32 sections), at its pose: to draw it."""
+        d = self.dimensions
+        if self.kind == "box":
+            shape = trimesh.creation.box(extents=d)
+        elif self.kind == "sphere":
+            shape = trimesh.creation.icosphere(2, radius=d[0])
+        elif self.kind == "cylinder":
+            shape = trimesh.creation.cylinder(radius=d[1], height=d[0], sections=32)
+        else:   # trimesh's cone has its base at z = 0
+            shape = trimesh.creation.cone(radius=d[1], height=d[0], sections=32)
+            shape.apply_translation((0, 0, -d[0] / 2))
+        shape.apply_transform(self.pose)
+        return shape
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """``(n,)`` signed distances of ``(n, 3)`` points (negative inside)."""
@@ -150,6 +167,15 @@ class Plane:
         """``(n,)`` signed distances (negative on the occupied side)."""
         return points @ self.normal + self.offset
 
+    def frame_under(self, point: np.ndarray) -> np.ndarray:
+        """The ``(4, 4)`` pose on the plane under ``point`` (its foot), its z axis the plane's normal: to
+        draw the plane there."""
+        pose = np.eye(4)
+        u, v = plane_basis(self.normal)
+        pose[:3, :3] = np.column_stack([u, v, self.normal])
+        pose[:3, 3] = point - self.distance(np.asarray(point)[None])[0] * self.normal
+        return pose
+
 
 @dataclass(frozen=True, eq=False)
 class CollisionObject:
@@ -163,6 +189,25 @@ class CollisionObject:
     @property
     def shapes(self) -> tuple:
         return (*self.primitives, *self.meshes, *self.planes)
+
+    @classmethod
+    def placed(cls, id: str, frame: np.ndarray, primitives=(), primitive_poses=(), meshes=(), mesh_poses=(),
+               planes=(), plane_poses=()) -> "CollisionObject":
+        """An obstacle from its shapes as ``moveit_msgs/CollisionObject`` gives them: ``primitives`` as
+        ``(kind, dimensions)``, ``meshes`` as ``(vertices, triangles)``, ``planes`` as ``[a, b, c, d]``,
+        each with its ``(4, 4)`` pose in the obstacle's ``frame`` (none: every shape at the frame)."""
+        def at(shapes, poses, field):
+            poses = list(poses) or [np.eye(4)] * len(shapes)
+            if len(poses) != len(shapes):
+                raise InvalidInputError(f"{field}: {len(poses)} poses for {len(shapes)} shapes: give one per "
+                                        "shape, or none")
+            return [(shape, frame @ pose) for shape, pose in zip(shapes, poses)]
+        return cls(id,
+                   tuple(Primitive(kind, tuple(dims), pose)
+                         for (kind, dims), pose in at(primitives, primitive_poses, "primitive_poses")),
+                   tuple(Mesh(np.asarray(V, dtype=float) @ pose[:3, :3].T + pose[:3, 3], T)
+                         for (V, T), pose in at(meshes, mesh_poses, "mesh_poses")),
+                   tuple(Plane.of(c, pose) for c, pose in at(planes, plane_poses, "plane_poses")))
 
 
 @dataclass(frozen=True, eq=False)
@@ -266,13 +311,6 @@ def _pose(data, what: str, where: str) -> np.ndarray:
         raise InvalidInputError(f"{what}: {exc}{where}") from None
 
 
-def _poses(data, count: int, what: str, where: str) -> list[np.ndarray]:
-    poses = data or [None] * count
-    if len(poses) != count:
-        raise InvalidInputError(f"{what}: {len(poses)} poses for {count} shapes{where}")
-    return [_pose(p, what, where) for p in poses]
-
-
 def _collision_object(data, k: int, where: str) -> CollisionObject:
     if not isinstance(data, dict):
         raise InvalidInputError(f"collision object {k} is not a mapping{where}")
@@ -282,23 +320,19 @@ def _collision_object(data, k: int, where: str) -> CollisionObject:
     what = f"collision object {name!r}"
     if unknown:
         raise InvalidInputError(f"{what}: unknown field(s) {', '.join(sorted(unknown))}{where}")
-    frame = _pose(data.get("pose"), what, where)
-    primitives, meshes = data.get("primitives") or [], data.get("meshes") or []
-    planes = data.get("planes") or []
+
+    def poses(field):
+        return [_pose(p, what, where) for p in data.get(field) or ()]
     try:
-        made_primitives = tuple(
-            Primitive(str(p["type"]).lower(), tuple(p["dimensions"]), frame @ pose)
-            for p, pose in zip(primitives, _poses(data.get("primitive_poses"), len(primitives), what, where)))
-        made_meshes = []
-        for m, pose in zip(meshes, _poses(data.get("mesh_poses"), len(meshes), what, where)):
-            V = np.asarray(m["vertices"], dtype=float)
-            placed = frame @ pose
-            made_meshes.append(Mesh(V @ placed[:3, :3].T + placed[:3, 3], np.asarray(m["triangles"])))
-        plane_poses = _poses(data.get("plane_poses"), len(planes), what, where)
-        made_planes = tuple(Plane.of(p, frame @ pose) for p, pose in zip(planes, plane_poses))
+        return CollisionObject.placed(
+            name, _pose(data.get("pose"), what, where),
+            [(str(p["type"]).lower(), p["dimensions"]) for p in data.get("primitives") or ()],
+            poses("primitive_poses"),
+            [(m["vertices"], np.asarray(m["triangles"])) for m in data.get("meshes") or ()],
+            poses("mesh_poses"),
+            data.get("planes") or (), poses("plane_poses"))
     except InvalidInputError as exc:
         raise InvalidInputError(f"{what}: {exc}{where}") from None
     except (KeyError, TypeError, ValueError) as exc:
         raise InvalidInputError(f"{what}: a primitive is {{type, dimensions}} and a mesh {{vertices, "
                                 f"triangles}} ({type(exc).__name__}: {exc}){where}") from None
-    return CollisionObject(name, made_primitives, tuple(made_meshes), made_planes)
