@@ -135,6 +135,12 @@ def choose_and_plan(obj: GraspObject, finger_count: int | None = None,
     results: list[tuple[PlanResult, GraspPlanner]] = []
     certified = 0
     found: list[tuple[PlanResult, GraspPlanner]] = []
+    # a fingertip in a scene: a grasp counts only if it can take the contacts themselves (the faces'
+    # regions are cut at the probes' resolution), else the sampled admissible points are planned from
+    takes = getattr(obj.faces, "takes", None)
+
+    def admissible(result: PlanResult) -> bool:
+        return result.success and (takes is None or takes(result.face_indices, result.contact_points))
     for face_set, points in _interleaved(sampling, opposed):
         if budget.expired() or len(results) >= max_sets * max(wanted, 1) or \
                 (len(results) >= max_sets and len(found) >= wanted):
@@ -145,12 +151,12 @@ def choose_and_plan(obj: GraspObject, finger_count: int | None = None,
             certified += 1
             continue
         result = planner.plan(callback=callback, budget=budget)
-        if not result.success and points is not None and not budget.expired():
-            if hasattr(obj.faces, "reach"):   # admissible draws may lie outside a face's cut region
+        if not admissible(result) and points is not None and not budget.expired():
+            if takes is not None:   # admissible draws may lie outside a face's cut region
                 points = np.array([face.project(p) for face, p in zip(planner.faces, points)])
             result = planner.plan(points, callback=callback, budget=budget)
         results.append((result, planner))
-        if result.success:
+        if admissible(result):
             found.append((result, planner))
             if on_grasp is not None:
                 on_grasp(result)

@@ -152,3 +152,18 @@ def test_contacts_on_exactly_cut_regions_pass_the_check_and_bad_contacts_fail_it
     reach = Reach.of(obj, Fingertip(0.004))
     codes = reach.reasons(np.array([[np.nan, 0, 0], [0.06, 0, 0]]), np.array([[1.0, 0, 0]] * 2))
     assert codes.tolist() == [5, 0]
+
+
+def test_a_decomposed_torus_resting_on_a_table_gets_grasps_from_its_admissible_samples():
+    """A CoACD torus lying in its stable pose, a 1 cm fingertip: the search from eq. (14) on the cut
+    regions lands on contacts the fingertip cannot take; the sampled admissible contacts are planned."""
+    from pathlib import Path
+    from formclosure_ros import load_object
+    from formclosure_ros.scene.resting import resting_support
+    obj = load_object(Path(__file__).resolve().parents[1] / 'meshes' / 'torus_coacd.obj')
+    scene = Scene().with_support(resting_support(obj)[0])
+    options = PlanOptions(friction_coefficient=0.5, max_grasps=3, fingertip_radius=0.01,
+                          approach_distance=0.05)
+    result = plan_grasp(obj, options=options, scene=scene)
+    _checked(obj, result, options, scene)
+    assert len(result.grasps) == 3
