@@ -32,6 +32,8 @@ grasp_planner:
     boundary_tol: 1.0e-6
     certificates: true
     refine_evaluations: 0
+    ascent_patience: 32          # automatic faces: epsilon ascents in a row without a better grasp (0: none)
+    edge_margin: 0.001           # x characteristic length: contacts this near an edge hold under its normals
     finger_count: 4
     max_fingers: 32
     max_wrenches: 128

@@ -256,11 +256,13 @@ def main(argv=None) -> int:
         from formclosure_ros.benchmarks import pieces_benchmark
         print("\nMeshes of many separate pieces (benchmarks/pieces_benchmark.py)")
         pieces_benchmark.main(["--quick"] if args.quick else [])
-    from formclosure_ros.benchmarks import scenes, soups
+    from formclosure_ros.benchmarks import quality, scenes, soups
     print("\nTriangle soups of several surfaces (benchmarks/soups.py)")
     soups.main(["--quick"] if args.quick else [])
     print("\nObjects resting on a table, a round fingertip and its approach (benchmarks/scenes.py)")
     scenes.main(["--quick"] if args.quick else [])
+    print("\nBest epsilon against time, beside uniform sampling over the surface (benchmarks/quality.py)")
+    quality.main(["--quick"] if args.quick else [])
     Path(args.json).write_text(json.dumps(results, indent=1))
     print(f"\nwritten: {args.json}")
     return 0

@@ -7,7 +7,9 @@ decompositions made with CoACD (``test/meshes``, by ``tools/make_test_meshes.py`
 an open shell; the triangle soups of :mod:`formclosure_ros.benchmarks.soups` (a can of three surfaces, a
 box of six overlapping quads, a mug with internal faces, flipped triangles, a decomposition touching at
 1e-7).  Per object: loading with faces (the ``list_faces`` time); then, for 3, 4 and 5 fingers at mu 0.5
-and 1.0, the default automatic-face plan (success, solve time, epsilon), every claimed grasp checked by
+and 1.0, the automatic-face plan without the epsilon ascent (``ascent_patience`` 0: the search's first
+grasps; :mod:`formclosure_ros.benchmarks.quality` measures the ascent) (success, solve time, epsilon),
+every claimed grasp checked by
 :func:`formclosure_ros.solver.verification.grasp_problems` (the margin LP on rebuilt wrenches, contacts on
 the outer surface by winding numbers, against the model and against the file's own triangles, or a soup's
 watertight original; contact distance), and uniform random sampling of contacts over the whole surface
@@ -78,7 +80,7 @@ def objects(quick: bool = False) -> list[tuple[str, object]]:
     return found
 
 
-def _load(name, source):
+def load(name, source):
     """The object, its load time, and the triangles of the truth (for checks against them): a soup's
     watertight original, else the file's own triangles where they are closed."""
     t0 = time.perf_counter()
@@ -97,12 +99,14 @@ def run(quick: bool = False, seed: int = 0) -> dict:
     """Run every object and case; returns the rows and the summary."""
     rows, loads = [], []
     for name, source in objects(quick):
-        obj, load_s, original = _load(name, source)
+        obj, load_s, original = load(name, source)
         loads.append({"object": name, "triangles": obj.report.triangles_in_file, "faces": len(obj.faces),
                       "surface": obj.report.summary(), "load_and_faces_s": load_s})
         for fingers in FINGERS:
             for mu in FRICTIONS:
-                options = PlanOptions(friction_coefficient=mu, finger_count=fingers, seed=seed)
+                # the search's first grasps (no epsilon ascent): the quality benchmark measures the ascent
+                options = PlanOptions(friction_coefficient=mu, finger_count=fingers, seed=seed,
+                                      ascent_patience=0)
                 t0 = time.perf_counter()
                 result = plan_grasp(obj, options=options)
                 solve = time.perf_counter() - t0

@@ -38,7 +38,7 @@ from formclosure_ros.planning.request import plan_grasp
 from formclosure_ros.solver.verification import contact_problems
 
 #: The plan of the per-soup table (as the library's tests plan on the soups).
-OPTIONS = PlanOptions(friction_coefficient=0.5, max_grasps=3)
+OPTIONS = PlanOptions(friction_coefficient=0.5, max_grasps=3, ascent_patience=0)   # the search's grasps
 #: The plan of the solve target: automatic faces, 4 fingers, mu 0.5, otherwise default options.
 TARGET_OPTIONS = PlanOptions(friction_coefficient=0.5, finger_count=4)
 #: Issue 19's targets: seconds to load a ~100k-triangle soup, median seconds of a plan up to 10k triangles.

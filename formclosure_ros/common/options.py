@@ -221,6 +221,14 @@ class PlanOptions:
     refine_evaluations: int = option(
         0, "After form closure, epsilon evaluations to raise the grasp's quality (0: the first "
         "form-closure grasp).", low=0, high=100_000, aliases=("refine",))
+    ascent_patience: int = option(
+        32, "With automatic faces, epsilon ascents over the surface in a row that may end without a better "
+        "grasp before the plan stops (0: no ascent); the ascents run within max_planning_time.", low=0,
+        high=1_000_000)
+    edge_margin: float = option(
+        0.001, "A contact this near an edge between triangles of other normals is held to the friction "
+        "cones of all of them (with automatic faces); it never sits on an edge sharper than its cone.",
+        unit="characteristic length", low=0.0, high=0.1)
     finger_count: int = option(
         4, "Fingers when the faces are chosen automatically.", low=3, high=32, aliases=("fingers",))
     max_fingers: int = option(

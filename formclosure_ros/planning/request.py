@@ -20,9 +20,11 @@ from formclosure_ros.common.options import PlanOptions, is_integer
 from formclosure_ros.common.outcomes import PlanStatus, Termination
 from formclosure_ros.common.result import PlanResult
 from formclosure_ros.geometry.mesh import GraspObject
+from formclosure_ros.planning.ascent import ascended
 from formclosure_ros.planning.auto_faces import choose_and_plan
 from formclosure_ros.planning.ranked import add_distinct, more_grasps, ranked
 from formclosure_ros.planning.refine import refine_grasp
+from formclosure_ros.planning.robust import robust_answer, robust_only, robust_results
 from formclosure_ros.scene.admissible import SHARE_SAMPLES, admissible_object, admissible_share
 from formclosure_ros.scene.fingertip import Fingertip
 from formclosure_ros.scene.model import Scene
@@ -75,8 +77,8 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
     """
     fingertip = Fingertip.of(options)
     if not fingertip.active and (scene is None or scene.empty):
-        return with_object_notes(_planned(obj, face_indices, options, initial_points, budget, callback,
-                                          on_grasp), obj)
+        result = _planned(obj, face_indices, options, initial_points, budget, callback, on_grasp)
+        return with_object_notes(robust_only(result, obj, options, _automatic(face_indices)), obj)
     budget = Budget.of(budget, options.max_planning_time)
     t0 = time.perf_counter()
     view = admissible_object(obj, fingertip, scene)
@@ -99,8 +101,9 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
     def admissible_found(found: PlanResult) -> None:   # feedback only of grasps that pass at their contacts
         if on_grasp is not None and faces.takes(found.face_indices, found.contact_points):
             on_grasp(found)
-    result = _planned(view, face_indices, options, initial_points, budget, callback, admissible_found)
-    result = _admissible_only(result, faces)
+    result = _planned(view, face_indices, options, initial_points, budget, callback, admissible_found,
+                      ascend=False)
+    result = _admissible_only(robust_only(result, obj, options, _automatic(face_indices)), faces)
     result = dataclasses.replace(result, message=f"{result.message}; {what}",
                                  timings={**result.timings, "admissible": setup})
     return with_object_notes(result, obj)
@@ -139,12 +142,29 @@ def with_object_notes(result: PlanResult, obj: GraspObject) -> PlanResult:
                                object_notes=tuple(notes))
 
 
+def _automatic(face_indices) -> bool:
+    return face_indices is None or len(face_indices) == 0
+
+
+def _summarized(summary: PlanResult, best: PlanResult) -> PlanResult:
+    """``best``'s grasp with ``summary``'s totals, history, timings and message."""
+    if best is summary:
+        return summary
+    return dataclasses.replace(
+        summary, face_indices=best.face_indices, contact_points=best.contact_points,
+        fingertip_poses=best.fingertip_poses, epsilon=best.epsilon,
+        distance_difference=best.distance_difference,
+        message=f"{summary.message}; the grasp returned is on faces {list(best.face_indices)}, epsilon = "
+                f"{best.epsilon:.4g}" if best.face_indices != summary.face_indices else
+                f"{summary.message}; the grasp returned has epsilon = {best.epsilon:.4g}")
+
+
 def _planned(obj: GraspObject, face_indices: Sequence[int] | None, options: PlanOptions, initial_points,
              budget: Budget | None, callback: IterationCallback | None,
-             on_grasp: Callable[[PlanResult], None] | None) -> PlanResult:
+             on_grasp: Callable[[PlanResult], None] | None, ascend: bool = True) -> PlanResult:
     budget = Budget.of(budget, options.max_planning_time)
     wanted = options.max_grasps
-    if face_indices is None or len(face_indices) == 0:
+    if _automatic(face_indices):
         if initial_points is not None:
             raise InvalidInputError("initial_points need face_indices (one point per face, in face order): "
                                     "without face_indices the faces are chosen automatically")
@@ -152,6 +172,10 @@ def _planned(obj: GraspObject, face_indices: Sequence[int] | None, options: Plan
                                         wanted=wanted, on_grasp=on_grasp)
         if not found:
             return result
+        if ascend and options.ascent_patience > 0 and not budget.expired():
+            found, words, records = ascended(obj, options, found, budget, callback, on_grasp)
+            result = dataclasses.replace(result, message=f"{result.message}; {words}",
+                                         history=result.history + records)
     else:
         planner = cached_planner(obj, face_indices, options)
         result = planner.plan(initial_points, callback, budget=budget)
@@ -160,6 +184,12 @@ def _planned(obj: GraspObject, face_indices: Sequence[int] | None, options: Plan
         if on_grasp is not None:
             on_grasp(result)
         found = [(result, planner)]
+    found, words = robust_results(found, obj, options, _automatic(face_indices))
+    if not found:
+        return robust_answer(result, [], words)
+    if words:
+        result = dataclasses.replace(result, message=f"{result.message}; {words}")
+    found[0] = (_summarized(result, found[0][0]), found[0][1])
     # The best grasp is refined first: the search for more never takes the budget of its refinement.
     result, planner = found[0]
     first = refine_grasp(planner, result, budget, callback)

@@ -59,7 +59,7 @@ class SurfaceSampler:
     def __init__(self, obj: GraspObject, options: PlanOptions) -> None:
         # over the whole faces; a fingertip in a scene (AdmissibleFaces) keeps the admissible draws only
         self.reach = getattr(obj.faces, "reach", None)
-        geometry = _geometry(getattr(obj.faces, "base_object", obj))
+        geometry = surface_geometry(getattr(obj.faces, "base_object", obj))
         self.triangles, self.triangle_face, self.probability = geometry.triangles, geometry.face, geometry.p
         self.edges = cone_edges_of_frames(geometry.frames, options.friction_coefficient,
                                           options.cone_edges)                   # (F, m, 3)
@@ -145,7 +145,7 @@ _GEOMETRY: "weakref.WeakKeyDictionary[GraspObject, _Geometry]" = weakref.WeakKey
 _GEOMETRY_LOCK = threading.Lock()
 
 
-def _geometry(obj: GraspObject) -> _Geometry:
+def surface_geometry(obj: GraspObject) -> _Geometry:
     """The sampling geometry of an object, computed once per object (the node plans many times on one)."""
     with _GEOMETRY_LOCK:
         if obj in _GEOMETRY:

@@ -43,7 +43,7 @@ _BANNER_LOCK = threading.Lock()
 _banner_done = False
 
 
-def _quiet_highs() -> highspy.Highs:
+def quiet_highs() -> highspy.Highs:
     """A silent HiGHS instance (highspy prints a banner on stdout once per process)."""
     global _banner_done
     with _BANNER_LOCK:
@@ -182,7 +182,7 @@ class QualitativeTest:
     def __init__(self, boundary_tol: float = 1e-6, rank_tol: float = 1e-9) -> None:
         self.boundary_tol = float(boundary_tol)
         self.rank_tol = float(rank_tol)
-        self._highs = _quiet_highs()
+        self._highs = quiet_highs()
         self._highs.setOptionValue("presolve", "off")
         self._lps: dict[tuple[int, int], highspy.HighsLp] = {}
         self._compiled = _CompiledRayLP() if COMPILED_LP else None

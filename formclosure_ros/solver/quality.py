@@ -24,6 +24,8 @@ it ends; past ``SUBSET_LIMIT`` of the set it stops and the whole hull is compute
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
@@ -122,3 +124,84 @@ def _verified_facet_normals(W: np.ndarray) -> np.ndarray | None:
     # No attempt verified (not seen on any tested set): the support over the last normals found is
     # still an upper bound of epsilon, never a value below it.
     return last
+
+
+@dataclass(frozen=True)
+class NearestFacets:
+    """The facets of a wrench set's hull nearest the origin: what a local ascent of epsilon needs.
+
+    Attributes
+    ----------
+    epsilon : float
+        The Ferrari-Canny epsilon (as :func:`ferrari_canny_epsilon`).
+    normals : numpy.ndarray
+        ``(K, 6)`` unit outward normals of the verified facets whose offset is at most ``window`` times
+        epsilon, nearest first.
+    offsets : numpy.ndarray
+        ``(K,)`` their distances from the origin (``offsets[0] == epsilon``).
+    vertices : numpy.ndarray
+        ``(K, 6)`` the rows of ``W`` spanning each facet.
+    """
+
+    epsilon: float
+    normals: np.ndarray
+    offsets: np.ndarray
+    vertices: np.ndarray
+
+
+def nearest_facets(W: np.ndarray, window: float = 1.5,
+                   hint: np.ndarray | None = None) -> NearestFacets | None:
+    """The epsilon of ``W`` and its hull's facets within ``window`` times it; None when the origin is not
+    strictly inside a six-dimensional hull.
+
+    The hull is that of a growing subset, as :func:`ferrari_canny_epsilon`'s, started from ``hint`` (the
+    rows spanning the nearest facets of a nearby wrench set: an ascent's previous step) when given:
+    epsilon is exact when no facet of the subset's hull is nearer than the support of ``W`` bounds it, and
+    a facet is listed only when no row of ``W`` lies beyond it, so each listed facet is one of ``W``'s hull.
+    """
+    W = np.asarray(W, dtype=float)
+    if not _full_dimensional(W):
+        return None
+    tolerance = BOUND_TOLERANCE * np.abs(W).max()
+    chosen = np.zeros(len(W), dtype=bool)
+    if hint is not None and len(hint) > W.shape[1]:
+        chosen[np.asarray(hint)] = True
+    else:
+        chosen[np.linspace(0, len(W) - 1, min(SUBSET_SIZE, len(W))).round().astype(int)] = True
+    while True:
+        rows = np.flatnonzero(chosen)
+        hull = _verified_hull(W[rows]) if _full_dimensional(W[rows]) else None
+        if hull is None:
+            if chosen.all():
+                return None
+            chosen[:] = True
+            continue
+        normals, simplices = hull
+        along = W @ normals.T                                  # (N, facets)
+        support = along.max(axis=0)
+        offsets = (W[rows[simplices[:, 0]]] * normals).sum(axis=1)
+        upper = support.min()
+        if upper <= tolerance:
+            return None
+        nearer = offsets < upper - tolerance                   # not facets of hull(W)
+        if not nearer.any():
+            break
+        chosen[np.unique(along[:, nearer].argmax(axis=0))] = True
+    true = support <= offsets + tolerance
+    keep = np.flatnonzero(true & (offsets <= window * upper + tolerance))
+    keep = keep[np.argsort(offsets[keep])]
+    return NearestFacets(float(upper), normals[keep], offsets[keep], rows[simplices[keep]])
+
+
+def _verified_hull(W: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Unit facet normals and simplices of a verified hull of ``W`` (as :func:`_verified_facet_normals`)."""
+    scale = np.abs(W).max()
+    for options in _ATTEMPTS:
+        try:
+            hull = ConvexHull(W, qhull_options=options)
+        except (QhullError, ValueError):
+            continue
+        normals, offsets = hull.equations[:, :-1], hull.equations[:, -1]
+        if (W @ normals.T + offsets).max() <= FACET_TOLERANCE * scale:
+            return normals, hull.simplices
+    return None

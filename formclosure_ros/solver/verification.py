@@ -17,12 +17,15 @@ grasp with (the planner never calls them).
 * with a fingertip body or a scene (:func:`fingertip_problems`): the fingertip's sphere grown by the
   clearance holds no point of the object, its approach swept in steps of an eighth of its radius meets
   neither the object (distances by trimesh's closest points, not the planner's libigl tree) nor the
-  scene, and no contact is on a support.
+  scene, and no contact is on a support;
+* robust to the normal (:func:`normal_problems`): the grasp stays form closure when a contact near an edge
+  meets the normal of a triangle beside it instead of its face's.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import trimesh
 
 from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.common.result import PlanResult
@@ -77,9 +80,7 @@ def contact_problems(obj: GraspObject, face_indices, contact_points, torque_scal
     faces = [obj.face(int(i)) for i in face_indices]
     model = ContactWrenchModel(faces, options.friction_coefficient, options.cone_edges, obj.center_of_mass,
                                torque_scale)
-    W = model.primitive_wrenches(points)
-    singular = np.linalg.svd(W - W.mean(axis=0), compute_uv=False)
-    if not (singular[-1] > 1e-9 * singular[0] and positive_combination_margin(W) > 0):
+    if not _closed(model.primitive_wrenches(points)):
         problems.append("not form closure by the margin LP")
     step = PROBE * obj.characteristic_length
     normals = np.array([f.normal for f in faces])
@@ -150,3 +151,62 @@ def fingertip_problems(obj: GraspObject, face_indices, contact_points, options: 
         for k in np.flatnonzero(heights < support_clearance - tolerance):
             problems.append(f"finger {k}: its contact is {heights[k]:.3g} above a support")
     return problems
+
+
+def normal_problems(obj: GraspObject, face_indices, contact_points, options: PlanOptions) -> list[str]:
+    """Contacts whose grasp is not form closure under another normal a fingertip may meet there.
+
+    For each contact, every triangle of the object's surface within ``edge_margin`` (times the
+    characteristic length; at least ``1e-6`` of it, so that a contact on an edge or vertex always counts)
+    whose normal differs from the face's gives another normal; the contact's ``m``-edge cone is rebuilt
+    about it (its own tangent frame, by trimesh's closest points over every triangle, not the planner's
+    R-tree) and the grasp checked by the margin LP, one contact at a time and with every contact at its
+    most tilted normal at once.
+    """
+    points = np.asarray(contact_points, dtype=float)
+    faces = [obj.face(int(i)) for i in face_indices]
+    model = ContactWrenchModel(faces, options.friction_coefficient, options.cone_edges, obj.center_of_mass,
+                               options.torque_scale_for(obj.characteristic_length))
+    W = model.primitive_wrenches(points).reshape(len(faces), options.cone_edges, 6)
+    radius = max(options.edge_margin, 1e-6) * obj.characteristic_length
+    triangles = np.asarray(obj.mesh.triangles, dtype=float)
+    normals = np.asarray(obj.mesh.face_normals, dtype=float)
+    problems, tilted = [], W.copy()
+    for i, (face, p) in enumerate(zip(faces, points)):
+        near = trimesh.triangles.closest_point(triangles, np.repeat(p[None], len(triangles), axis=0))
+        others = normals[np.linalg.norm(near - p, axis=1) <= radius]
+        if not (obj.report is not None and obj.report.watertight):      # an open surface's either side
+            others = others * np.where(others @ face.normal < 0.0, -1.0, 1.0)[:, None]
+        others = others[others @ face.normal < 1.0 - 1e-12]
+        worst = None
+        for normal in others:
+            wrenches = _cone_wrenches(normal, p, options, model)
+            if not _closed(np.concatenate([np.delete(W, i, axis=0).reshape(-1, 6), wrenches])):
+                problems.append(f"contact {i} is not form closure under an adjacent normal "
+                                f"{np.degrees(np.arccos(np.clip(normal @ face.normal, -1, 1))):.3g} deg "
+                                "from its face's")
+                break
+            if worst is None or normal @ face.normal < worst @ face.normal:
+                worst = normal
+        if worst is not None:
+            tilted[i] = _cone_wrenches(worst, p, options, model)
+    if not problems and not _closed(tilted.reshape(-1, 6)):
+        problems.append("not form closure with every contact at its most tilted adjacent normal")
+    return problems
+
+
+def _cone_wrenches(normal: np.ndarray, point: np.ndarray, options: PlanOptions,
+                   model: ContactWrenchModel) -> np.ndarray:
+    """``(m, 6)`` the primitive wrenches of an ``m``-edge cone about the outward ``normal`` at ``point``."""
+    n_in = -normal / np.linalg.norm(normal)
+    t1 = np.cross(n_in, [1.0, 0.0, 0.0] if abs(n_in[0]) < 0.9 else [0.0, 1.0, 0.0])
+    t1 /= np.linalg.norm(t1)
+    t2 = np.cross(n_in, t1)
+    theta = 2.0 * np.pi * np.arange(options.cone_edges) / options.cone_edges
+    s = n_in + options.friction_coefficient * (np.cos(theta)[:, None] * t1 + np.sin(theta)[:, None] * t2)
+    return np.hstack([s, model.torque_scale * np.cross(point - model.center, s)])
+
+
+def _closed(W: np.ndarray) -> bool:
+    singular = np.linalg.svd(W - W.mean(axis=0), compute_uv=False)
+    return bool(singular[-1] > 1e-9 * singular[0] and positive_combination_margin(W) > 0)

@@ -64,6 +64,33 @@ def cone_edges_of_frames(frames: np.ndarray, mu: float, m: int) -> np.ndarray:
     return frames[:, None, 2] + mu * (cos * frames[:, None, 0] + sin * frames[:, None, 1])
 
 
+def robust_friction(mu: float, m: int, spread: np.ndarray) -> np.ndarray:
+    """Friction coefficients that keep a contact's cone inside the cone of every normal it may meet.
+
+    A contact whose normal cone (:class:`~formclosure_ros.geometry.normals.NormalCones`) spreads by
+    ``spread`` radians about its face's normal ``n`` is given the ``m``-edge cone of half-angle
+    ``atan(mu cos(pi / m)) - spread`` about ``n``: that cone lies in the circular cone of half-angle
+    ``atan(mu cos(pi / m))`` about every normal ``n'`` within the spread, which lies in the ``m``-edge cone
+    of ``mu`` about ``n'`` however it is turned.  Its wrenches are thus positive combinations of the
+    wrenches under any of those normals, and a grasp that is form closure with them is form closure
+    whichever normal the fingertip meets.  ``mu`` itself where the spread is 0; 0 or less: no cone fits
+    (the contact is on an edge sharper than its friction cone).
+
+    Parameters
+    ----------
+    spread
+        ``(n,)`` spreads of the contacts' normal cones, in radians.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(n,)`` friction coefficients (``tan`` of the half-angles; negative where no cone fits).
+    """
+    spread = np.asarray(spread, dtype=float)
+    inscribed = np.arctan(mu * np.cos(np.pi / m))
+    return np.where(spread > 0.0, np.tan(np.clip(inscribed - spread, -np.pi / 4, None)), mu)
+
+
 def friction_cone_edges(face: Face, mu: float, m: int) -> np.ndarray:
     """Edges ``s_jl`` of the linearized friction cone on a face (eq. 1).
 

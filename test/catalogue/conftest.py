@@ -10,8 +10,9 @@ from formclosure_ros.common.options import PlanOptions
 
 @pytest.fixture(scope="session")
 def OPTIONS():
-    """Three ranked grasps per plan."""
-    return PlanOptions(max_grasps=3)
+    """Three ranked grasps per plan, from the search alone (no epsilon ascent: a plan that ends before its
+    time limit is the same on every machine, which the catalogue's tests compare)."""
+    return PlanOptions(max_grasps=3, ascent_patience=0)
 
 
 @pytest.fixture(scope="session")

@@ -78,6 +78,8 @@ def test_a_file_changed_while_it_is_read_and_a_failing_plan_are_recorded(meshes,
 
 def test_the_options_hash_ignores_the_time_limit_only(OPTIONS):
     base = grasp_rows.options_hash(OPTIONS)
-    assert grasp_rows.options_hash(PlanOptions(max_grasps=3, max_planning_time=60.0)) == base
+    same = PlanOptions(max_grasps=3, ascent_patience=0, max_planning_time=60.0)
+    assert grasp_rows.options_hash(same) == base
     for changed in (dict(seed=1), dict(cone_edges=6), dict(max_grasps=2), dict(fingertip_radius=0.01)):
-        assert grasp_rows.options_hash(PlanOptions(**{"max_grasps": 3, **changed})) != base, changed
+        other = PlanOptions(**{"max_grasps": 3, "ascent_patience": 0, **changed})
+        assert grasp_rows.options_hash(other) != base, changed

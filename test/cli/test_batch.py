@@ -147,7 +147,8 @@ def test_a_write_error_keeps_what_was_written_and_ends_in_one_line(meshes, tmp_p
     monkeypatch.setattr(dask_runner, "FLUSH_SECONDS", -1.0)       # a part after every mesh
     out = tmp_path / "db"
     argv = [str(meshes / name) for name in ("box.stl", "cylinder.stl", "sphere.obj")]
-    code = batch.main([*argv, "--out", str(out), "--fingers", "4", "--grasps", "2", "--synchronous"])
+    code = batch.main([*argv, "--out", str(out), "--fingers", "4", "--grasps", "2", "--synchronous",
+                       "--ascent-patience", "0"])
     captured = capsys.readouterr()
     assert code == batch.EXIT_FAILURES and captured.out == ""
     err = captured.err.strip()
@@ -158,7 +159,8 @@ def test_a_write_error_keeps_what_was_written_and_ends_in_one_line(meshes, tmp_p
     assert {r["mesh_path"] for k in written.keys() for r in written.query(*k)} == {argv[0]}
     assert len(written) == 2
     monkeypatch.setattr(pq, "write_table", real_write)
-    assert batch.main([*argv, "--out", str(out), "--fingers", "4", "--grasps", "2", "--synchronous"]) == 0
+    assert batch.main([*argv, "--out", str(out), "--fingers", "4", "--grasps", "2", "--synchronous",
+                       "--ascent-patience", "0"]) == 0
     assert "3 meshes (1 already in" in capsys.readouterr().out
 
 

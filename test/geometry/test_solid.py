@@ -18,7 +18,7 @@ from formclosure_ros.benchmarks.soups import touching_decomposition as _touching
 from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.solver.verification import contact_problems, winding_number
 
-OPTIONS = PlanOptions(friction_coefficient=0.5, max_grasps=3)
+OPTIONS = PlanOptions(friction_coefficient=0.5, max_grasps=3, max_planning_time=1.0)
 
 
 SOUPS = {

@@ -46,7 +46,8 @@ def test_a_surface_saved_twice_is_one_surface():
     assert len(obj.faces) == 6 and obj.report.duplicates_removed == 12 and obj.report.bodies_in_file == 1
     assert obj.center_of_mass_source == 'volume' and obj.report.watertight
     np.testing.assert_allclose(obj.center_of_mass, 0.0, atol=1e-12)
-    result = plan_grasp(obj, options=PlanOptions(finger_count=5, friction_coefficient=0.5))
+    options = PlanOptions(finger_count=5, friction_coefficient=0.5, max_planning_time=1.0)
+    result = plan_grasp(obj, options=options)
     assert result.success
     gaps = np.linalg.norm(result.contact_points[:, None] - result.contact_points[None], axis=2)
     assert gaps[np.triu_indices(5, 1)].min() > 0  # no two fingers on one point
@@ -71,7 +72,7 @@ def test_overlapping_pieces_are_their_union():
     for face in obj.faces:                                   # every face is on the outer surface
         inside_the_face = np.mean(face.region_vertices, axis=0)
         _assert_on_the_outer_surface(obj, inside_the_face[None], [face.index])
-    result = plan_grasp(obj, options=PlanOptions(friction_coefficient=0.5))
+    result = plan_grasp(obj, options=PlanOptions(friction_coefficient=0.5, max_planning_time=1.0))
     assert result.success
     _assert_on_the_outer_surface(obj, result.contact_points, result.face_indices)
 
@@ -148,7 +149,8 @@ def test_a_convex_decomposition_is_grasped_on_its_outer_surface(name, pieces):
     parts = _pieces_of(soup)
     assert len(parts) == pieces
     for fingers in (3, 4):
-        result = plan_grasp(obj, options=PlanOptions(finger_count=fingers, friction_coefficient=0.5))
+        options = PlanOptions(finger_count=fingers, friction_coefficient=0.5, max_planning_time=1.0)
+        result = plan_grasp(obj, options=options)
         assert result.success, result.message
         _assert_on_the_outer_surface(obj, result.contact_points, result.face_indices)
         step = 1e-4 * obj.characteristic_length

@@ -29,6 +29,6 @@ def test_a_batch_of_face_sets_answers_as_single_requests():
 
 def test_a_batch_of_objects(cube):
     sphere = object_from_mesh(trimesh.creation.icosphere(subdivisions=2))
-    results = plan_objects([cube, sphere, cube], PlanOptions(finger_count=3))
+    results = plan_objects([cube, sphere, cube], PlanOptions(finger_count=3, ascent_patience=0))
     assert len(results) == 3 and results[0].success and results[2].success
     assert results[0].face_indices == results[2].face_indices

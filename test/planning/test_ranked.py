@@ -40,7 +40,7 @@ def _check_ranked(obj, result, options, wanted):
 @pytest.mark.parametrize('mesh, wanted', [('torus_coacd.obj', 4), ('bracket_coacd.stl', 3)])
 def test_automatic_faces_give_distinct_ranked_verified_grasps(mesh, wanted):
     obj = load_object(MESHES / mesh)
-    options = PlanOptions(max_grasps=wanted, max_planning_time=20.0)
+    options = PlanOptions(max_grasps=wanted, max_planning_time=20.0, ascent_patience=4)
     grasps = _check_ranked(obj, plan_grasp(obj, options=options), options, wanted)
     assert len(grasps) == wanted  # these objects have many form-closure face sets
 

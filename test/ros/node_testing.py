@@ -81,7 +81,10 @@ class Graph:
 
     def __init__(self, context, executor, overrides=(), subscribe=True):
         self.context, self.executor = context, executor
-        self.node = GraspPlannerNode(context=context, parameter_overrides=list(overrides))
+        # the node's mechanics, not the epsilon ascent (seconds a plan on curved objects), unless asked
+        given = {p.name for p in overrides}
+        quick = [] if 'ascent_patience' in given else [Parameter('ascent_patience', value=0)]
+        self.node = GraspPlannerNode(context=context, parameter_overrides=quick + list(overrides))
         self.client_node = rclpy.create_node('test_client', context=context)
         self.nodes = [self.node, self.client_node]
         for node in self.nodes:

@@ -23,8 +23,9 @@ def _grasps(response):
 
 
 def _database(tmp_path, mesh_path, **options):
-    """A database of one mesh, as ``formclosure-batch --fingers 4 --mu 0.1`` writes it for these options."""
-    options = PlanOptions(**options)
+    """A database of one mesh, as ``formclosure-batch --fingers 4 --mu 0.1`` writes it for these options
+    (and the test node's ``ascent_patience`` 0)."""
+    options = PlanOptions(**{"ascent_patience": 0, **options})
     rows = grasp_rows.object_rows(str(mesh_path), [(options.finger_count, options.friction_coefficient)],
                                   options)
     assert rows[0]['status'] == 'grasp'
@@ -139,7 +140,7 @@ def test_a_slow_load_does_not_hold_up_a_request(planner_graph, tmp_path, held_pa
 
 def _craft(tmp_path, mesh, name, craft):
     """A database of ``mesh`` whose best row ``craft`` changed."""
-    options = PlanOptions()
+    options = PlanOptions(ascent_patience=0)
     rows = grasp_rows.object_rows(str(mesh), [(options.finger_count, options.friction_coefficient)], options)
     craft(rows[0])
     grasp_database.write_rows(tmp_path / name, rows)
@@ -201,7 +202,7 @@ def test_a_database_of_a_scaled_mesh_answers_requests_of_that_scale_only(
     monkeypatch.setattr(database_source, 'RECHECK_SECONDS', 0.0)
     mesh = tmp_path / 'cylinder_mm.stl'
     trimesh.creation.cylinder(30.0, 120.0, sections=10).export(mesh)          # millimetres
-    options = PlanOptions(max_grasps=2)
+    options = PlanOptions(max_grasps=2, ascent_patience=0)
     load = grasp_rows.load_key(mesh_scale=[0.001])
     rows = grasp_rows.object_rows(str(mesh), [(options.finger_count, options.friction_coefficient)],
                                   options, load=load)

@@ -305,7 +305,8 @@ def test_memory_returns_to_its_level_after_a_soak_of_goals_with_inline_meshes(tm
     goal = ComputeGrasp.Goal(mesh=Mesh(
         vertices=[Point(x=float(x), y=float(y), z=float(z)) for x, y, z in box.vertices],
         triangles=[MeshTriangle(vertex_indices=[int(i) for i in t]) for t in box.faces]))
-    with _running_node(tmp_path) as (node, log_path, client_node, executor, plan):
+    # memory, not quality: without the epsilon ascent (its per-object trees go with the object too)
+    with _running_node(tmp_path, 'ascent_patience:=0') as (node, log_path, client_node, executor, plan):
         action = ActionClient(client_node, ComputeGrasp, '/grasp_planner/compute_grasp')
         try:
             assert action.wait_for_server(timeout_sec=CALL_TIMEOUT)

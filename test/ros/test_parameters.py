@@ -10,7 +10,7 @@ from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import DescribeParameters, GetParameters
 from rclpy.parameter import Parameter
 
-from formclosure_ros.common.options import PLAN_OPTIONS, PRESETS
+from formclosure_ros.common.options import PLAN_OPTIONS, PRESETS, PlanOptions
 from formclosure_ros.ros.parameters import NODE_OPTIONS, PARAMETERS, parameter_defaults, readme_table
 
 from node_testing import INFEASIBLE, NOT_FOUND, PAPER_FACES, ROOT
@@ -95,7 +95,8 @@ def test_parameters_bad_values_are_refused_and_the_old_value_stays(ros, name, va
     assert ros.plan().success  # the node still plans with its old settings
 
 
-def test_parameters_are_the_option_spec_and_match_the_yaml(ros):
+def test_parameters_are_the_option_spec_and_match_the_yaml(planner_graph):
+    ros = planner_graph(overrides=[Parameter('ascent_patience', value=PlanOptions().ascent_patience)])
     with open(ROOT / 'config' / 'grasp_planner.yaml') as f:
         yaml_values = yaml.safe_load(f)['grasp_planner']['ros__parameters']
     assert yaml_values == parameter_defaults()
