@@ -107,8 +107,13 @@ def _decreasing(values: list[float]) -> bool:
 
 
 def _geomean(values) -> float:
-    values = [v for v in values if v > 0]
-    return math.exp(sum(math.log(v) for v in values) / len(values)) if values else float("nan")
+    """The geometric mean (0 when any value is: an object without a grasp in time counts)."""
+    values = list(values)
+    if not values:
+        return float("nan")
+    if min(values) <= 0:
+        return 0.0
+    return math.exp(sum(math.log(v) for v in values) / len(values))
 
 
 def summary(rows: list[dict], seconds: float) -> dict:

@@ -49,6 +49,7 @@ from formclosure_ros.planning.sampling import SurfaceSampler, surface_geometry
 from formclosure_ros.solver.closure import quiet_highs, shared_test
 from formclosure_ros.solver.planner import GraspPlanner, IterationCallback, cached_planner
 from formclosure_ros.solver.quality import NearestFacets, ferrari_canny_epsilon, nearest_facets
+from formclosure_ros.solver.wrenches import edge_wrenches, narrowed_cones
 
 #: Facets within this factor of epsilon enter the step's LP, the nearest ``FACETS`` at most.
 WINDOW, FACETS = 1.5, 40
@@ -210,8 +211,7 @@ class EpsilonAscent:
         mu = robust_mu(self.obj, self.options, faces, points)
         if (mu <= 0.0).any():
             return None
-        n_in = -normals[:, None, :]
-        edges = n_in + (mu / self.mu)[:, None, None] * (self.sampler.edges[faces] - n_in)   # (n, m, 3)
+        edges = narrowed_cones(self.sampler.edges[faces], -normals, mu, self.mu)            # (n, m, 3)
         if smooth:
             normals, edges = self.surface.smooth(faces, points, edges)
         facets = nearest_facets(self._wrenches(edges, points), WINDOW, hint)
@@ -226,8 +226,7 @@ class EpsilonAscent:
                        state.facets.epsilon, steps)
 
     def _wrenches(self, edges: np.ndarray, points: np.ndarray) -> np.ndarray:
-        torques = self.sampler.torque_scale * np.cross((points - self.sampler.center)[:, None, :], edges)
-        return np.concatenate([edges, torques], axis=2).reshape(-1, 6)
+        return edge_wrenches(edges, points, self.sampler.center, self.sampler.torque_scale)
 
     def _allowed(self, faces: np.ndarray, points: np.ndarray) -> bool:
         """Fingers on distinct faces, ``min_contact_distance`` apart, admissible for a fingertip in a
@@ -450,18 +449,17 @@ def _distinct(a: Optimum, b: Optimum, distance: float) -> bool:
     return bool(np.linalg.norm(a.points - b.points, axis=1).max() > distance)
 
 
-def ascended(obj: GraspObject, options: PlanOptions, found: list, budget: Budget,
+def ascended(obj: GraspObject, options: PlanOptions, base: PlanResult, found: list, budget: Budget,
              callback: IterationCallback | None = None,
              on_grasp: Callable[[PlanResult], None] | None = None) -> tuple[list, str, tuple]:
-    """The grasps ``found`` (form-closure results with their planners, best first) with the distinct
-    local optima of :func:`ascend_over_surface` started from them, all best epsilon first; what the
-    ascent did in words; and its history records.
+    """The grasps ``found`` (form-closure results with their planners, best first; may be empty) with
+    the distinct local optima of :func:`ascend_over_surface` started from them, all best epsilon first;
+    what the ascent did in words; and its history records.
 
-    Each optimum becomes a result of its faces (sorted), tested again by the qualitative test and
-    recorded (``qp_status`` ``"epsilon ascent"``; ``callback`` is called with each record as it is
-    made); ``on_grasp`` is called with each one that raises the best.
+    Each optimum becomes a result of its faces (sorted) with ``base``'s other fields, tested again by
+    the qualitative test and recorded (``qp_status`` ``"epsilon ascent"``; ``callback`` is called with
+    each record as it is made); ``on_grasp`` is called with each one that raises the best.
     """
-    base, _ = found[0]
     fingers = len(base.face_indices)
     starts = [(r.face_indices, r.contact_points) for r, _ in found]
     rng = np.random.default_rng([options.seed, 2])

@@ -172,10 +172,11 @@ def _planned(obj: GraspObject, face_indices: Sequence[int] | None, options: Plan
                                         wanted=wanted, on_grasp=on_grasp)
         if not found:
             return result
+        found, words = robust_results(found, obj, options)   # the ascent starts from robust grasps
         if ascend and options.ascent_patience > 0 and not budget.expired():
-            found, words, records = ascended(obj, options, found, budget, callback, on_grasp)
-            result = dataclasses.replace(result, message=f"{result.message}; {words}",
-                                         history=result.history + records)
+            found, ascent, records = ascended(obj, options, result, found, budget, callback, on_grasp)
+            words = "; ".join(w for w in (words, ascent) if w)
+            result = dataclasses.replace(result, history=result.history + records)
     else:
         planner = cached_planner(obj, face_indices, options)
         result = planner.plan(initial_points, callback, budget=budget)
@@ -183,8 +184,7 @@ def _planned(obj: GraspObject, face_indices: Sequence[int] | None, options: Plan
             return result
         if on_grasp is not None:
             on_grasp(result)
-        found = [(result, planner)]
-    found, words = robust_results(found, obj, options, _automatic(face_indices))
+        found, words = robust_results([(result, planner)], obj, options, enforce=False)
     if not found:
         return robust_answer(result, [], words)
     if words:

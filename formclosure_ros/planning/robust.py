@@ -24,7 +24,7 @@ from formclosure_ros.geometry.mesh import GraspObject
 from formclosure_ros.geometry.normals import NormalCones
 from formclosure_ros.solver.planner import GraspPlanner, cached_planner
 from formclosure_ros.solver.quality import ferrari_canny_epsilon
-from formclosure_ros.solver.wrenches import ContactWrenchModel, robust_friction
+from formclosure_ros.solver.wrenches import ContactWrenchModel, edge_wrenches, narrowed_cones, robust_friction
 
 
 def robust_mu(obj: GraspObject, options: PlanOptions, faces, points: np.ndarray) -> np.ndarray:
@@ -41,10 +41,8 @@ def robust_mu(obj: GraspObject, options: PlanOptions, faces, points: np.ndarray)
 def robust_wrenches(model: ContactWrenchModel, points: np.ndarray, mu: np.ndarray) -> np.ndarray:
     """``(n m, 6)`` the primitive wrenches of ``model``'s faces at ``points`` with the friction
     coefficients ``mu`` (one per contact) in place of the model's."""
-    n_in = model.frames[:, 2][:, None, :]
-    edges = n_in + (np.asarray(mu) / model.mu)[:, None, None] * (model.edges - n_in)
-    torques = model.torque_scale * np.cross((np.asarray(points) - model.center)[:, None, :], edges)
-    return np.concatenate([edges, torques], axis=2).reshape(-1, 6)
+    edges = narrowed_cones(model.edges, model.frames[:, 2], mu, model.mu)
+    return edge_wrenches(edges, np.asarray(points, dtype=float), model.center, model.torque_scale)
 
 
 def robust(planner: GraspPlanner, points: np.ndarray) -> bool:

@@ -27,7 +27,7 @@ from formclosure_ros.geometry.mesh import GraspObject
 from formclosure_ros.geometry.polygons import points_on_triangles
 from formclosure_ros.solver.closure import shared_test
 from formclosure_ros.solver.quality import ferrari_canny_epsilon
-from formclosure_ros.solver.wrenches import cone_edges_of_frames, tangent_frames
+from formclosure_ros.solver.wrenches import cone_edges_of_frames, edge_wrenches, tangent_frames
 
 #: Separating directions kept for the screen.
 _BANK_SIZE = 32
@@ -87,9 +87,7 @@ class SurfaceSampler:
 
     def wrenches(self, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
         """``(S, n m, 6)`` primitive wrenches (eqs. 2-3) of ``S`` grasps, fingers in the given order."""
-        s = self.edges[faces]                                                   # (S, n, m, 3)
-        torques = self.torque_scale * np.cross((points - self.center)[:, :, None, :], s)
-        return np.concatenate([s, torques], axis=3).reshape(len(faces), s.shape[1] * s.shape[2], 6)
+        return edge_wrenches(self.edges[faces], points, self.center, self.torque_scale)
 
 
 def sample_face_sets(obj: GraspObject, fingers: int, options: PlanOptions, rng: np.random.Generator,

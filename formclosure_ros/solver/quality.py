@@ -110,6 +110,15 @@ def _nearest_facet_normals(W: np.ndarray) -> np.ndarray | None:
 
 def _verified_facet_normals(W: np.ndarray) -> np.ndarray | None:
     """Unit facet normals of a hull of ``W`` that no point lies beyond; None if qhull finds none."""
+    hull = _hull(W)
+    # No attempt verified (not seen on any tested set): the support over the last normals found is
+    # still an upper bound of epsilon, never a value below it.
+    return None if hull is None else hull[0]
+
+
+def _hull(W: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool] | None:
+    """Unit facet normals, simplices and whether they are verified (no point beyond a facet) of the first
+    of ``_ATTEMPTS`` that verifies, else of the last that qhull finished; None if none did."""
     scale = np.abs(W).max()
     last = None
     for options in _ATTEMPTS:
@@ -119,10 +128,8 @@ def _verified_facet_normals(W: np.ndarray) -> np.ndarray | None:
             continue
         normals, offsets = hull.equations[:, :-1], hull.equations[:, -1]
         if (W @ normals.T + offsets).max() <= FACET_TOLERANCE * scale:
-            return normals
-        last = normals
-    # No attempt verified (not seen on any tested set): the support over the last normals found is
-    # still an upper bound of epsilon, never a value below it.
+            return normals, hull.simplices, True
+        last = normals, hull.simplices, False
     return last
 
 
@@ -170,13 +177,13 @@ def nearest_facets(W: np.ndarray, window: float = 1.5,
         chosen[np.linspace(0, len(W) - 1, min(SUBSET_SIZE, len(W))).round().astype(int)] = True
     while True:
         rows = np.flatnonzero(chosen)
-        hull = _verified_hull(W[rows]) if _full_dimensional(W[rows]) else None
-        if hull is None:
+        hull = _hull(W[rows]) if _full_dimensional(W[rows]) else None
+        if hull is None or not hull[2]:
             if chosen.all():
                 return None
             chosen[:] = True
             continue
-        normals, simplices = hull
+        normals, simplices, _ = hull
         along = W @ normals.T                                  # (N, facets)
         support = along.max(axis=0)
         offsets = (W[rows[simplices[:, 0]]] * normals).sum(axis=1)
@@ -191,17 +198,3 @@ def nearest_facets(W: np.ndarray, window: float = 1.5,
     keep = np.flatnonzero(true & (offsets <= window * upper + tolerance))
     keep = keep[np.argsort(offsets[keep])]
     return NearestFacets(float(upper), normals[keep], offsets[keep], rows[simplices[keep]])
-
-
-def _verified_hull(W: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """Unit facet normals and simplices of a verified hull of ``W`` (as :func:`_verified_facet_normals`)."""
-    scale = np.abs(W).max()
-    for options in _ATTEMPTS:
-        try:
-            hull = ConvexHull(W, qhull_options=options)
-        except (QhullError, ValueError):
-            continue
-        normals, offsets = hull.equations[:, :-1], hull.equations[:, -1]
-        if (W @ normals.T + offsets).max() <= FACET_TOLERANCE * scale:
-            return normals, hull.simplices
-    return None

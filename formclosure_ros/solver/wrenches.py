@@ -64,6 +64,22 @@ def cone_edges_of_frames(frames: np.ndarray, mu: float, m: int) -> np.ndarray:
     return frames[:, None, 2] + mu * (cos * frames[:, None, 0] + sin * frames[:, None, 1])
 
 
+def edge_wrenches(edges: np.ndarray, points: np.ndarray, center: np.ndarray,
+                  torque_scale: float) -> np.ndarray:
+    """``(..., n m, 6)`` the primitive wrenches (eqs. 2-3) of cone edges ``(..., n, m, 3)`` at contact
+    points ``(..., n, 3)``, torques about ``center`` times ``torque_scale``, finger by finger."""
+    torques = torque_scale * np.cross((points - center)[..., None, :], edges)
+    wrenches = np.concatenate([np.broadcast_to(edges, torques.shape), torques], axis=-1)
+    return wrenches.reshape(*wrenches.shape[:-3], -1, 6)
+
+
+def narrowed_cones(edges: np.ndarray, n_in: np.ndarray, mu: np.ndarray, nominal: float) -> np.ndarray:
+    """``(n, m, 3)`` the cone edges ``edges`` (of friction ``nominal`` about the inward normals ``n_in``,
+    ``(n, 3)``) with each contact's friction ``mu[i]`` instead (:func:`robust_friction`)."""
+    n_in = np.asarray(n_in)[:, None, :]
+    return n_in + (np.asarray(mu) / nominal)[:, None, None] * (edges - n_in)
+
+
 def robust_friction(mu: float, m: int, spread: np.ndarray) -> np.ndarray:
     """Friction coefficients that keep a contact's cone inside the cone of every normal it may meet.
 

@@ -43,3 +43,5 @@ def test_the_summary_flags_an_epsilon_that_falls_with_more_time():
     assert s["not_non_decreasing"] == ["b"] and s["false_claims"] == 1
     assert s["vs_long_sampling_geomean"][5.0] == pytest.approx(np.sqrt(0.4 / 0.35 * 0.4 / 0.4))
     assert s["vs_long_sampling_min"][1.0] == pytest.approx(0.3 / 0.4)
+    rows[1]["planner"][0.1] = 0.0                  # no grasp in time: the mean says so
+    assert summary(rows, 30.0)["vs_long_sampling_geomean"][0.1] == 0.0

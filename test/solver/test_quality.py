@@ -78,7 +78,7 @@ def test_a_hull_with_an_invalid_facet_is_not_used(monkeypatch):
     class CorruptedQ0:
         def __init__(self, points, qhull_options=None):
             hull = QhullConvexHull(points, qhull_options=qhull_options)
-            self.equations = hull.equations.copy()
+            self.equations, self.simplices = hull.equations.copy(), hull.simplices
             calls.append(qhull_options)
             if qhull_options == 'Q0':
                 self.equations[0, -1] += 0.05 * np.abs(points).max()   # pulled in: points beyond it
