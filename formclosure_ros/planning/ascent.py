@@ -71,6 +71,8 @@ SCREEN_DRAWS = 400
 BETTER = 1.0 + 1e-3
 #: Faces whose normals differ from a face's by more than this (degrees) are not its smooth neighbours.
 SMOOTH_NEIGHBOUR = 30.0
+#: Local optima made results per ranked grasp asked (the best first).
+CONVERTED_PER_GRASP = 2
 #: Triangles of the contact regions a moved point is projected onto (the nearest by their centroid).
 PROJECTION_CANDIDATES = 16
 
@@ -481,9 +483,11 @@ def ascended(obj: GraspObject, options: PlanOptions, base: PlanResult, found: li
         if pair is not None and on_grasp is not None:
             on_grasp(pair[0])
     optima, made = ascend_over_surface(obj, options, starts, fingers, budget, rng, better)
-    pairs = [p for p in (result_of(o) for o in optima) if p is not None]
+    # the best few become results (a planner each): what a ranked answer can use, not every optimum
+    kept = optima[:CONVERTED_PER_GRASP * options.max_grasps]
+    pairs = [p for p in (result_of(o) for o in kept) if p is not None]
     top = max((r.epsilon for r, _ in pairs), default=0.0)
-    words = (f"epsilon ascent over the surface: {made} ascent(s), {len(pairs)} distinct local optima, the "
+    words = (f"epsilon ascent over the surface: {made} ascent(s), {len(optima)} distinct local optima, the "
              f"best of epsilon {top:.4g}")
     everything = sorted(found + pairs, key=lambda pair: -pair[0].epsilon)
     return everything, words, tuple(records)
