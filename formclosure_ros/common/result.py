@@ -6,6 +6,8 @@ faces, refinement) builds a new one with :func:`dataclasses.replace` instead of 
 
 from __future__ import annotations
 
+import dataclasses
+
 from dataclasses import dataclass, field, fields
 from typing import Mapping
 
@@ -224,6 +226,15 @@ class PlanResult(_Checked):
     @property
     def distance_history(self) -> list[float]:
         return [r.distance_difference for r in self.history]
+
+    def with_grasps(self, grasps, message: str) -> "PlanResult":
+        """This result holding the ranked ``grasps`` (non-empty, best first) and describing the first, with
+        ``message``."""
+        best = grasps[0]
+        return dataclasses.replace(
+            self, face_indices=best.face_indices, contact_points=best.contact_points,
+            fingertip_poses=best.fingertip_poses, epsilon=best.epsilon,
+            distance_difference=best.distance_difference, grasps=tuple(grasps), message=message)
 
     @classmethod
     def invalid(cls, message: str) -> "PlanResult":

@@ -44,6 +44,7 @@ from formclosure_ros.common.budget import Budget
 from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.common.result import PlanResult
 from formclosure_ros.geometry.mesh import GraspObject
+from formclosure_ros.planning.ranked import distinct, same_grasp_distance
 from formclosure_ros.planning.robust import robust_mu
 from formclosure_ros.planning.sampling import SurfaceSampler, surface_geometry
 from formclosure_ros.solver.closure import quiet_highs, shared_test
@@ -86,7 +87,7 @@ class Optimum:
     """
 
     face_indices: tuple[int, ...]
-    points: np.ndarray
+    contact_points: np.ndarray
     epsilon: float
     robust_epsilon: float
     steps: int
@@ -407,7 +408,7 @@ def ascend_over_surface(obj: GraspObject, options: PlanOptions, starts: list[tup
     ``on_better`` is called with each optimum that raises the best.
     """
     ascent = EpsilonAscent(obj, options)
-    distance = max(options.min_contact_distance, 1e-6) * obj.characteristic_length
+    distance = same_grasp_distance(options, obj.characteristic_length)
     optima: list[Optimum] = []
     best, idle, made, empty = 0.0, 0, 0, 0
     queue = list(starts)
@@ -439,16 +440,10 @@ def ascend_over_surface(obj: GraspObject, options: PlanOptions, starts: list[tup
                 on_better(found)
         else:
             idle += 1
-        if all(_distinct(found, o, distance) for o in optima):
+        if all(distinct(found, o, distance) for o in optima):
             optima.append(found)
     optima.sort(key=lambda o: -o.epsilon)
     return optima, made
-
-
-def _distinct(a: Optimum, b: Optimum, distance: float) -> bool:
-    if a.face_indices != b.face_indices:
-        return True
-    return bool(np.linalg.norm(a.points - b.points, axis=1).max() > distance)
 
 
 def ascended(obj: GraspObject, options: PlanOptions, base: PlanResult, found: list, budget: Budget,
@@ -497,7 +492,7 @@ def _as_result(obj, options, base: PlanResult, optimum: Optimum) -> tuple[PlanRe
     """The result of an optimum on its (sorted) faces, or None if its own planner's test disagrees."""
     order = np.argsort(optimum.face_indices)
     faces = tuple(optimum.face_indices[i] for i in order)
-    points = optimum.points[order]
+    points = optimum.contact_points[order]
     planner = cached_planner(obj, faces, options)
     W = planner.model.primitive_wrenches(points)
     test = planner.test(W)

@@ -10,7 +10,6 @@ are farther apart than ``min_contact_distance`` (times the characteristic length
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 from typing import Callable
 
@@ -28,17 +27,23 @@ SAME_POINT = 1e-6
 Found = tuple[PlanResult, GraspPlanner]
 
 
-def distinct(a: PlanResult, b: PlanResult, min_distance: float) -> bool:
-    """Whether two grasps differ: other faces, or a finger's contacts farther apart than ``min_distance``."""
+def distinct(a, b, min_distance: float) -> bool:
+    """Whether two grasps (anything with ``face_indices`` and ``contact_points``: results, local optima)
+    differ: other faces, or a finger's contacts farther apart than ``min_distance``."""
     if a.face_indices != b.face_indices:
         return True
     gaps = np.linalg.norm(np.asarray(a.contact_points) - np.asarray(b.contact_points), axis=1)
     return bool(gaps.max() > min_distance)
 
 
+def same_grasp_distance(options, length: float) -> float:
+    """Contacts closer than this are the same contact, for :func:`distinct` (``min_contact_distance``, at
+    least ``SAME_POINT``, times the characteristic length ``length``)."""
+    return max(options.min_contact_distance, SAME_POINT) * length
+
+
 def _min_distance(planner: GraspPlanner) -> float:
-    length = planner.obj.characteristic_length
-    return max(planner.options.min_contact_distance, SAME_POINT) * length
+    return same_grasp_distance(planner.options, planner.obj.characteristic_length)
 
 
 def add_distinct(kept: list[Found], candidate: Found) -> bool:
@@ -95,8 +100,4 @@ def ranked(result: PlanResult, grasps: list[PlanResult], wanted: int,
         message = f"{message}; {len(order)} of {wanted} grasps asked, ranked by epsilon{fewer}"
     if best is not result:
         message = f"{message}; the best is on faces {list(best.face_indices)}, epsilon = {best.epsilon:.4g}"
-    return dataclasses.replace(
-        result, face_indices=best.face_indices, contact_points=best.contact_points,
-        fingertip_poses=best.fingertip_poses, epsilon=best.epsilon,
-        distance_difference=best.distance_difference, grasps=tuple(Grasp.of(r) for r in order),
-        message=message)
+    return result.with_grasps([Grasp.of(r) for r in order], message)

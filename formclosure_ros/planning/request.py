@@ -123,12 +123,7 @@ def _admissible_only(result: PlanResult, faces) -> PlanResult:
             result, status=PlanStatus.NOT_FOUND, grasps=(), epsilon=0.0,
             message=f"no admissible form-closure grasp: the {dropped} found failed the fingertip's check at "
                     f"their contacts ({result.message})")
-    best = kept[0]
-    return dataclasses.replace(
-        result, face_indices=best.face_indices, contact_points=best.contact_points,
-        fingertip_poses=best.fingertip_poses, epsilon=best.epsilon,
-        distance_difference=best.distance_difference,
-        grasps=tuple(kept), message=f"{result.message}; {dropped} grasp(s) failed the fingertip's check at "
+    return result.with_grasps(kept, f"{result.message}; {dropped} grasp(s) failed the fingertip's check at "
                                     f"their contacts and were dropped")
 
 

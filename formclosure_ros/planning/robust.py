@@ -45,9 +45,11 @@ def robust_wrenches(model: ContactWrenchModel, points: np.ndarray, mu: np.ndarra
     return edge_wrenches(edges, np.asarray(points, dtype=float), model.center, model.torque_scale)
 
 
-def robust(planner: GraspPlanner, points: np.ndarray) -> bool:
-    """Whether the grasp ``points`` on ``planner``'s faces is form closure with its robust cones."""
-    mu = robust_mu(planner.obj, planner.options, planner.face_indices, points)
+def robust(planner: GraspPlanner, points: np.ndarray, mu: np.ndarray | None = None) -> bool:
+    """Whether the grasp ``points`` on ``planner``'s faces is form closure with its robust cones
+    (``mu``: their friction coefficients, if known, from :func:`robust_mu`)."""
+    if mu is None:
+        mu = robust_mu(planner.obj, planner.options, planner.face_indices, points)
     if (mu == planner.options.friction_coefficient).all():
         return True
     if (mu <= 0.0).any():
@@ -63,25 +65,17 @@ def robust_results(found: list, obj: GraspObject, options: PlanOptions,
     the words say that it is form closure with its faces' normals only."""
     if options.edge_margin <= 0.0:
         return found, ""
-    kept, moved, dropped = [], 0, 0
-    for result, planner in found:
-        robust_points = _robust_points(planner, result.contact_points)
-        if robust_points is None and not enforce:
-            kept.append((result, planner))
-            dropped += 1
-        elif robust_points is None:
-            dropped += 1
-        elif robust_points[0] is result.contact_points:
-            kept.append((result, planner))
-        else:
-            points, epsilon, test = robust_points
-            kept.append((dataclasses.replace(
-                result, contact_points=points, fingertip_poses=planner.poses(points), epsilon=epsilon,
-                distance_difference=float(test.distance_difference),
-                message=f"{result.message}; moved off an edge, epsilon = {epsilon:.4g}"), planner))
-            moved += 1
+
+    def moved(pair, points, epsilon, test):
+        result, planner = pair
+        return dataclasses.replace(
+            result, contact_points=points, fingertip_poses=planner.poses(points), epsilon=epsilon,
+            distance_difference=float(test.distance_difference),
+            message=f"{result.message}; moved off an edge, epsilon = {epsilon:.4g}"), planner
+    kept, words = _robust_each(found, lambda pair: pair[1], lambda pair: pair[0].contact_points, moved,
+                               enforce)
     kept.sort(key=lambda pair: -pair[0].epsilon)
-    return kept, _words(moved, dropped, enforce)
+    return kept, words
 
 
 def robust_only(result: PlanResult, obj: GraspObject, options: PlanOptions,
@@ -91,25 +85,15 @@ def robust_only(result: PlanResult, obj: GraspObject, options: PlanOptions,
     :func:`robust_results`."""
     if not result.success or options.edge_margin <= 0.0:
         return result
-    kept: list[Grasp] = []
-    moved = dropped = 0
-    for grasp in result.grasps:
-        planner = cached_planner(obj, grasp.face_indices, options)
-        robust_points = _robust_points(planner, grasp.contact_points)
-        if robust_points is None:
-            dropped += 1
-            if not enforce:
-                kept.append(grasp)
-        elif robust_points[0] is grasp.contact_points:
-            kept.append(grasp)
-        else:
-            points, epsilon, test = robust_points
-            kept.append(Grasp(grasp.face_indices, points, planner.poses(points), epsilon,
-                              float(test.distance_difference)))
-            moved += 1
-    if not moved and not dropped:
-        return result
-    return robust_answer(result, kept, _words(moved, dropped, enforce))
+
+    def moved(grasp, points, epsilon, test):
+        return Grasp(grasp.face_indices, points, planner_of(grasp).poses(points), epsilon,
+                     float(test.distance_difference))
+
+    def planner_of(grasp):
+        return cached_planner(obj, grasp.face_indices, options)
+    kept, words = _robust_each(result.grasps, planner_of, lambda grasp: grasp.contact_points, moved, enforce)
+    return robust_answer(result, kept, words) if words else result
 
 
 def robust_answer(result: PlanResult, kept: list[Grasp], words: str) -> PlanResult:
@@ -118,13 +102,32 @@ def robust_answer(result: PlanResult, kept: list[Grasp], words: str) -> PlanResu
         return dataclasses.replace(result, status=PlanStatus.NOT_FOUND, grasps=(), epsilon=0.0,
                                    message=f"no form-closure grasp robust to its contacts' normals: "
                                            f"{words} ({result.message})")
-    kept = sorted(kept, key=lambda g: -g.epsilon)
-    best = kept[0]
-    return dataclasses.replace(
-        result, face_indices=best.face_indices, contact_points=best.contact_points,
-        fingertip_poses=best.fingertip_poses, epsilon=best.epsilon,
-        distance_difference=best.distance_difference, grasps=tuple(kept),
-        message=f"{result.message}; {words}" if words else result.message)
+    return result.with_grasps(sorted(kept, key=lambda g: -g.epsilon),
+                              f"{result.message}; {words}" if words else result.message)
+
+
+def _robust_each(items, planner_of, points_of, moved, enforce: bool) -> tuple[list, str]:
+    """Each of ``items`` (grasps with a planner and points) kept when robust, ``moved(item, points,
+    epsilon, test)`` when its contacts moved inward are, else dropped (kept without ``enforce``); the
+    items kept and what was done in words."""
+    kept, moves, dropped = [], 0, 0
+    for item in items:
+        planner, points = planner_of(item), points_of(item)
+        mu = robust_mu(planner.obj, planner.options, planner.face_indices, points)
+        if robust(planner, points, mu):
+            kept.append(item)
+            continue
+        inward = _moved_inward(planner, points, mu)
+        W = planner.model.primitive_wrenches(inward)
+        test = planner.test(W)
+        if test.form_closure and robust(planner, inward):
+            kept.append(moved(item, inward, ferrari_canny_epsilon(W), test))
+            moves += 1
+        else:
+            dropped += 1
+            if not enforce:
+                kept.append(item)
+    return kept, _words(moves, dropped, enforce)
 
 
 def _words(moved: int, dropped: int, enforce: bool = True) -> str:
@@ -138,22 +141,9 @@ def _words(moved: int, dropped: int, enforce: bool = True) -> str:
             f"normal within edge_margin of a contact")
 
 
-def _robust_points(planner: GraspPlanner, points: np.ndarray):
-    """``(points, epsilon, test)`` of the grasp robust to its normals: ``points`` itself (the same array)
-    when it is, else its contacts moved inward when that is form closure both ways; None otherwise."""
-    if robust(planner, points):
-        return points, None, None
-    inward = _moved_inward(planner, points)
-    W = planner.model.primitive_wrenches(inward)
-    test = planner.test(W)
-    if test.form_closure and robust(planner, inward):
-        return inward, ferrari_canny_epsilon(W), test
-    return None
-
-
-def _moved_inward(planner: GraspPlanner, points: np.ndarray) -> np.ndarray:
-    """Each contact that is not robust alone moved ``2 edge_margin`` towards its region's centroid."""
-    mu = robust_mu(planner.obj, planner.options, planner.face_indices, points)
+def _moved_inward(planner: GraspPlanner, points: np.ndarray, mu: np.ndarray) -> np.ndarray:
+    """Each contact not held to ``mu`` alone (its :func:`robust_mu`) moved ``2 edge_margin`` towards its
+    region's centroid."""
     step = 2.0 * planner.options.edge_margin * planner.obj.characteristic_length
     moved = np.array(points, dtype=float)
     for i, face in enumerate(planner.faces):

@@ -43,10 +43,11 @@ def test_ascents_climb_from_their_starts_to_verified_robust_optima(torus):
     scale = options.torque_scale_for(torus.characteristic_length)
     for o in optima[:5]:
         assert len(set(o.face_indices)) == 4
-        assert o.epsilon == pytest.approx(_epsilon(torus, o.face_indices, o.points, options), rel=1e-9)
+        rebuilt = _epsilon(torus, o.face_indices, o.contact_points, options)
+        assert o.epsilon == pytest.approx(rebuilt, rel=1e-9)
         assert 0 < o.robust_epsilon <= o.epsilon * (1 + 1e-12)
-        assert contact_problems(torus, o.face_indices, o.points, scale, options) == []
-        assert normal_problems(torus, o.face_indices, o.points, options) == []
+        assert contact_problems(torus, o.face_indices, o.contact_points, scale, options) == []
+        assert normal_problems(torus, o.face_indices, o.contact_points, options) == []
     assert [o.epsilon for o in optima] == sorted((o.epsilon for o in optima), reverse=True)
 
 
