@@ -34,6 +34,7 @@ class NormalCones:
         self._regions = [(np.asarray(f.inequality_matrix), np.asarray(f.inequality_offsets))
                          for f in obj.faces]
         self._tree = obj.mesh.triangles_tree
+        self._tree_lock = threading.Lock()   # plans in several threads share an object's R-tree
 
     @classmethod
     def of(cls, obj: GraspObject) -> "NormalCones":
@@ -54,7 +55,9 @@ class NormalCones:
             A, b = self._regions[f]
             if (b - A @ p).min() > radius:
                 continue
-            ids = np.fromiter(self._tree.intersection(np.concatenate([p - radius, p + radius])), dtype=int)
+            box = np.concatenate([p - radius, p + radius])
+            with self._tree_lock:
+                ids = np.fromiter(self._tree.intersection(box), dtype=int)
             if len(ids) == 0:
                 continue
             cos = np.abs(self.normals[ids] @ self.face_normals[f])
