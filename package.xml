@@ -21,6 +21,12 @@
   <exec_depend>formclosure_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
+  <!-- the launch files (launch/): Python and XML front ends; rviz:=true starts rviz2 -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>launch_xml</exec_depend>
+  <exec_depend>rviz2</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <!-- pip-only rosdep keys: these come from PyPI (see requirements.txt), not from apt.

@@ -16,7 +16,8 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.rviz')),
+        ('share/' + package_name + '/launch', glob('launch/*.launch.py') + glob('launch/*.launch.xml')),
         ('share/' + package_name + '/meshes', glob('meshes/*')),
     ],
     # Liu's ray-shooting LP in C, loaded with ctypes (no Python API); closure.py uses HiGHS without it.

@@ -16,6 +16,7 @@ grasp_planner:
     grasp_database: ""           # formclosure-batch's Parquet folder; empty: plan every request
     max_concurrent_goals: 1      # ~/compute_grasp goals at once; more are rejected
     goal_result_timeout: 60.0    # s a finished goal's result is kept
+    managed: false               # true: a lifecycle node, serving once configured and activated
     max_frame_id_length: 256     # object_pose.header.frame_id
     # plan options (the library's PlanOptions and the CLI's flags, same names)
     friction_coefficient: 0.1

@@ -36,7 +36,10 @@ MODULE_TO_KEY = {
 INDIRECT = {'python3-manifold3d-pip': 'trimesh.boolean.union(engine="manifold") in geometry/surface.py',
             'python3-networkx': 'trimesh.repair.fix_normals in geometry/mesh.py and geometry/surface.py',
             'python3-charset-normalizer': "trimesh's parsers of text mesh files (ASCII STL, OBJ)",
-            'python3-rtree': 'trimesh.proximity.closest_point in geometry/surface.py'}
+            'python3-rtree': 'trimesh.proximity.closest_point in geometry/surface.py',
+            'lifecycle_msgs': 'rclpy.lifecycle (the managed node, ros/node.py)',
+            'launch_xml': 'launch/grasp_planner.launch.xml (the XML front end of ros2 launch)',
+            'rviz2': 'launch/grasp_planner.launch.* with rviz:=true'}
 PIP_NAMES = {'matplotlib': 'matplotlib', 'psutil': 'psutil', 'yaml': 'pyyaml', 'pytest': 'pytest'}
 
 
@@ -82,7 +85,7 @@ def _third_party_imports(paths):
 def _files():
     package = sorted((ROOT / PACKAGE).rglob('*.py'))
     optional = [p for p in package if str(p.relative_to(ROOT)).startswith(OPTIONAL)]
-    runtime = [p for p in package if p not in optional]
+    runtime = [p for p in package if p not in optional] + sorted((ROOT / 'launch').glob('*.launch.py'))
     return runtime, optional, sorted((ROOT / 'test').rglob('*.py'))
 
 

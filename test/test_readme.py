@@ -113,11 +113,16 @@ def test_the_example_client_names_what_the_node_offers():
         assert f"'~/{service}'" in sources, f'the client calls /grasp_planner/{service}: no node part has it'
 
 
+#: Services of the managed node that rclpy.lifecycle creates (test_lifecycle.py checks the node offers them).
+LIFECYCLE_SERVICES = {'change_state', 'get_state', 'get_available_states', 'get_available_transitions',
+                      'get_transition_graph'}
+
+
 def test_the_readme_names_what_the_node_offers():
     text = README.read_text()
     sources = _ros_sources()
     names = set(re.findall(r'`~/(\w+)`', text))
     assert {'plan_grasp', 'list_faces', 'compute_grasp', 'fingertip_poses', 'iteration_diagnostics',
             'markers'} <= names
-    for name in names:
+    for name in names - LIFECYCLE_SERVICES:
         assert f"'~/{name}'" in sources, f'README.md names ~/{name}, which the node does not offer'

@@ -17,6 +17,7 @@ class PlanStatus(enum.StrEnum):
     NOT_FOUND = "not_found"          #: the search stopped without one (see the termination)
     INFEASIBLE = "infeasible"        #: no contact points on these faces can give form closure
     INVALID_INPUT = "invalid_input"  #: the input was unusable (see the message)
+    UNAVAILABLE = "unavailable"      #: the managed node was not active: nothing planned (send it again)
 
 
 class Termination(enum.StrEnum):
@@ -32,6 +33,7 @@ class Termination(enum.StrEnum):
     CONTACTS_TOO_CLOSE = "contacts_too_close"  #: closure reached with contacts below min_contact_distance
     CANCELLED = "cancelled"              #: the plan was cancelled (shutdown, or the client asked)
     INVALID_INPUT = "invalid_input"      #: the input was unusable
+    INACTIVE = "inactive"                #: the managed node was not active (unconfigured or inactive)
     INTERNAL_ERROR = "error"             #: an unexpected exception (a bug), reported by a wrapper
 
 

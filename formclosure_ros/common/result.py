@@ -242,6 +242,11 @@ class PlanResult(_Checked):
         return cls(PlanStatus.INVALID_INPUT, message, Termination.INVALID_INPUT)
 
     @classmethod
+    def unavailable(cls, message: str) -> "PlanResult":
+        """The result for a request the node did not plan because it was not active."""
+        return cls(PlanStatus.UNAVAILABLE, message, Termination.INACTIVE)
+
+    @classmethod
     def internal_error(cls, message: str) -> "PlanResult":
         """The result for an unexpected exception (a bug), so that a service still answers."""
         return cls(PlanStatus.NOT_FOUND, message, Termination.INTERNAL_ERROR)

@@ -40,6 +40,7 @@ STATUS_CODES = {
     PlanStatus.NOT_FOUND: PlanGrasp.Response.NOT_FOUND,
     PlanStatus.INVALID_INPUT: PlanGrasp.Response.INVALID_REQUEST,
     PlanStatus.INFEASIBLE: PlanGrasp.Response.INFEASIBLE,
+    PlanStatus.UNAVAILABLE: PlanGrasp.Response.UNAVAILABLE,
 }
 #: PlanGrasp.Response.termination_reason where the .srv spells a termination otherwise.
 SRV_TERMINATION = {Termination.INVALID_INPUT: 'invalid_request'}

@@ -47,7 +47,7 @@ from formclosure_ros.solver import example1
 PROG = 'formclosure-demo-client'
 STATUS_NAMES = {PlanGrasp.Response.FORM_CLOSURE: 'FORM_CLOSURE', PlanGrasp.Response.NOT_FOUND: 'NOT_FOUND',
                 PlanGrasp.Response.INVALID_REQUEST: 'INVALID_REQUEST',
-                PlanGrasp.Response.INFEASIBLE: 'INFEASIBLE'}
+                PlanGrasp.Response.INFEASIBLE: 'INFEASIBLE', PlanGrasp.Response.UNAVAILABLE: 'UNAVAILABLE'}
 # Deeper than the node's depth 1 so that a burst of per-iteration PoseArrays is kept; transient local
 # to also receive the node's last grasp.
 POSES_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,

@@ -108,6 +108,13 @@ class MeshCache:
         """Estimated memory of the cached objects."""
         return self._bytes
 
+    def clear(self) -> None:
+        """Drop every cached object (a managed node's cleanup)."""
+        with self._lock:
+            self._entries.clear()
+            self._bytes = 0
+        release_free_memory()
+
     def get(self, path: str, **limits) -> GraspObject:
         """The object of a mesh file; raises InvalidInputError for a missing or bad file.
 

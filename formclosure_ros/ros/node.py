@@ -7,6 +7,10 @@ Interfaces (all names relative to the node, ``~/``):
   feedback once per iteration, cancellable; up to ``max_concurrent_goals`` at once, more are rejected
   (:mod:`formclosure_ros.ros.goals`);
 * service ``~/list_faces`` (``formclosure_interfaces/srv/ListFaces``);
+* with ``managed`` true, the standard lifecycle services (``~/change_state``, ``~/get_state``, ...) and
+  ``~/transition_event``: the node starts unconfigured; ``configure`` loads the mesh and opens the grasp
+  database, ``activate`` serves, ``deactivate`` stops the plans in flight and answers every request
+  ``UNAVAILABLE``, ``cleanup`` releases the mesh cache and the database, ``shutdown`` ends the process;
 * topic ``~/fingertip_poses`` (``geometry_msgs/PoseArray``; reliable, transient local, depth 1): the
   fingertip poses of each iteration, then the final grasp (:mod:`formclosure_ros.ros.publishers`);
 * topic ``~/iteration_diagnostics`` (``diagnostic_msgs/DiagnosticArray``; reliable, volatile, depth 100):
@@ -40,6 +44,7 @@ from rclpy.action import ActionServer
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -71,9 +76,9 @@ NODE_NAME = 'grasp_planner'
 REQUEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
 
-#: Executor threads besides one per goal: the service plan, list_faces, parameters, the client watch and
-#: the action's goal and cancel requests.
-EXECUTOR_THREADS = 4
+#: Executor threads besides one per goal: the service plan, list_faces, parameters, the client watch,
+#: the action's goal and cancel requests, and the lifecycle services.
+EXECUTOR_THREADS = 5
 #: Seconds the executor keeps spinning at shutdown once nothing is in flight, to send the last answers
 #: (a goal's result goes out in a task after its execute callback).
 ANSWER_GRACE = 0.15
@@ -82,17 +87,26 @@ ANSWER_GRACE = 0.15
 SHUTDOWN_TIMEOUT = 1.0
 
 
-class GraspPlannerNode(Node):
+class NodeInactiveError(Exception):
+    """A request came while the managed node was not active."""
+
+
+class GraspPlannerNode(LifecycleNodeMixin, Node):
     """The ``grasp_planner`` node (see the module docstring for its interfaces).
 
+    A lifecycle node in both kinds: with ``managed`` false it configures and activates itself at once and
+    offers no lifecycle services (the plain node); with ``managed`` true a lifecycle manager drives it.
     Keyword arguments go to :class:`rclpy.node.Node` (e.g. ``context``, ``parameter_overrides``).
     """
 
     def __init__(self, **kwargs) -> None:
-        super().__init__(NODE_NAME, **kwargs)
+        Node.__init__(self, NODE_NAME, **kwargs)
         self.plans = PlanRegister()
         self.objects = ObjectSource(warn=self.get_logger().warning)
-        self.parameters = NodeParameters(self, check_mesh=resolve_mesh_uri, on_database=self.objects.database)
+        self._configured = False  # the grasp database is read only once configured
+        self._active = False  # requests are planned only while active (under plans.lock)
+        self.finalized = False  # the shutdown transition ran: main() ends
+        self.parameters = NodeParameters(self, check_mesh=resolve_mesh_uri, on_database=self._on_database)
         self.topics = Publishers(self, self.plans)
         # Own groups: a long plan does not hold up list_faces nor the parameter services.
         plan_service = self.create_service(PlanGrasp, '~/plan_grasp', self._on_plan_grasp,
@@ -118,8 +132,93 @@ class GraspPlannerNode(Node):
                                     cancel_service_qos_profile=REQUEST_QOS,
                                     feedback_pub_qos_profile=DIAGNOSTICS_QOS,
                                     result_timeout=settings.goal_result_timeout)
-        self.get_logger().info(f'ready: mesh {settings.mesh_path}, faces '
-                               f'{list(settings.face_indices) or "automatic"}')
+        self.managed = settings.managed
+        LifecycleNodeMixin.__init__(self, enable_communication_interface=self.managed,
+                                    callback_group=MutuallyExclusiveCallbackGroup())
+        if self.managed:
+            self.get_logger().info('unconfigured: a managed node, waiting for configure and activate on '
+                                   '~/change_state')
+        else:
+            self.trigger_configure()
+            self.trigger_activate()
+
+    @property
+    def lifecycle_state(self) -> str:
+        """The label of the lifecycle state (``unconfigured``, ``inactive``, ``active``, ``finalized``, or a
+        transition's)."""
+        return self._state_machine.current_state[1]
+
+    # -- lifecycle transitions -------------------------------------------------------------------------
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Load the mesh and open the grasp database (a managed node: a failure stays unconfigured)."""
+        settings = self.settings()
+        if self.managed:
+            try:
+                with self.plans.serving(Plan(watched=False)) as plan:  # shutdown stops a long load
+                    self.objects.load(settings.mesh_path, settings, Budget(math.inf, plan.cancel))
+            except (InvalidInputError, PlanningStopped) as exc:
+                self.get_logger().error(f'configure failed: mesh_path {settings.mesh_path}: '
+                                        f'{" ".join(str(exc).split())}')
+                return TransitionCallbackReturn.FAILURE
+        self._configured = True
+        if settings.grasp_database:
+            self._on_database(settings.grasp_database)
+        self.get_logger().info(f'{"configured" if self.managed else "ready"}: mesh {settings.mesh_path}, '
+                               f'faces {list(settings.face_indices) or "automatic"}')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        with self.plans.lock:
+            self._active = True
+        if self.managed:
+            self.get_logger().info('active: serving ~/plan_grasp, ~/compute_grasp and ~/list_faces')
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Refuse new requests (``UNAVAILABLE``) and stop the plans in flight (they answer what they have)."""
+        with self.plans.lock:
+            self._active = False
+            stopped = self.plans.cancel(self.goals.plans())
+        self.get_logger().info(f'inactive: requests are answered UNAVAILABLE; {stopped} plan(s) in flight '
+                               'stopped')
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        self.get_logger().info('unconfigured: mesh cache and grasp database released')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        with self.plans.lock:
+            self._active = False
+            self.plans.cancel(self.goals.plans())
+        self._release()
+        self.finalized = True
+        self.get_logger().info('finalized: the node stops')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        with self.plans.lock:
+            self._active = False
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _release(self) -> None:
+        self._configured = False
+        self.objects.close(SHUTDOWN_TIMEOUT)
+        self.objects.meshes.clear()
+
+    def _on_database(self, path: str) -> None:
+        if self._configured:  # an unconfigured managed node reads it when configured
+            self.objects.database(path)
+
+    def _check_active(self) -> None:
+        """Raise NodeInactiveError unless the node serves (called with the request registered, so that a
+        deactivate either sees its plan or is seen by it)."""
+        if not self._active:
+            raise NodeInactiveError(
+                f'the managed node {self.get_fully_qualified_name()} is {self.lifecycle_state}: it plans '
+                'only when active (configure, then activate it through ~/change_state)')
 
     def settings(self) -> NodeSettings:
         """One consistent snapshot of all parameters (an immutable object)."""
@@ -171,6 +270,7 @@ class GraspPlannerNode(Node):
         started = time.perf_counter()  # the time limit covers loading the mesh too
         with self.plans.serving(plan):  # came in as the node stops: answered at once, cancelled
             try:
+                self._check_active()
                 settings = convert.apply_plan_request(settings, request)
                 placement = Placement.of_request(request.object_pose, settings.frame_id,
                                                  settings.max_frame_id_length)
@@ -191,6 +291,8 @@ class GraspPlannerNode(Node):
                     result = plan_grasp(obj, settings.face_indices, settings.plan,
                                         initial_points=initial_points, budget=budget, callback=publisher,
                                         on_grasp=publisher.found, scene=scene)
+            except NodeInactiveError as exc:
+                result = PlanResult.unavailable(str(exc))
             except InvalidInputError as exc:
                 result = PlanResult.invalid(' '.join(str(exc).split()))
             except PlanningStopped as exc:  # the mesh's clean-up, cancelled or out of time: nothing planned
@@ -198,7 +300,9 @@ class GraspPlannerNode(Node):
             except Exception as exc:  # never let a request take the executor down
                 result = PlanResult.internal_error(self._internal_error('plan_grasp', exc))
             planning_time = time.perf_counter() - started
-        if self.plans.stopping:  # shutting down: nothing more is published
+        if self.plans.stopping or result.status is PlanStatus.UNAVAILABLE:  # nothing is published
+            if result.status is PlanStatus.UNAVAILABLE:
+                self._log_outcome(result)
             return Answer(result, placement, self.topics.now(), planning_time, obj=obj)
         if plan.orphaned:
             self.get_logger().info('plan_grasp: stopped, every client that could have sent the request '
@@ -214,9 +318,10 @@ class GraspPlannerNode(Node):
         # registered: shutdown's cancel reaches the mesh's clean-up too
         with self.plans.serving(Plan(watched=False)) as plan:
             try:
+                self._check_active()
                 settings = settings_with(self.settings(), convert.load_changes(request))
                 _, obj = self.objects.load(uri, settings, Budget(math.inf, plan.cancel))
-            except (InvalidInputError, PlanningStopped) as exc:
+            except (NodeInactiveError, InvalidInputError, PlanningStopped) as exc:
                 response.success, response.message = False, ' '.join(str(exc).split())
                 return response
             except Exception as exc:
@@ -236,7 +341,7 @@ class GraspPlannerNode(Node):
         text = f'plan_grasp: {result.status}: {result.message}'
         if result.status is PlanStatus.FORM_CLOSURE:
             self.get_logger().debug(text)
-        elif result.status is PlanStatus.INVALID_INPUT:
+        elif result.status in (PlanStatus.INVALID_INPUT, PlanStatus.UNAVAILABLE):
             self.get_logger().warning(text)
         else:
             self.get_logger().info(text)
@@ -265,7 +370,7 @@ def main(args=None) -> int:
         node = GraspPlannerNode()
         executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS + node.goal_capacity)
         executor.add_node(node)
-        while not stop.is_set() and rclpy.ok():
+        while not stop.is_set() and not node.finalized and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)  # the signal handler runs between two waits
             if signals.keep():
                 node.get_logger().warning('a library had replaced the SIGINT/SIGTERM handler: installed '

@@ -85,6 +85,10 @@ class NodeSettings:
         60.0, 'How long the result of a finished ~/compute_grasp goal is kept for a client that asks for it '
         'late; the goal is forgotten after it. Read-only: set at start-up, it is the action server\'s.',
         unit='s', low=1.0, high=86400.0, cli=None)
+    managed: bool = option(
+        False, 'A managed (lifecycle) node: it starts unconfigured and serves only once ~/change_state has '
+        'configured it (mesh and database loaded) and activated it; deactivate refuses requests (status '
+        'UNAVAILABLE). false: the plain node, active from the start. Read-only: set at start-up.', cli=None)
     max_frame_id_length: int = option(
         256, "Longest object_pose.header.frame_id accepted (a frame id is letters, digits, '_', '-', '.' "
         "and '/').", low=1, high=4096, cli=None)
@@ -106,8 +110,8 @@ _NODE_NAMES = frozenset(o.name for o in NODE_OPTIONS)
 _BY_NAME = {o.name: o for o in PARAMETERS}
 PARAMETER_NAMES = frozenset(_BY_NAME)
 
-#: Parameters set at start-up only (-p, a params file): the executor's threads are sized from them.
-READ_ONLY = frozenset({'max_concurrent_goals', 'goal_result_timeout'})
+#: Parameters set at start-up only (-p, a params file): they size the executor and choose the node's kind.
+READ_ONLY = frozenset({'max_concurrent_goals', 'goal_result_timeout', 'managed'})
 
 #: Names of the parameters declared as doubles (an integer given for one is accepted as a double).
 DOUBLE_PARAMETERS = frozenset(o.name for o in PARAMETERS if o.type is float)

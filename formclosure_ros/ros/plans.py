@@ -69,6 +69,11 @@ class PlanRegister:
         """Mark the node stopping and cancel every plan, and ``others``; returns how many there were."""
         with self.lock:
             self.stopping = True
+            return self.cancel(others)
+
+    def cancel(self, others: Iterable[Plan] = ()) -> int:
+        """Cancel every plan, and ``others`` (each answers with what it has); returns how many there were."""
+        with self.lock:
             plans = self._plans | set(others)
             for plan in plans:
                 plan.cancel.set()

@@ -31,6 +31,11 @@ START_TIMEOUT = 30.0
 CALL_TIMEOUT = 10.0
 STOP_TIMEOUT = 15.0
 
+#: A search from the paper's random start with a tiny step that runs to its time limit (the paper's search
+#: and torque scale: with the default torque scale it ends by oscillation after 7570 iterations, in
+#: 1.2 s on a fast machine).
+LONG_SEARCH = ('search_method:=paper', 'torque_scale:=1.0')
+
 
 def _skip_reason():
     if not NODE.exists() or not PARAMS.exists():
@@ -103,7 +108,7 @@ def test_installed_node_answers_and_stops_cleanly_on_sigint(tmp_path):
 def test_sigint_during_a_plan_exits_at_once_and_quietly(tmp_path):
     """A plan of up to 60 s is in flight when SIGINT comes: the node cancels it and exits 0 within 1 s
     (asserted with a generous margin), printing nothing but its own log lines."""
-    with _running_node(tmp_path, 'max_planning_time:=60.0', 'search_method:=paper',
+    with _running_node(tmp_path, 'max_planning_time:=60.0', *LONG_SEARCH,
                        'max_restarts:=0') as (node, log_path, client_node, executor, plan):
         request = PlanGrasp.Request(face_indices=[0, 1, 2, 3], step_size=1e-4, max_iterations=1_000_000)
         request.initial_points = [Point(x=x, y=y, z=z) for x, y, z in PAPER_RANDOM_START]
@@ -170,7 +175,7 @@ def test_sigint_during_a_goal_sends_its_result_then_exits(tmp_path):
     from action_msgs.msg import GoalStatus
     from formclosure_interfaces.action import ComputeGrasp
     from rclpy.action import ActionClient
-    with _running_node(tmp_path, 'max_planning_time:=60.0', 'search_method:=paper',
+    with _running_node(tmp_path, 'max_planning_time:=60.0', *LONG_SEARCH,
                        'max_restarts:=0') as (node, log_path, client_node, executor, plan):
         action = ActionClient(client_node, ComputeGrasp, '/grasp_planner/compute_grasp')
         try:
@@ -270,7 +275,7 @@ FLOOD_SIGINT_RUNS = int(os.environ.get('FLOOD_SIGINT_RUNS', '3'))
 def test_sigint_under_a_flood_of_goals_and_plans_exits_0_within_a_second(tmp_path, run):
     """Long goals two at a time, more goals and plans queued, then SIGINT: exit 0 within a second, every
     run (a library's SIGINT handler left in place once made the node deaf to it, 6 runs in 12)."""
-    overrides = ('max_concurrent_goals:=2', 'max_planning_time:=60.0', 'search_method:=paper',
+    overrides = ('max_concurrent_goals:=2', 'max_planning_time:=60.0', *LONG_SEARCH,
                  'max_restarts:=0')
     with _running_node(tmp_path, *overrides) as (node, log_path, client_node, executor, plan):
         long = dict(face_indices=[0, 1, 2, 3], step_size=1e-4, max_iterations=1_000_000)
