@@ -14,7 +14,8 @@ grasp_planner:
     mesh_directories: ""         # ':'-separated; empty: any
     mesh_cache_bytes: 134217728  # 128 MiB
     grasp_database: ""           # formclosure-batch's Parquet folder; empty: plan every request
-    max_concurrent_goals: 1      # ~/compute_grasp goals at once; more are rejected
+    max_concurrent_goals: 1      # ~/compute_grasp goals planned at once; more wait in the queue
+    goal_queue_size: 4           # goals waiting; a goal sent when it is full is rejected
     goal_result_timeout: 60.0    # s a finished goal's result is kept
     managed: false               # true: a lifecycle node, serving once configured and activated
     max_frame_id_length: 256     # object_pose.header.frame_id

@@ -4,7 +4,8 @@ Interfaces (all names relative to the node, ``~/``):
 
 * service ``~/plan_grasp`` (``formclosure_interfaces/srv/PlanGrasp``);
 * action ``~/compute_grasp`` (``formclosure_interfaces/action/ComputeGrasp``): the same request as a goal,
-  feedback once per iteration, cancellable; up to ``max_concurrent_goals`` at once, more are rejected
+  feedback once per iteration, cancellable; up to ``max_concurrent_goals`` at once, up to
+  ``goal_queue_size`` more waiting (feedback gives their place), more are rejected
   (:mod:`formclosure_ros.ros.goals`);
 * service ``~/list_faces`` (``formclosure_interfaces/srv/ListFaces``);
 * with ``managed`` true, the standard lifecycle services (``~/change_state``, ``~/get_state``, ...) and
@@ -121,8 +122,8 @@ class GraspPlannerNode(LifecycleNodeMixin, Node):
         # Goals: reentrant, so that a cancel request is taken while its goal plans.  The capacity is the
         # parameter at start-up (the executor's threads are sized for it; the parameter is read-only).
         settings = self.settings()
-        self.goals = Goals(settings.max_concurrent_goals, self.plans, self._serve, self.get_logger(),
-                           self.context)
+        self.goals = Goals(settings.max_concurrent_goals, settings.goal_queue_size, self.plans, self._serve,
+                           self._unplanned, self.get_logger(), self.context)
         self._action = ActionServer(self, ComputeGrasp, '~/compute_grasp', self.goals.execute,
                                     goal_callback=self.goals.on_goal, cancel_callback=self.goals.on_cancel,
                                     handle_accepted_callback=self.goals.on_accepted,
@@ -176,9 +177,7 @@ class GraspPlannerNode(LifecycleNodeMixin, Node):
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Refuse new requests (``UNAVAILABLE``) and stop the plans in flight (they answer what they have)."""
-        with self.plans.lock:
-            self._active = False
-            stopped = self.plans.cancel(self.goals.plans())
+        stopped = self._cancel_all(stopping=False)
         self.get_logger().info(f'inactive: requests are answered UNAVAILABLE; {stopped} plan(s) in flight '
                                'stopped')
         return super().on_deactivate(state)
@@ -189,9 +188,7 @@ class GraspPlannerNode(LifecycleNodeMixin, Node):
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        with self.plans.lock:
-            self._active = False
-            self.plans.cancel(self.goals.plans())
+        self._cancel_all(stopping=False)
         self._release()
         self.finalized = True
         self.get_logger().info('finalized: the node stops')
@@ -243,9 +240,20 @@ class GraspPlannerNode(LifecycleNodeMixin, Node):
         return len(self.goals)
 
     def cancel_plans(self) -> int:
-        """Stop every plan and goal in flight within an iteration (on shutdown); returns how many."""
+        """Stop every plan and goal in flight within an iteration, queued goals at once (on shutdown);
+        returns how many."""
+        return self._cancel_all(stopping=True)
+
+    def _cancel_all(self, stopping: bool) -> int:
+        """Cancel every plan and goal, queued ones too; new requests are refused (``stopping``: cancelled at
+        once and answered, the node is going; else: ``UNAVAILABLE``, the node is deactivated)."""
         with self.plans.lock:
-            return self.plans.stop(self.goals.plans())
+            if not stopping:
+                self._active = False
+            goals = self.goals.plans()
+            count = self.plans.stop(goals) if stopping else self.plans.cancel(goals)
+        self.goals.release_queued()
+        return count
 
     def destroy_node(self) -> None:
         """Cancel the plans in flight (they answer within an iteration), then destroy the node and its
@@ -330,6 +338,10 @@ class GraspPlannerNode(LifecycleNodeMixin, Node):
         convert.fill_faces_response(response, obj)
         response.success, response.message = True, f'{uri}: {obj.summary()}'
         return response
+
+    def _unplanned(self, result: PlanResult) -> Answer:
+        """The answer of a request the node did not plan (nothing is published)."""
+        return Answer(result, Placement(self.settings().frame_id), self.topics.now(), 0.0)
 
     def _internal_error(self, service: str, exc: Exception) -> str:
         """Log an unexpected exception with its traceback; return the text for the response."""

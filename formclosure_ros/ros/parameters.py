@@ -78,9 +78,12 @@ class NodeSettings:
         "message says so); read again when its files change. Empty: off.", cli=None,
         allowed='a folder, or empty')
     max_concurrent_goals: int = option(
-        1, 'Goals of ~/compute_grasp planned at once; a goal sent while that many run is rejected (the '
-        'client may send it again). Read-only: set at start-up, it sizes the executor.', low=1, high=8,
-        cli=None)
+        1, 'Goals of ~/compute_grasp planned at once; more wait in the goal queue. Read-only: set at '
+        'start-up, it sizes the executor.', low=1, high=8, cli=None)
+    goal_queue_size: int = option(
+        4, 'Goals of ~/compute_grasp accepted while max_concurrent_goals plan, waiting in order (their '
+        'feedback gives queue_position; a cancel ends one at once); a goal sent when the queue is full is '
+        'rejected. Read-only: set at start-up.', low=0, high=64, cli=None)
     goal_result_timeout: float = option(
         60.0, 'How long the result of a finished ~/compute_grasp goal is kept for a client that asks for it '
         'late; the goal is forgotten after it. Read-only: set at start-up, it is the action server\'s.',
@@ -111,7 +114,7 @@ _BY_NAME = {o.name: o for o in PARAMETERS}
 PARAMETER_NAMES = frozenset(_BY_NAME)
 
 #: Parameters set at start-up only (-p, a params file): they size the executor and choose the node's kind.
-READ_ONLY = frozenset({'max_concurrent_goals', 'goal_result_timeout', 'managed'})
+READ_ONLY = frozenset({'max_concurrent_goals', 'goal_queue_size', 'goal_result_timeout', 'managed'})
 
 #: Names of the parameters declared as doubles (an integer given for one is accepted as a double).
 DOUBLE_PARAMETERS = frozenset(o.name for o in PARAMETERS if o.type is float)

@@ -14,7 +14,8 @@ from rclpy.parameter import Parameter
 
 from formclosure_ros.ros.publishers import DIAGNOSTICS_QOS
 
-from node_testing import FORM_CLOSURE, LONG_PLAN, PAPER_FACES, PAPER_PARAMETERS, TIMEOUT, mesh_msg, positions
+from node_testing import (FORM_CLOSURE, LONG_PLAN, PAPER_FACES, PAPER_PARAMETERS, ROOT, TIMEOUT, mesh_msg,
+                          positions)
 
 
 def _feedback_topic(graph):
@@ -73,8 +74,6 @@ def test_cancel_stops_a_long_goal_with_its_best_grasp(planner_graph, paper_rando
                              **LONG_PLAN)
     assert handle.accepted
     assert graph.spin_until(lambda: len(feedback) >= 5, timeout=TIMEOUT)
-    # a second goal while one runs: rejected (max_concurrent_goals = 1)
-    assert not graph.send_goal(face_indices=PAPER_FACES).accepted
     cancel = handle.cancel_goal_async()
     graph.executor.spin_until_future_complete(cancel, timeout_sec=TIMEOUT)
     assert cancel.done() and len(cancel.result().goals_canceling) == 1
@@ -97,16 +96,84 @@ def _threads(count):
 
 def test_two_goals_at_once_when_the_parameter_allows(planner_graph, paper_random_start):
     overrides = [*PAPER_PARAMETERS, Parameter('max_planning_time', value=60.0),
-                 Parameter('max_concurrent_goals', value=2)]
+                 Parameter('max_concurrent_goals', value=2), Parameter('goal_queue_size', value=0)]
     graph = planner_graph(_threads(6), overrides=overrides, subscribe=False)
     first = graph.send_goal(points=paper_random_start, **LONG_PLAN)
     second = graph.send_goal(points=paper_random_start, **LONG_PLAN)
     assert first.accepted and second.accepted
-    assert not graph.send_goal(face_indices=PAPER_FACES).accepted  # a third: rejected
+    assert not graph.send_goal(face_indices=PAPER_FACES).accepted  # a third: rejected (no queue)
     assert graph.spin_until(lambda: graph.node.plans_in_flight() == 2, timeout=TIMEOUT)
     for handle in (first, second):
         graph.executor.spin_until_future_complete(handle.cancel_goal_async(), timeout_sec=TIMEOUT)
     assert [graph.goal_result(h, timeout=5.0)[0] for h in (first, second)] == [GoalStatus.STATUS_CANCELED] * 2
+
+
+def _feedback_by_goal(graph):
+    """Every feedback message of the node's goals, by goal id (bytes), in order of arrival."""
+    messages = {}
+    graph.client_node.create_subscription(
+        ComputeGrasp.Impl.FeedbackMessage, '/grasp_planner/compute_grasp/_action/feedback',
+        lambda msg: messages.setdefault(bytes(msg.goal_id.uuid), []).append(msg.feedback), DIAGNOSTICS_QOS)
+    return messages
+
+
+def test_goals_beyond_capacity_wait_in_order_and_feedback_gives_their_place(planner_graph):
+    # the planning goal: an epsilon ascent on a torus, a few feedback messages a second for up to 60 s (a
+    # search on the cube sends thousands, which would overwrite the reader's queue)
+    graph = planner_graph(_threads(6), overrides=[
+        *PAPER_PARAMETERS, Parameter('max_planning_time', value=60.0), Parameter('goal_queue_size', value=3),
+        Parameter('ascent_patience', value=100_000)], subscribe=False)
+    feedback = _feedback_by_goal(graph)
+    first = graph.send_goal(mesh_path=str(ROOT / 'test' / 'meshes' / 'torus_coacd.obj'))
+    assert first.accepted and graph.spin_until(lambda: graph.node.plans_in_flight() == 1, timeout=TIMEOUT)
+    queued = [graph.send_goal(face_indices=PAPER_FACES, max_grasps=k) for k in (1, 2, 3)]
+    assert all(h.accepted for h in queued)
+    assert not graph.send_goal(face_indices=PAPER_FACES).accepted  # 1 planning + 3 queued: full
+    ids = [bytes(h.goal_id.uuid) for h in queued]
+
+    def places():
+        return [[f.queue_position for f in feedback.get(i, [])] for i in ids]
+    assert graph.spin_until(lambda: places() == [[1], [2], [3]], timeout=TIMEOUT), places()
+    assert graph.node.goals.queued() == 3 and graph.node.plans_in_flight() == 1  # queued goals do not plan
+
+    # a cancel ends a queued goal at once; the goals behind it move up
+    cancel = queued[1].cancel_goal_async()
+    graph.executor.spin_until_future_complete(cancel, timeout_sec=TIMEOUT)
+    status, result = graph.goal_result(queued[1], timeout=2.0)
+    assert status == GoalStatus.STATUS_CANCELED and result.termination_reason == 'cancelled'
+    assert 'nothing planned' in result.message and not result.fingertip_poses.poses
+    assert graph.spin_until(lambda: places()[2] == [3, 2], timeout=TIMEOUT), places()
+    assert places()[0] == [1]
+
+    # the planning goal ends: the queued ones start in order and succeed, with iteration feedback
+    graph.executor.spin_until_future_complete(first.cancel_goal_async(), timeout_sec=TIMEOUT)
+    assert graph.goal_result(first, timeout=5.0)[0] == GoalStatus.STATUS_CANCELED
+    results = [graph.goal_result(h) for h in (queued[0], queued[2])]
+    assert [s for s, _ in results] == [GoalStatus.STATUS_SUCCEEDED] * 2
+    assert [len(r.grasps) for _, r in results] == [1, 3]
+    graph.spin_until(lambda: False, timeout=0.2)
+    for i in (ids[0], ids[2]):
+        positions_ = [f.queue_position for f in feedback[i]]
+        waiting = [p for p in positions_ if p > 0]
+        assert waiting == sorted(waiting, reverse=True) and positions_[len(waiting):] \
+            and set(positions_[len(waiting):]) == {0}  # places first, then the plan's iterations
+    assert len(graph.node.goals) == 0 and graph.node.goals.queued() == 0
+
+
+def test_a_stopping_node_answers_its_queued_goals_at_once(planner_graph):
+    overrides = [*PAPER_PARAMETERS, Parameter('max_planning_time', value=60.0),
+                 Parameter('ascent_patience', value=100_000)]
+    graph = planner_graph(_threads(6), overrides=overrides, subscribe=False)
+    first = graph.send_goal(mesh_path=str(ROOT / 'test' / 'meshes' / 'torus_coacd.obj'))
+    queued = [graph.send_goal(face_indices=PAPER_FACES) for _ in range(2)]
+    assert first.accepted and all(h.accepted for h in queued)
+    assert graph.spin_until(lambda: graph.node.goals.queued() == 2, timeout=TIMEOUT)
+    assert graph.node.cancel_plans() == 3  # what shutdown does
+    results = [graph.goal_result(h, timeout=3.0) for h in (first, *queued)]
+    assert all(status == GoalStatus.STATUS_ABORTED for status, _ in results)
+    assert all(r.termination_reason == 'cancelled' for _, r in results)
+    assert all('nothing planned' in r.message for _, r in results[1:])
+    assert len(graph.node.goals) == 0 and graph.node.goals.queued() == 0
 
 
 def test_destroying_the_node_takes_its_action_server_and_may_be_repeated(planner_graph):

@@ -107,7 +107,7 @@ def test_parameters_are_the_option_spec_and_match_the_yaml(planner_graph):
     response = ros.call(DescribeParameters, 'describe_parameters', DescribeParameters.Request(names=names))
     for opt, descriptor in zip(PARAMETERS, response.descriptors):
         assert descriptor.name == opt.name
-        read_only = ('max_concurrent_goals', 'goal_result_timeout', 'managed')
+        read_only = ('max_concurrent_goals', 'goal_queue_size', 'goal_result_timeout', 'managed')
         assert descriptor.read_only == (opt.name in read_only), opt.name
         assert descriptor.description.startswith(opt.doc)
         assert descriptor.additional_constraints == opt.range_text()
