@@ -20,6 +20,16 @@ class PlanStatus(enum.StrEnum):
     UNAVAILABLE = "unavailable"      #: the managed node was not active: nothing planned (send it again)
 
 
+#: The words every message of a status begins with (``PlanResult.message``).
+STATUS_WORDS = {
+    PlanStatus.FORM_CLOSURE: "form closure",
+    PlanStatus.NOT_FOUND: "no form-closure grasp found",
+    PlanStatus.INFEASIBLE: "infeasible",
+    PlanStatus.INVALID_INPUT: "invalid input",
+    PlanStatus.UNAVAILABLE: "unavailable",
+}
+
+
 class Termination(enum.StrEnum):
     """Why a plan stopped."""
 

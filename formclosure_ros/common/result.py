@@ -13,7 +13,7 @@ from typing import Mapping
 
 import numpy as np
 
-from formclosure_ros.common.outcomes import ClosureStatus, PlanStatus, Termination
+from formclosure_ros.common.outcomes import STATUS_WORDS, ClosureStatus, PlanStatus, Termination
 
 
 class _Checked:
@@ -146,9 +146,12 @@ class PlanResult(_Checked):
 
     Attributes
     ----------
-    status, message
-        Outcome (:class:`~formclosure_ros.common.outcomes.PlanStatus`) and a
-        one-line human-readable explanation.
+    status
+        Outcome (:class:`~formclosure_ros.common.outcomes.PlanStatus`).
+    detail
+        What the figures do not say, in clauses separated by ``;`` (how the faces were chosen, what
+        moved the grasp, why nothing was found); :attr:`message` is the one-line text built from the
+        fields and it.
     termination
         Why the search stopped (:class:`~formclosure_ros.common.outcomes.Termination`).
     face_indices
@@ -178,7 +181,7 @@ class PlanResult(_Checked):
     object_notes
         What a reply must say about the object, one sentence each (an open surface, pieces joined,
         parts not graspable, pieces left out, a size implausible in metres); also at the end of
-        ``message``.
+        ``detail``.
     timings
         Seconds: ``setup`` (wrench model, QP matrices), ``initial`` (eq. 14),
         ``certificates``, ``search``, ``lp`` and ``qp`` (solver calls, inside
@@ -188,7 +191,7 @@ class PlanResult(_Checked):
     """
 
     status: PlanStatus
-    message: str
+    detail: str
     termination: Termination
     face_indices: tuple[int, ...] = ()
     contact_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
@@ -224,17 +227,47 @@ class PlanResult(_Checked):
         return self.status is PlanStatus.FORM_CLOSURE
 
     @property
+    def message(self) -> str:
+        """The one-line text of the result, built from its fields (the one place they become words): the
+        status, the search's counts and figures, then :attr:`detail`."""
+        searched = self.status is PlanStatus.NOT_FOUND or (self.status is PlanStatus.FORM_CLOSURE
+                                                           and self.starts_used > 0)
+        head = STATUS_WORDS[self.status]
+        if self.status is PlanStatus.NOT_FOUND and self.termination is not Termination.FORM_CLOSURE:
+            head += f" ({self.termination.replace('_', ' ')})"
+        if searched:
+            head += f" after {self.iterations} iteration(s) from {self.starts_used} start(s)"
+        figures = []
+        if self.status is PlanStatus.FORM_CLOSURE:
+            figures.append(f"epsilon = {self.epsilon:.4g}")
+        if searched and np.isfinite(self.distance_difference):
+            best = "" if self.success else "best "
+            figures.append(f"{best}|PO| - |PQ| = {self.distance_difference:.4g}")
+        if len(self.grasps) > 1:
+            figures.append(f"{len(self.grasps)} ranked grasps")
+        if figures:
+            head += ": " + ", ".join(figures)
+        if not self.detail:
+            return head
+        return f"{head}{'; ' if figures else ': '}{self.detail}"
+
+    @property
     def distance_history(self) -> list[float]:
         return [r.distance_difference for r in self.history]
 
-    def with_grasps(self, grasps, message: str) -> "PlanResult":
+    def said(self, *clauses: str) -> "PlanResult":
+        """This result with ``clauses`` (the empty ones left out) added to its :attr:`detail`."""
+        detail = "; ".join(c for c in (self.detail, *clauses) if c)
+        return self if detail == self.detail else dataclasses.replace(self, detail=detail)
+
+    def with_grasps(self, grasps, detail: str) -> "PlanResult":
         """This result holding the ranked ``grasps`` (non-empty, best first) and describing the first, with
-        ``message``."""
+        ``detail``."""
         best = grasps[0]
         return dataclasses.replace(
             self, face_indices=best.face_indices, contact_points=best.contact_points,
             fingertip_poses=best.fingertip_poses, epsilon=best.epsilon,
-            distance_difference=best.distance_difference, grasps=tuple(grasps), message=message)
+            distance_difference=best.distance_difference, grasps=tuple(grasps), detail=detail)
 
     @classmethod
     def invalid(cls, message: str) -> "PlanResult":

@@ -504,6 +504,5 @@ def _as_result(obj, options, base: PlanResult, optimum: Optimum) -> tuple[PlanRe
         base, face_indices=faces, contact_points=points, fingertip_poses=planner.poses(points),
         epsilon=epsilon, distance_difference=float(test.distance_difference),
         history=base.history + (record,),
-        message=f"form closure by an epsilon ascent over the surface ({optimum.steps} step(s)), "
-                f"epsilon = {epsilon:.4g}")
+        detail=f"found by an epsilon ascent over the surface ({optimum.steps} step(s))")
     return result, planner

@@ -169,9 +169,10 @@ def choose_and_plan(obj: GraspObject, finger_count: int | None = None,
     # Totals over every face set tried; the grasp and its figures are the best set's.
     summary = dataclasses.replace(
         best, **_totals(plans), timings={"solve": elapsed, "quality": best.timings.get("quality", 0.0)},
-        message=(f"faces {list(best.face_indices)} chosen automatically ({len(plans)} set(s) planned, "
-                 f"{certified} certified infeasible; {sampling.draws} random grasps over the surface, "
-                 f"{len(sampling.sets)} face set(s) form closure): {best.message}"))
+        detail="; ".join(c for c in (
+            f"faces {list(best.face_indices)} chosen automatically ({len(plans)} set(s) planned, "
+            f"{certified} certified infeasible; {sampling.draws} random grasps over the surface, "
+            f"{len(sampling.sets)} face set(s) form closure)", best.detail) if c))
     return summary, [(summary, best_planner), *found[1:]]
 
 
@@ -190,7 +191,7 @@ def _no_grasp(obj, finger_count, options, results, certified, sampling, elapsed,
     """The honest verdict when no face set gave a grasp: INFEASIBLE only for the whole object."""
     total = math.comb(len(obj.faces), finger_count)
     if certified == total:
-        return PlanResult(PlanStatus.INFEASIBLE, f"infeasible: every one of the {total} face sets of "
+        return PlanResult(PlanStatus.INFEASIBLE, f"every one of the {total} face sets of "
                           f"{finger_count} faces is certified infeasible", Termination.INFEASIBLE,
                           timings={"solve": elapsed})
     reason, note = None, ""
@@ -205,19 +206,19 @@ def _no_grasp(obj, finger_count, options, results, certified, sampling, elapsed,
                                         obj.center_of_mass, scale)
         reason = infeasibility_reason(everything)
     if reason is not None:
-        return PlanResult(PlanStatus.INFEASIBLE, f"infeasible for the whole object, any faces: {reason}",
+        return PlanResult(PlanStatus.INFEASIBLE, f"for the whole object, any faces: {reason}",
                           Termination.INFEASIBLE, timings={"solve": elapsed})
     plans = [r for r, _ in results]
     termination = plans[-1].termination if plans else budget.why()
     found = (f"{len(sampling.sets)} face set(s) form closure, not all planned in time" if sampling.sets
              else "none form closure")
-    message = (f"no form-closure grasp found: {len(plans)} face set(s) of {finger_count} planned and "
-               f"{certified} certified infeasible, of {total} possible; {sampling.draws} random grasps over "
-               f"the whole surface, {found}" + ("" if plans else " (time budget spent)") + note)
+    message = (f"{len(plans)} face set(s) of {finger_count} planned and {certified} certified infeasible, "
+               f"of {total} possible; {sampling.draws} random grasps over the whole surface, {found}"
+               + ("" if plans else " (time budget spent)") + note)
     best = min(plans, key=lambda r: r.distance_difference, default=None)
     if best is None:
         return PlanResult(PlanStatus.NOT_FOUND, message, termination, timings={"solve": elapsed})
-    return dataclasses.replace(best, status=PlanStatus.NOT_FOUND, message=message, timings={"solve": elapsed},
+    return dataclasses.replace(best, status=PlanStatus.NOT_FOUND, detail=message, timings={"solve": elapsed},
                                **_totals(plans))
 
 

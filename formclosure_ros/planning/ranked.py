@@ -91,13 +91,13 @@ def ranked(result: PlanResult, grasps: list[PlanResult], wanted: int,
     """
     order = sorted(grasps, key=lambda r: -r.epsilon)[:wanted]
     best = order[0]
-    message = result.message
+    clauses = []
     if wanted > 1:
         stopped = budget is not None and budget.expired()
         why = ("cancelled" if budget.cancel.is_set() else "time limit reached") if stopped else \
             "no more distinct ones found"
         fewer = "" if len(order) == wanted else f" (fewer: {why})"
-        message = f"{message}; {len(order)} of {wanted} grasps asked, ranked by epsilon{fewer}"
+        clauses.append(f"{len(order)} of {wanted} grasps asked, ranked by epsilon{fewer}")
     if best is not result:
-        message = f"{message}; the best is on faces {list(best.face_indices)}, epsilon = {best.epsilon:.4g}"
-    return result.with_grasps([Grasp.of(r) for r in order], message)
+        clauses.append(f"the best is on faces {list(best.face_indices)}")
+    return result.with_grasps([Grasp.of(r) for r in order], result.said(*clauses).detail)

@@ -56,7 +56,8 @@ def refine_grasp(planner: GraspPlanner, result: PlanResult, budget: Budget,
     return dataclasses.replace(
         result, contact_points=points, fingertip_poses=planner.poses(points), epsilon=epsilon,
         distance_difference=float(test.distance_difference), history=result.history + (record,),
-        message=f"{result.message}; epsilon raised to {epsilon:.4g} in {used} evaluation(s)", timings=timings)
+        detail=result.said(f"epsilon raised from {result.epsilon:.4g} in {used} evaluation(s)").detail,
+        timings=timings)
 
 
 def raise_epsilon(model: ContactWrenchModel, points: np.ndarray, evaluations: int,

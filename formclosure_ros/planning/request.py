@@ -94,7 +94,7 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
     if excluded or share == 0:   # found by probes and samples, not proved: not found, not infeasible
         why = (f"face(s) {excluded} have no admissible contact the probes found" if excluded else
                f"none of {SHARE_SAMPLES} random contacts over the surface is admissible")
-        result = PlanResult(PlanStatus.NOT_FOUND, f"no admissible grasp: {why}: {what}",
+        result = PlanResult(PlanStatus.NOT_FOUND, f"no admissible contacts: {why}: {what}",
                             Termination.INFEASIBLE, timings={"admissible": setup})
         return with_object_notes(result, obj)
 
@@ -104,8 +104,7 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
     result = _planned(view, face_indices, options, initial_points, budget, callback, admissible_found,
                       ascend=False)
     result = _admissible_only(robust_only(result, obj, options, _automatic(face_indices)), faces)
-    result = dataclasses.replace(result, message=f"{result.message}; {what}",
-                                 timings={**result.timings, "admissible": setup})
+    result = dataclasses.replace(result.said(what), timings={**result.timings, "admissible": setup})
     return with_object_notes(result, obj)
 
 
@@ -121,10 +120,10 @@ def _admissible_only(result: PlanResult, faces) -> PlanResult:
     if not kept:
         return dataclasses.replace(
             result, status=PlanStatus.NOT_FOUND, grasps=(), epsilon=0.0,
-            message=f"no admissible form-closure grasp: the {dropped} found failed the fingertip's check at "
-                    f"their contacts ({result.message})")
-    return result.with_grasps(kept, f"{result.message}; {dropped} grasp(s) failed the fingertip's check at "
-                                    f"their contacts and were dropped")
+            detail=f"no admissible form-closure grasp: the {dropped} found failed the fingertip's check at "
+                   f"their contacts" + (f" ({result.detail})" if result.detail else ""))
+    return result.with_grasps(kept, result.said(f"{dropped} grasp(s) failed the fingertip's check at their "
+                                                "contacts and were dropped").detail)
 
 
 def with_object_notes(result: PlanResult, obj: GraspObject) -> PlanResult:
@@ -133,8 +132,7 @@ def with_object_notes(result: PlanResult, obj: GraspObject) -> PlanResult:
     notes = obj.notes()
     if not notes:
         return result
-    return dataclasses.replace(result, message=f"{result.message}; the object: {'; '.join(notes)}",
-                               object_notes=tuple(notes))
+    return dataclasses.replace(result.said(f"the object: {'; '.join(notes)}"), object_notes=tuple(notes))
 
 
 def _automatic(face_indices) -> bool:
@@ -149,9 +147,8 @@ def _summarized(summary: PlanResult, best: PlanResult) -> PlanResult:
         summary, face_indices=best.face_indices, contact_points=best.contact_points,
         fingertip_poses=best.fingertip_poses, epsilon=best.epsilon,
         distance_difference=best.distance_difference,
-        message=f"{summary.message}; the grasp returned is on faces {list(best.face_indices)}, epsilon = "
-                f"{best.epsilon:.4g}" if best.face_indices != summary.face_indices else
-                f"{summary.message}; the grasp returned has epsilon = {best.epsilon:.4g}")
+        detail=summary.said(f"the grasp returned is on faces {list(best.face_indices)}"
+                            if best.face_indices != summary.face_indices else "").detail)
 
 
 def _planned(obj: GraspObject, face_indices: Sequence[int] | None, options: PlanOptions, initial_points,
@@ -183,7 +180,7 @@ def _planned(obj: GraspObject, face_indices: Sequence[int] | None, options: Plan
     if not found:
         return robust_answer(result, [], words)
     if words:
-        result = dataclasses.replace(result, message=f"{result.message}; {words}")
+        result = result.said(words)
     found[0] = (_summarized(result, found[0][0]), found[0][1])
     # The best grasp is refined first: the search for more never takes the budget of its refinement.
     result, planner = found[0]

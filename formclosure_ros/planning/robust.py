@@ -71,7 +71,7 @@ def robust_results(found: list, obj: GraspObject, options: PlanOptions,
         return dataclasses.replace(
             result, contact_points=points, fingertip_poses=planner.poses(points), epsilon=epsilon,
             distance_difference=float(test.distance_difference),
-            message=f"{result.message}; moved off an edge, epsilon = {epsilon:.4g}"), planner
+            detail=result.said(f"moved off an edge (epsilon was {result.epsilon:.4g})").detail), planner
     kept, words = _robust_each(found, lambda pair: pair[1], lambda pair: pair[0].contact_points, moved,
                                enforce)
     kept.sort(key=lambda pair: -pair[0].epsilon)
@@ -100,10 +100,9 @@ def robust_answer(result: PlanResult, kept: list[Grasp], words: str) -> PlanResu
     """``result`` with the grasps ``kept``, best epsilon first, and ``words`` said; NOT_FOUND when none."""
     if not kept:
         return dataclasses.replace(result, status=PlanStatus.NOT_FOUND, grasps=(), epsilon=0.0,
-                                   message=f"no form-closure grasp robust to its contacts' normals: "
-                                           f"{words} ({result.message})")
-    return result.with_grasps(sorted(kept, key=lambda g: -g.epsilon),
-                              f"{result.message}; {words}" if words else result.message)
+                                   detail=f"no grasp robust to its contacts' normals: {words}"
+                                          + (f" ({result.detail})" if result.detail else ""))
+    return result.with_grasps(sorted(kept, key=lambda g: -g.epsilon), result.said(words).detail)
 
 
 def _robust_each(items, planner_of, points_of, moved, enforce: bool) -> tuple[list, str]:

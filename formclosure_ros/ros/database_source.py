@@ -599,8 +599,7 @@ class DatabaseSource:
             return None
         best, scale = grasps[0], options.torque_scale_for(obj.characteristic_length)
         fewer = '' if len(grasps) >= options.max_grasps else f' ({len(grasps)} of {options.max_grasps} asked)'
-        message = (f'form closure from the grasp database: faces {list(best.face_indices)}, '
-                   f'epsilon = {best.epsilon:.4g}, {len(grasps)} ranked grasp(s){fewer}')
+        message = f'from the grasp database: {len(grasps)} ranked grasp(s){fewer}'
         return with_object_notes(PlanResult(
             PlanStatus.FORM_CLOSURE, message, Termination.FORM_CLOSURE, face_indices=best.face_indices,
             contact_points=best.contact_points, fingertip_poses=best.fingertip_poses,

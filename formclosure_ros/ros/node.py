@@ -350,7 +350,7 @@ class GraspPlannerNode(LifecycleNodeMixin, Node):
 
     def _log_outcome(self, result: PlanResult) -> None:
         # A success is logged at debug level only: an INFO line is a noticeable share of a round trip.
-        text = f'plan_grasp: {result.status}: {result.message}'
+        text = f'plan_grasp: {result.message}'
         if result.status is PlanStatus.FORM_CLOSURE:
             self.get_logger().debug(text)
         elif result.status in (PlanStatus.INVALID_INPUT, PlanStatus.UNAVAILABLE):

@@ -296,7 +296,7 @@ class GraspPlanner:
                       center_of_mass_source=self.obj.center_of_mass_source,
                       history=history, starts_used=starts, qp_solves=qp_solves, iterations=iterations)
         if termination is Termination.INFEASIBLE:
-            return PlanResult(PlanStatus.INFEASIBLE, f"infeasible: {self._infeasibility}", termination,
+            return PlanResult(PlanStatus.INFEASIBLE, self._infeasibility, termination,
                               distance_difference=history[-1].distance_difference, timings=clock,
                               **common)
         if best is None:
@@ -307,23 +307,18 @@ class GraspPlanner:
         if best.termination is not Termination.FORM_CLOSURE:
             near = ""
             if test.status is ClosureStatus.NEAR_BOUNDARY:
-                near = " (the best grasp is on the boundary of form closure: not claimed)"
+                near = "the best grasp is on the boundary of form closure: not claimed"
             elif test.form_closure:
-                near = (" (the best grasp is form closure with two contacts closer than min_contact_distance "
-                        f"= {self._min_distance:.4g}: not returned as one)")
+                near = ("the best grasp is form closure with two contacts closer than min_contact_distance "
+                        f"= {self._min_distance:.4g}: not returned as one")
                 termination = best.termination
-            message = (f"no form-closure grasp found ({termination.replace('_', ' ')}) after {iterations} "
-                       f"iteration(s) from {starts} start(s); best |PO| - |PQ| = "
-                       f"{test.distance_difference:.4g}{near}")
-            return PlanResult(PlanStatus.NOT_FOUND, message, termination, contact_points=points,
+            return PlanResult(PlanStatus.NOT_FOUND, near, termination, contact_points=points,
                               fingertip_poses=self.poses(points),
                               distance_difference=float(test.distance_difference), timings=clock, **common)
         t0 = time.perf_counter()
         epsilon = ferrari_canny_epsilon(self.model.primitive_wrenches(points))
         clock["quality"] = time.perf_counter() - t0
-        message = (f"form closure after {iterations} iteration(s) from {starts} start(s): "
-                   f"|PO| - |PQ| = {test.distance_difference:.4g}, epsilon = {epsilon:.4g}")
-        return PlanResult(PlanStatus.FORM_CLOSURE, message, Termination.FORM_CLOSURE, contact_points=points,
+        return PlanResult(PlanStatus.FORM_CLOSURE, "", Termination.FORM_CLOSURE, contact_points=points,
                           fingertip_poses=self.poses(points),
                           distance_difference=float(test.distance_difference),
                           epsilon=epsilon, timings=clock, **common)

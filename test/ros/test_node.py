@@ -134,6 +134,10 @@ def test_library_cli_and_node_give_the_same_grasp_with_no_overrides(planner_grap
     np.testing.assert_allclose(positions(node.fingertip_poses), library.contact_points, atol=1e-12)
     assert cli['epsilon'] == pytest.approx(library.epsilon) == pytest.approx(node.epsilon)
     assert 'chosen automatically' in node.message
+    # one message everywhere, and it states the answer's own counts (once, the best face set's)
+    assert node.message == cli['message'] == library.message
+    assert f'after {node.iterations} iteration(s) from {node.starts_used} start(s)' in node.message
+    assert node.message.count('start(s)') == 1 and node.starts_used > 1
 
 
 def test_request_fields_override_the_parameters(ros, paper_random_start):

@@ -361,8 +361,10 @@ def test_a_budget_spent_before_the_plan_says_so(cube, paper_faces):
     late = time.perf_counter() - 1.0
     result = plan_grasp(cube, paper_faces, PlanOptions(max_planning_time=0.5), budget=Budget(0.5, start=late))
     assert result.status is PlanStatus.NOT_FOUND and result.termination is Termination.TIME_LIMIT
-    plan, _, about_the_object = result.message.partition('; the object: ')
-    assert plan == 'time limit before any grasp was tested' and not result.history
+    plan, _, about_the_object = result.detail.partition('the object: ')
+    assert plan == 'time limit before any grasp was tested; ' and not result.history
+    assert result.message == ('no form-closure grasp found (time limit) after 0 iteration(s) from 0 '
+                              'start(s): ' + result.detail)
     assert about_the_object == '; '.join(result.object_notes)
 
 
