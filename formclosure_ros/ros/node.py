@@ -61,7 +61,7 @@ from formclosure_ros.ros.client_watch import CLIENT_WATCH_PERIOD, ClientWatch
 from formclosure_ros.ros.convert import Answer
 from formclosure_ros.ros.goals import Goals
 from formclosure_ros.ros.memory import limit_malloc_arenas
-from formclosure_ros.ros.meshes import MeshCache, resolve_mesh_uri
+from formclosure_ros.ros.meshes import MeshCache
 from formclosure_ros.ros.objects import ObjectSource
 from formclosure_ros.ros.parameters import NodeParameters, NodeSettings, settings_with
 from formclosure_ros.ros.placement import Placement
@@ -107,7 +107,8 @@ class GraspPlannerNode(LifecycleNodeMixin, Node):
         self._configured = False  # the grasp database is read only once configured
         self._active = False  # requests are planned only while active (under plans.lock)
         self.finalized = False  # the shutdown transition ran: main() ends
-        self.parameters = NodeParameters(self, check_mesh=resolve_mesh_uri, on_database=self._on_database)
+        self.parameters = NodeParameters(self, file_problems=ObjectSource.file_problems,
+                                         on_database=self._on_database)
         self.topics = Publishers(self, self.plans)
         # Own groups: a long plan does not hold up list_faces nor the parameter services.
         plan_service = self.create_service(PlanGrasp, '~/plan_grasp', self._on_plan_grasp,

@@ -3,6 +3,7 @@ grasp database that may answer for it."""
 
 from __future__ import annotations
 
+import os
 import threading
 from typing import Callable
 
@@ -71,6 +72,33 @@ class ObjectSource:
             request.mesh.vertices, request.mesh.triangles = [], []
             if large and self.meshes.loads == loads:  # the memory it held back to the system (a load
                 release_free_memory()                 # by the cache has done so already)
+
+    @staticmethod
+    def file_problems(settings: NodeSettings, changed: frozenset[str]) -> list[str]:
+        """What is wrong with the files and folders the ``changed`` parameters name, one sentence each
+        naming the parameter (empty: nothing): the mesh file (it exists, is readable and within
+        ``mesh_directories``), the directories meshes may come from, the grasp database's folder.
+        Directories that leave the default mesh out are not refused: they bound what requests may name."""
+        problems = []
+        if 'mesh_directories' in changed:
+            problems += [f'mesh_directories: {d!r} is not a directory'
+                         for d in settings.mesh_directories.split(os.pathsep) if d and not os.path.isdir(d)]
+        if 'mesh_path' in changed:
+            uri = settings.mesh_path
+            try:
+                path = resolve_mesh_uri(uri)
+                check_allowed(path, uri, settings.mesh_directories)
+                if not os.path.isfile(path):
+                    raise InvalidInputError(f'{uri!r}: no such file')
+                if not os.access(path, os.R_OK):
+                    raise InvalidInputError(f'{uri!r}: not readable')
+            except InvalidInputError as exc:
+                problems.append(f'mesh_path: {exc}')
+        folder = settings.grasp_database
+        if 'grasp_database' in changed and folder and not os.path.isdir(folder):
+            problems.append(f'grasp_database: {folder!r} is not a folder (formclosure-batch --output writes '
+                            'one)')
+        return problems
 
     def database(self, path: str) -> DatabaseSource:
         """The grasp database at ``path`` (a new source, read in the background, when ``path`` names

@@ -176,17 +176,18 @@ class NodeParameters:
     ----------
     node
         The node to declare them on.
-    check_mesh
-        Raises InvalidInputError for a ``mesh_path`` that cannot be resolved (a set at run time is
-        refused; at start-up the reason is logged: requests may name a mesh).
+    file_problems
+        ``file_problems(settings, changed_names)``: what is wrong with the files and folders the changed
+        parameters name (:meth:`~formclosure_ros.ros.objects.ObjectSource.file_problems`); a set at run
+        time is refused with them, at start-up each is logged as a warning (requests may name a mesh).
     on_database
         Called with the new ``grasp_database`` folder when it is set (to start reading it).
     """
 
-    def __init__(self, node: Node, check_mesh: Callable[[str], object],
+    def __init__(self, node: Node, file_problems: Callable[[NodeSettings, frozenset[str]], list[str]],
                  on_database: Callable[[str], object]) -> None:
         self._node = node
-        self._check_mesh = check_mesh
+        self._file_problems = file_problems
         self._on_database = on_database
         self._settings = NodeSettings()
         self._lock = threading.Lock()
@@ -230,20 +231,14 @@ class NodeParameters:
             changes['face_indices'] = ()
         try:
             candidate = settings_with(self.settings(), changes)
-            if 'mesh_path' in changes:
-                if self._declaring:
-                    self._warn_unresolvable(candidate.mesh_path)
-                else:
-                    self._check_mesh(candidate.mesh_path)
         except (InvalidInputError, TypeError, ValueError) as exc:  # never let a set take the node down
             return SetParametersResult(successful=False, reason=f'{", ".join(changes)}: {exc}')
+        problems = self._file_problems(candidate, frozenset(changes))
+        if problems and not self._declaring:
+            return SetParametersResult(successful=False, reason='; '.join(problems))
+        for problem in problems:  # at start-up: said, and the node starts (a request may name another)
+            self._node.get_logger().warning(problem)
         return SetParametersResult(successful=True)
-
-    def _warn_unresolvable(self, uri: str) -> None:
-        try:
-            self._check_mesh(uri)
-        except InvalidInputError as exc:
-            self._node.get_logger().warning(f'mesh_path: {exc}')
 
     def _store(self, parameters: list[Parameter]) -> None:
         changes = {p.name: p.value for p in parameters if p.name in PARAMETER_NAMES}

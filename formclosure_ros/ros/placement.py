@@ -38,6 +38,13 @@ def check_frame_id(frame_id: str, max_length: int, what: str = 'frame id') -> st
     return frame_id
 
 
+def _is_identity(pose) -> bool:
+    """Whether a ``geometry_msgs/Pose`` is the identity: position 0 and orientation (0, 0, 0, +-1), or the
+    all-zero quaternion of a message nobody filled in."""
+    p, q = pose.position, pose.orientation
+    return (p.x, p.y, p.z, q.x, q.y, q.z) == (0.0,) * 6 and abs(q.w) in (0.0, 1.0)
+
+
 @dataclass(frozen=True)
 class Placement:
     """The mesh frame placed in ``frame_id`` by ``quaternion`` (x, y, z, w) and ``translation``."""
@@ -68,6 +75,10 @@ class Placement:
         """
         frame = pose_stamped.header.frame_id
         if not frame:
+            if not _is_identity(pose_stamped.pose):
+                raise InvalidInputError('object_pose has a pose but no header.frame_id: name the frame the '
+                                        'pose is in, or leave the pose at the identity to answer in the mesh '
+                                        f'frame ({default_frame!r})')
             return cls(default_frame)
         check_frame_id(frame, max_frame_id_length, 'object_pose.header.frame_id')
         p, q = pose_stamped.pose.position, pose_stamped.pose.orientation

@@ -51,6 +51,8 @@ def test_a_database_answer_is_the_fresh_plan(planner_graph, tmp_path, monkeypatc
     assert ros.set_parameter('mesh_path', str(mesh)).successful
     fresh = ros.plan(max_grasps=3)
     assert fresh.status == FORM_CLOSURE and 'grasp database' not in fresh.message
+    assert not ros.set_parameter('grasp_database', str(tmp_path / 'grasps')).successful  # no such folder
+    (tmp_path / 'grasps').mkdir()
     assert ros.set_parameter('grasp_database', str(tmp_path / 'grasps')).successful
     assert 'grasp database' not in ros.plan(max_grasps=3).message      # not written yet: planned
     _database(tmp_path, mesh, max_grasps=3)                                # the node's options, 3 grasps

@@ -6,6 +6,7 @@ import math
 
 import pytest
 import yaml
+from formclosure_interfaces.srv import PlanGrasp
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import DescribeParameters, GetParameters
 from rclpy.parameter import Parameter
@@ -13,7 +14,7 @@ from rclpy.parameter import Parameter
 from formclosure_ros.common.options import PLAN_OPTIONS, PRESETS, PlanOptions
 from formclosure_ros.ros.parameters import NODE_OPTIONS, PARAMETERS, parameter_defaults, readme_table
 
-from node_testing import INFEASIBLE, NOT_FOUND, PAPER_FACES, ROOT
+from node_testing import INFEASIBLE, INVALID_REQUEST, NOT_FOUND, PAPER_FACES, ROOT, plan_request
 
 
 def test_parameters_good_values_are_accepted_and_used(ros, cube, cube_path, paper_random_start):
@@ -85,6 +86,12 @@ def test_parameters_good_values_are_accepted_and_used(ros, cube, cube_path, pape
     ('refine_evaluations', -1, 'refine_evaluations'),
     ('frame_id', '', 'frame_id'),
     ('cone_edges', 'eight', 'type'),
+    # files and folders: checked when set, not at the next request
+    ('mesh_path', '/no/such/mesh.stl', 'no such file'),
+    ('mesh_path', str(ROOT / 'meshes'), 'no such file'),                   # a directory, not a file
+    ('grasp_database', '/no/such/grasps', 'grasp_database'),
+    ('grasp_database', str(ROOT / 'meshes' / 'example1_cube.obj'), 'not a folder'),
+    ('mesh_directories', f'{ROOT}:/no/such/directory', "'/no/such/directory' is not a directory"),
 ])
 def test_parameters_bad_values_are_refused_and_the_old_value_stays(ros, name, value, words):
     before = ros.get_parameter(name)
@@ -145,3 +152,29 @@ def test_an_empty_yaml_list_means_automatic_faces(planner_graph):
     response = graph.call(GetParameters, 'get_parameters', GetParameters.Request(names=['face_indices']))
     assert response.values[0].type == ParameterType.PARAMETER_INTEGER_ARRAY
     assert list(response.values[0].integer_array_value) == []
+
+
+def test_files_a_start_up_names_are_checked_and_said(planner_graph, capfd):
+    """At start-up a file that cannot be used is a warning naming the parameter; the node starts and a
+    request that names a mesh is served."""
+    graph = planner_graph(overrides=[Parameter('mesh_path', value='/no/such/mesh.stl'),
+                                     Parameter('grasp_database', value='/no/such/grasps'),
+                                     Parameter('mesh_directories', value=f'{ROOT}:/no/such/directory')],
+                          subscribe=False)
+    log = capfd.readouterr().err
+    assert "mesh_path: '/no/such/mesh.stl': no such file" in log
+    assert "grasp_database: '/no/such/grasps' is not a folder" in log
+    assert "mesh_directories: '/no/such/directory' is not a directory" in log
+    answer = graph.plan()
+    assert answer.status == INVALID_REQUEST and '/no/such/mesh.stl' in answer.message
+    assert graph.plan(mesh_path=str(ROOT / 'meshes' / 'example1_cube.obj')).success
+
+
+def test_an_object_pose_without_a_frame_is_refused_unless_it_is_the_identity(ros):
+    request = plan_request(face_indices=PAPER_FACES)
+    request.object_pose.pose.position.x = 0.6  # no header.frame_id: in which frame?
+    answer = ros.call(PlanGrasp, 'plan_grasp', request)
+    assert answer.status == INVALID_REQUEST and 'no header.frame_id' in answer.message
+    request.object_pose.pose.position.x = 0.0
+    request.object_pose.pose.orientation.w = 0.0  # a quaternion nobody filled in: the identity
+    assert ros.call(PlanGrasp, 'plan_grasp', request).success
