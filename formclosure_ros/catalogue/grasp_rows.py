@@ -140,8 +140,19 @@ def hashed_options(options: PlanOptions, load: tuple = ()) -> dict:
 @functools.lru_cache(maxsize=256)
 def options_hash(options: PlanOptions, load: tuple = ()) -> str:
     """A short hash of :func:`hashed_options` and :data:`SOLVER_VERSION` (16 hex digits)."""
-    text = json.dumps({"options": hashed_options(options, load), "solver": SOLVER_VERSION}, sort_keys=True)
+    return hash_of(hashed_options(options, load))
+
+
+def hash_of(hashed: dict) -> str:
+    """The :func:`options_hash` of a :func:`hashed_options` dict (as a row's ``options_json`` holds it)."""
+    text = json.dumps({"options": hashed, "solver": SOLVER_VERSION}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def ranking_hash(hashed: dict) -> str:
+    """The hash of a :func:`hashed_options` dict without ``max_grasps``: the same for every number of
+    grasps asked of one ranking (the first ``k`` rows of a plan asked for ``n >= k`` are its prefix)."""
+    return hash_of({k: v for k, v in hashed.items() if k != "max_grasps"})
 
 
 def combination_options(options: PlanOptions, fingers: int, mu: float) -> PlanOptions:

@@ -3,8 +3,12 @@
 A request for automatic faces on a mesh file is answered from the database (parameter
 ``grasp_database``) when the file's content hash and the request's plan options (all but the time limit,
 :func:`formclosure_ros.catalogue.grasp_rows.options_hash`) have grasps there that no time limit cut short:
-the same grasps a fresh plan gives, ranked, at the cost of a lookup.  Rows a fresh plan might not give
-(a plan that reached a share of its time limit, a grasp dropped by the checks) are not served.
+the same grasps a fresh plan gives, ranked, at the cost of a lookup.  A request for ``k`` grasps is also
+served by rows planned for ``n > k`` with otherwise the same options: their first ``k``, the ranking's
+prefix (:func:`~formclosure_ros.catalogue.grasp_rows.ranking_hash`).  Rows a fresh plan might not give (a
+plan that reached a share of its time limit, a grasp dropped by the checks) are not served.  When the
+mesh is there but the request is planned, :meth:`DatabaseSource.answer` says why: which options differ
+from the closest option set held, or what kept its rows from being served.
 
 Nothing in the folder is trusted:
 
@@ -29,18 +33,20 @@ Nothing in the folder is trusted:
 from __future__ import annotations
 
 import collections
+import json
 import math
 import os
 import threading
 import time
 import weakref
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
 from formclosure_ros.catalogue.grasp_database import PartError, PartFile, PartOutcome, PartReader, scan
-from formclosure_ros.catalogue.grasp_rows import file_sha256, options_hash
+from formclosure_ros.catalogue.grasp_rows import (file_sha256, hash_of, hashed_options, options_hash,
+                                                  ranking_hash)
 from formclosure_ros.common.budget import Budget
 from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.common.options import PlanOptions
@@ -79,7 +85,7 @@ KEPT_WARNINGS = 100
 #: The columns the node reads.
 NODE_COLUMNS = ("mesh_sha256", "options_hash", "status", "fingers", "mu", "torque_scale", "rank", "epsilon",
                 "distance_difference", "face_indices", "contact_points", "fingertip_poses", "triangles",
-                "time_limited", "unverified_dropped")
+                "time_limited", "unverified_dropped", "options_json")
 _INTEGERS = ("fingers", "rank", "triangles", "unverified_dropped")  # the order of _Chunk.ints
 _FLOATS = ("mu", "torque_scale", "epsilon", "distance_difference")  # the order of _Chunk.floats
 
@@ -144,15 +150,32 @@ class PartContents:
     count: int
     refused_rows: int = 0
     problems: tuple[str, ...] = ()
+    #: The ``options_json`` of each key with grasp rows (as written: parsed when the key is merged).
+    options: dict[Key, str] = field(default_factory=dict)
 
 
 class Entry:
-    """What the database holds for one key: its grasp rows by rank, or why the key is not served."""
+    """What the database holds for one key: its grasp rows by rank, or why the key is not served, and the
+    options they were planned with (``options``: the row's ``options_json`` when it hashes to the key, else
+    None; ``ranking``: its :func:`~formclosure_ros.catalogue.grasp_rows.ranking_hash`)."""
 
-    __slots__ = ("refs", "problem")
+    __slots__ = ("refs", "problem", "options", "ranking")
 
-    def __init__(self, refs: tuple[Ref, ...], problem: str = "") -> None:
+    def __init__(self, refs: tuple[Ref, ...], problem: str = "", options_json: str | None = None,
+                 options_hash: str = "") -> None:
         self.refs, self.problem = refs, problem
+        try:
+            options = json.loads(options_json) if options_json else None
+        except ValueError:
+            options = None
+        ok = isinstance(options, dict) and hash_of(options) == options_hash
+        self.options = options if ok else None
+        self.ranking = ranking_hash(options) if ok else ""
+
+    @property
+    def max_grasps(self) -> int:
+        """The grasps its plan was asked for (0 when its options are not known)."""
+        return int(self.options.get("max_grasps", 0)) if self.options else 0
 
     def __len__(self) -> int:
         return len(self.refs)
@@ -189,6 +212,7 @@ def read_part(path, budget_rows: int | None = None, stop: threading.Event | None
     refused: dict[Key, str] = {}
     problems: list[str] = []
     strings: dict[str, str] = {}  # one object per distinct hash
+    options: dict[Key, str] = {}
     with PartReader(path, NODE_COLUMNS) as reader:
         if budget_rows is not None and reader.rows > budget_rows:
             raise PartError(path, PartOutcome.OVER_LIMIT,
@@ -197,22 +221,25 @@ def read_part(path, budget_rows: int | None = None, stop: threading.Event | None
         for batch in reader.batches():
             if stop is not None and stop.is_set():
                 raise PartError(path, PartOutcome.UNREADABLE, "the read was stopped")
-            chunk, keys, refusals = _batch_grasps(batch, name, first, strings)
+            chunk, keys, refusals, settings = _batch_grasps(batch, name, first, strings)
             for i, key in enumerate(keys):
                 rows[key].append((chunk, i))
+            for key, text in settings.items():
+                options.setdefault(key, text)
             for number, key, problem in refusals:
                 if key is not None:
                     refused.setdefault(key, f"part {name}, row {number}: {problem}")
                 problems.append(f"row {number}{'' if key else ' (no key)'}: {problem}")
             first += batch.num_rows
             time.sleep(0)  # let a request's thread have the GIL between two slices
-    return PartContents(dict(rows), refused, first, len(problems), tuple(problems[:SHOWN_PROBLEMS]))
+    return PartContents(dict(rows), refused, first, len(problems), tuple(problems[:SHOWN_PROBLEMS]),
+                        options=options)
 
 
 def _batch_grasps(batch, part: str, first: int, strings: dict[str, str]):
-    """``(chunk, keys, refusals)`` of a record batch: its ``grasp`` rows that pass the checks as a
-    :class:`_Chunk` with the key of each, and ``(row number, key or None, problem)`` of each refused row
-    (rows of another status are neither)."""
+    """``(chunk, keys, refusals, options)`` of a record batch: its ``grasp`` rows that pass the checks as
+    a :class:`_Chunk` with the key of each, ``(row number, key or None, problem)`` of each refused row
+    (rows of another status are neither), and the ``options_json`` of each key of the rows that pass."""
     column = dict(zip(batch.schema.names, batch.columns))
     sha, ohash, status = (column[c].to_pylist() for c in ("mesh_sha256", "options_hash", "status"))
     keys = [(strings.setdefault(a, a), strings.setdefault(b, b)) if a is not None and b is not None else None
@@ -255,7 +282,8 @@ def _batch_grasps(batch, part: str, first: int, strings: dict[str, str]):
         index = _ranges(row_starts[good], width * fingers[good])
         gathered.append(values[index].reshape(-1, width) if width > 1 else values[index].astype(np.int64))
     chunk = _Chunk(part, first + good, ints[good], floats[good], limited[good], starts, *gathered)
-    return chunk, [keys[r] for r in good], refusals
+    settings = column["options_json"].to_pylist()
+    return chunk, [keys[r] for r in good], refusals, {keys[r]: settings[r] for r in good}
 
 
 def _ranges(starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
@@ -361,6 +389,7 @@ def grasp_problems(rows: tuple[StoredGrasp, ...], obj: GraspObject, options: Pla
 class _Verdict:
     entry: Entry
     grasps: tuple[Grasp, ...] | None  # None: not served
+    why: str = ''  # why not
 
 
 class DatabaseSource:
@@ -373,18 +402,24 @@ class DatabaseSource:
     warn
         Called with each warning (a part or a row left out, a key not served), from the thread that
         found it; the warnings are also kept in :attr:`warnings`.
+    inform
+        Called with what each load that changed the contents left: meshes, option sets, rows, parts.
     max_parts, max_bytes, max_rows
         What is read at most (see :data:`MAX_PARTS`, :data:`MAX_BYTES`, :data:`MAX_ROWS`).
     """
 
-    def __init__(self, path: str, warn: Callable[[str], None] | None = None, *, max_parts: int = MAX_PARTS,
+    def __init__(self, path: str, warn: Callable[[str], None] | None = None, *,
+                 inform: Callable[[str], None] | None = None, max_parts: int = MAX_PARTS,
                  max_bytes: int = MAX_BYTES, max_rows: int = MAX_ROWS) -> None:
         self.path = path
         self.max_parts, self.max_bytes, self.max_rows = max_parts, max_bytes, max_rows
         self._warn = warn
+        self._inform = inform
         self.warnings: collections.deque[str] = collections.deque(maxlen=KEPT_WARNINGS)
         self._lock = threading.Lock()
         self._entries: dict[Key, Entry] = {}
+        self._by_mesh: dict[str, tuple[Key, ...]] = {}  # the keys of each mesh hash
+        self._rankings: dict[tuple[str, str], list[tuple[int, Key]]] = {}  # (mesh, ranking) -> (n, key)
         self._rows = 0
         self._checked = -float('inf')
         self._loader: threading.Thread | None = None
@@ -442,13 +477,23 @@ class DatabaseSource:
         self._stop.set()
         self.wait(timeout)
 
-    def _report(self, text: str) -> None:
-        self.warnings.append(text)
-        if self._warn is not None:
+    def _report(self, text: str, log: Callable[[str], None] | None = None, keep: bool = True) -> None:
+        if keep:
+            self.warnings.append(text)
+        log = self._warn if log is None else log
+        if log is not None:
             try:
-                self._warn(text)
+                log(text)
             except Exception:  # a logger that fails must not stop a load or a request
                 pass
+
+    def describe(self) -> str:
+        """What the contents loaded last hold, in a line."""
+        with self._lock:
+            entries, meshes = self._entries, len(self._by_mesh)
+        sets = len({key[1] for key in entries})
+        return (f'grasp database {self.path}: {meshes} mesh(es), {sets} option set(s), {len(entries)} '
+                f'(mesh, options) key(s) with {self._rows} grasp row(s) in {len(self._parts)} part(s)')
 
     def _report_once(self, key, text: str) -> None:
         if key not in self._reported:
@@ -544,11 +589,21 @@ class DatabaseSource:
                 self._key_parts.pop(key, None)
                 continue
             entries[key] = self._merged(key, names)
+        by_mesh: dict[str, list[Key]] = collections.defaultdict(list)
+        rankings: dict[tuple[str, str], list[tuple[int, Key]]] = collections.defaultdict(list)
+        for key, entry in entries.items():
+            by_mesh[key[0]].append(key)
+            if entry.ranking:
+                rankings[(key[0], entry.ranking)].append((entry.max_grasps, key))
         with self._lock:
             self._entries = entries
+            self._by_mesh = {sha: tuple(keys) for sha, keys in by_mesh.items()}
+            self._rankings = dict(rankings)
             self._rows = sum(len(e) for e in entries.values())
             self.error = ''
             self.loads += 1
+        if touched and self._inform is not None:
+            self._report(self.describe(), self._inform, keep=False)
         try:  # what the reading decoded into goes back to the system
             import pyarrow
             pyarrow.default_memory_pool().release_unused()
@@ -561,13 +616,14 @@ class DatabaseSource:
         mixed, as :class:`~formclosure_ros.catalogue.grasp_database.GraspDatabase` keeps them); a
         problem of any of its parts stands."""
         refs: list[Ref] = []
-        problem = ''
+        problem, options = '', None
         for name in names:
             contents = self._parts[name][1]
             problem = problem or contents.refused.get(key, '')
             if not refs:
                 refs = list(contents.rows.get(key, ()))
-        return Entry(tuple(sorted(refs, key=lambda ref: ref[0].rank(ref[1]))), problem)
+                options = contents.options.get(key)
+        return Entry(tuple(sorted(refs, key=lambda ref: ref[0].rank(ref[1]))), problem, options, key[1])
 
     # -- the answers -----------------------------------------------------------------------------------
     def mesh_sha256(self, path: str) -> str:
@@ -582,57 +638,102 @@ class DatabaseSource:
         return sha
 
     def answer(self, mesh_path: str, obj: GraspObject, options: PlanOptions,
-               budget: Budget | None = None, load: tuple = ()) -> PlanResult | None:
+               budget: Budget | None = None, load: tuple = ()) -> tuple[PlanResult | None, str]:
         """The database's answer to automatic faces on ``mesh_path`` with ``options``, the mesh loaded as
-        ``load`` says (:func:`~formclosure_ros.catalogue.grasp_rows.load_key`), or None (plan it); the
-        first check of a key's rows stops when ``budget`` (the request's) has expired."""
+        ``load`` says (:func:`~formclosure_ros.catalogue.grasp_rows.load_key`); or None (plan it) and
+        why, in a sentence ("" when the database holds nothing of the mesh).
+
+        The rows of exactly these options are served, else the first ``max_grasps`` of the rows of the
+        same options planned for more grasps (the fewest more).  The first check of a key's rows stops
+        when ``budget`` (the request's) has expired.
+        """
         try:
             sha = self.mesh_sha256(mesh_path)
         except OSError:
-            return None
+            return None, ''
+        entries = self.database()
+        with self._lock:
+            rankings, held = self._rankings, self._by_mesh.get(sha, ())
+        hashed = hashed_options(options, load)
         key = (sha, options_hash(options, load))
-        entry = self.database().get(key)
-        if entry is None:
-            return None
-        grasps = self._verdict(key, entry, mesh_path, obj, options, budget)
+        if key not in entries:
+            larger = [(n, k) for n, k in rankings.get((sha, ranking_hash(hashed)), ())
+                      if n >= options.max_grasps]
+            if not larger:
+                return None, _differences(hashed, [entries[k].options for k in held if k in entries])
+            key = min(larger)[1]
+        entry = entries[key]
+        grasps, why = self._verdict(key, entry, mesh_path, obj, options, budget)
         if grasps is None:
-            return None
+            return None, why
         best, scale = grasps[0], options.torque_scale_for(obj.characteristic_length)
         fewer = '' if len(grasps) >= options.max_grasps else f' ({len(grasps)} of {options.max_grasps} asked)'
-        message = f'from the grasp database: {len(grasps)} ranked grasp(s){fewer}'
+        prefix = '' if entry.max_grasps <= options.max_grasps else \
+            f', the first of the {len(entry)} of a plan asked for {entry.max_grasps}'
+        detail = f'from the grasp database: {len(grasps)} ranked grasp(s){fewer}{prefix}'
         return with_object_notes(PlanResult(
-            PlanStatus.FORM_CLOSURE, message, Termination.FORM_CLOSURE, face_indices=best.face_indices,
+            PlanStatus.FORM_CLOSURE, detail, Termination.FORM_CLOSURE, face_indices=best.face_indices,
             contact_points=best.contact_points, fingertip_poses=best.fingertip_poses,
             distance_difference=best.distance_difference, epsilon=best.epsilon, torque_scale=scale,
             center_of_mass=obj.center_of_mass, center_of_mass_source=obj.center_of_mass_source,
-            grasps=grasps), obj)
+            grasps=grasps), obj), ''
 
     def _verdict(self, key: Key, entry: Entry, mesh_path: str, obj: GraspObject, options: PlanOptions,
-                 budget: Budget | None) -> tuple[Grasp, ...] | None:
-        """The grasps to serve for ``entry`` on ``obj`` (None: plan afresh), checked once per object, key
-        and contents."""
+                 budget: Budget | None) -> tuple[tuple[Grasp, ...] | None, str]:
+        """The grasps to serve for the first ``options.max_grasps`` rows of ``entry`` on ``obj`` (None:
+        plan afresh, and why), checked once per object, key, count and contents."""
+        count = options.max_grasps
         with self._lock:
             verdicts = self._verdicts.setdefault(obj, {})
-            verdict = verdicts.get(key)
+            verdict = verdicts.get((key, count))
         if verdict is not None and verdict.entry is entry:
-            return verdict.grasps
-        rows = entry.rows(options.max_grasps)
+            return verdict.grasps, verdict.why
+        rows = entry.rows(count)
         problem = entry.problem
         if not problem and not _fresh(rows):  # not a fresh plan's answer: planned, nothing is wrong
-            grasps = None
+            grasps, why = None, ('planned afresh: its rows in the grasp database are not a fresh plan\'s '
+                                 'answer (that plan reached its time limit, or the checks dropped a grasp)')
         else:
             problem = problem or grasp_problems(rows, obj, options, budget)
             if problem is None:  # the request ran out of time or was cancelled: nothing concluded
-                return None
+                return None, ''
             grasps = None if problem else tuple(_grasp(r) for r in rows)
+            why = f'planned afresh: its rows in the grasp database failed a check ({problem})' if problem \
+                else ''
         if problem:
             self._report(f'grasp database {self.path}: not served for {mesh_path} (mesh {key[0][:12]}, '
                          f'options {key[1]}), planned afresh: {problem}')
         with self._lock:
             if len(verdicts) > 256:
                 verdicts.clear()
-            verdicts[key] = _Verdict(entry, grasps)
-        return grasps
+            verdicts[(key, count)] = _Verdict(entry, grasps, why)
+        return grasps, why
+
+
+def _differences(asked: dict, held: list[dict | None]) -> str:
+    """Why a mesh the database holds with the option sets ``held`` is planned for the options ``asked``
+    (:func:`~formclosure_ros.catalogue.grasp_rows.hashed_options` dicts): the options that differ from
+    the closest set held, with both values ("" when none is held)."""
+    if not held:
+        return ''
+    known = [h for h in held if h is not None]
+    if not known:
+        return 'planned afresh: the grasp database holds this mesh with options it cannot read back'
+    asked = json.loads(json.dumps(asked))  # as a row's options_json holds them: lists, not tuples
+
+    def differing(stored):
+        return [n for n in sorted(set(stored) | set(asked)) if stored.get(n) != asked.get(n)
+                and not (n == 'max_grasps' and stored.get(n, 0) >= asked.get(n, 0))]
+    closest = min(known, key=lambda h: len(differing(h)))
+
+    def value(name, v):
+        if v is None:  # a load_key item is absent when it is the file as it is
+            return {'mesh_scale': '1', 'scene': 'none'}.get(name, 'false')
+        return ' '.join(map(str, v)) if isinstance(v, list) else str(v)
+    words = ', '.join(f'{n} {value(n, asked.get(n))} (it holds {value(n, closest.get(n))})'
+                      for n in differing(closest))
+    return (f'planned afresh: the grasp database holds this mesh ({len(held)} option set(s)), the closest '
+            f'with other options: {words}')
 
 
 def _fresh(rows: tuple[StoredGrasp, ...]) -> bool:

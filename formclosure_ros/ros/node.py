@@ -103,7 +103,7 @@ class GraspPlannerNode(LifecycleNodeMixin, Node):
     def __init__(self, **kwargs) -> None:
         Node.__init__(self, NODE_NAME, **kwargs)
         self.plans = PlanRegister()
-        self.objects = ObjectSource(warn=self.get_logger().warning)
+        self.objects = ObjectSource(warn=self.get_logger().warning, inform=self.get_logger().info)
         self._configured = False  # the grasp database is read only once configured
         self._active = False  # requests are planned only while active (under plans.lock)
         self.finalized = False  # the shutdown transition ran: main() ends
@@ -288,18 +288,18 @@ class GraspPlannerNode(LifecycleNodeMixin, Node):
                 hardware_id, obj = self.objects.of_request(request, inline, settings, budget)
                 initial_points = convert.initial_points(request, placement)
                 scene = convert.request_scene(request, placement, settings.max_triangles)
-                result = None
+                result, why = None, ''
                 if settings.grasp_database and not settings.face_indices and initial_points is None \
                         and not inline and scene is None:
                     database = self.objects.database(settings.grasp_database)
                     load = load_key(settings.mesh_scale, settings.largest_body)
-                    result = database.answer(hardware_id, obj, settings.plan, budget, load)
+                    result, why = database.answer(hardware_id, obj, settings.plan, budget, load)
                 if result is None:
                     publisher = self.topics.iterations(obj, placement, settings.plan.fingertip_radius,
                                                        hardware_id, plan.cancel, feedback, goal_handle)
                     result = plan_grasp(obj, settings.face_indices, settings.plan,
                                         initial_points=initial_points, budget=budget, callback=publisher,
-                                        on_grasp=publisher.found, scene=scene)
+                                        on_grasp=publisher.found, scene=scene).said(why)
             except NodeInactiveError as exc:
                 result = PlanResult.unavailable(str(exc))
             except InvalidInputError as exc:

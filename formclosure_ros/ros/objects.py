@@ -26,13 +26,14 @@ class ObjectSource:
 
     Parameters
     ----------
-    warn
-        Where the grasp database's warnings go (the node's logger).
+    warn, inform
+        Where the grasp database's warnings and what it holds after each load go (the node's logger).
     """
 
-    def __init__(self, warn: Callable[[str], object]) -> None:
+    def __init__(self, warn: Callable[[str], object], inform: Callable[[str], object]) -> None:
         self.meshes = MeshCache()
         self._warn = warn
+        self._inform = inform
         self._database: DatabaseSource | None = None
         self._lock = threading.Lock()
 
@@ -107,7 +108,7 @@ class ObjectSource:
             if self._database is None or self._database.path != path:
                 if self._database is not None:
                     self._database.close(timeout=0)  # its reader stops between two slices
-                self._database = DatabaseSource(path, warn=self._warn)
+                self._database = DatabaseSource(path, warn=self._warn, inform=self._inform)
                 self._database.refresh()
             return self._database
 

@@ -6,6 +6,7 @@ import time
 import numpy as np
 import trimesh
 from geometry_msgs.msg import Pose, PoseStamped
+from rclpy.parameter import Parameter
 
 from formclosure_ros.catalogue import grasp_database, grasp_rows
 from formclosure_ros.common.options import PlanOptions
@@ -67,10 +68,38 @@ def test_a_database_answer_is_the_fresh_plan(planner_graph, tmp_path, monkeypatc
         return [(p.position.x, p.position.y, p.position.z, p.orientation.x, p.orientation.y,
                  p.orientation.z, p.orientation.w) for p in response.fingertip_poses.poses]
     assert poses(served) == poses(fresh)
-    # other options, explicit faces or initial points are planned as before
-    for fields in (dict(max_grasps=2), dict(max_grasps=3, friction_coefficient=0.3),
-                   dict(max_grasps=3, face_indices=list(fresh.face_indices))):
-        assert 'grasp database' not in ros.plan(**fields).message, fields
+    # fewer grasps: the ranking's prefix, the grasps a fresh plan of as many ranks first
+    for count in (1, 2):
+        prefix = ros.plan(max_grasps=count)
+        assert 'from the grasp database' in prefix.message and 'asked for 3' in prefix.message, prefix.message
+        assert _grasps(prefix) == _grasps(fresh)[:count]
+        assert [g.epsilon for g in prefix.grasps] == sorted((g.epsilon for g in prefix.grasps), reverse=True)
+    # more grasps or other options: planned, and the message says which option differed
+    more = ros.plan(max_grasps=4)
+    assert 'from the grasp database' not in more.message
+    assert 'max_grasps 4 (it holds 3)' in more.message, more.message
+    other = ros.plan(max_grasps=3, friction_coefficient=0.3)
+    assert 'friction_coefficient 0.3 (it holds 0.1)' in other.message, other.message
+    # explicit faces are planned as before, without a word of the database
+    assert 'grasp database' not in ros.plan(max_grasps=3, face_indices=list(fresh.face_indices)).message
+
+
+def test_the_node_says_what_its_database_holds(planner_graph, tmp_path, capfd):
+    mesh = tmp_path / 'box.stl'
+    trimesh.creation.box(extents=(0.1, 0.06, 0.04)).export(mesh)
+    folder = _database(tmp_path, mesh)
+    second = tmp_path / 'cylinder.stl'
+    trimesh.creation.cylinder(0.03, 0.12, sections=10).export(second)
+    for options in ({}, {'friction_coefficient': 0.5}):
+        rows = grasp_rows.object_rows(str(second), [(4, options.get('friction_coefficient', 0.1))],
+                                      PlanOptions(ascent_patience=0, **options))
+        grasp_database.write_rows(folder, rows)
+    ros = planner_graph(overrides=[Parameter('grasp_database', value=str(folder))], subscribe=False)
+    _loaded(ros, folder)
+    line = ros.node.objects.current_database.describe()
+    assert f'grasp database {folder}: 2 mesh(es), 2 option set(s), 3 (mesh, options) key(s)' in line, line
+    assert 'in 3 part(s)' in line
+    assert line in capfd.readouterr().err  # logged when the node read it, at start-up
 
 
 def test_a_database_answer_follows_the_object_pose(planner_graph, tmp_path):
@@ -170,7 +199,9 @@ def test_crafted_rows_are_never_served(planner_graph, tmp_path):
         assert ros.set_parameter('grasp_database', str(folder)).successful
         source = _loaded(ros, folder)
         answer = ros.plan()
-        assert answer.status == FORM_CLOSURE and 'grasp database' not in answer.message, answer.message
+        assert answer.status == FORM_CLOSURE, answer.message
+        assert 'from the grasp database' not in answer.message
+        assert 'failed a check' in answer.message, answer.message
         claimed = PlanResult(PlanStatus.FORM_CLOSURE, '', Termination.FORM_CLOSURE,
                              face_indices=tuple(answer.face_indices),
                              contact_points=xyz(answer.contact_points),
@@ -220,5 +251,6 @@ def test_a_database_of_a_scaled_mesh_answers_requests_of_that_scale_only(
     scaled = ros.plan(max_grasps=2, mesh_scale=[0.001])
     assert scaled.success and 'from the grasp database' in scaled.message, scaled.message
     unscaled = ros.plan(max_grasps=2)
-    assert unscaled.success and 'grasp database' not in unscaled.message   # another object: planned
+    assert unscaled.success and 'from the grasp database' not in unscaled.message   # another object: planned
+    assert 'mesh_scale 1 (it holds 0.001 0.001 0.001)' in unscaled.message, unscaled.message
     assert np.allclose(xyz(unscaled.contact_points) * 0.001, xyz(scaled.contact_points), atol=1e-6)

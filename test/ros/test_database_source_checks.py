@@ -120,8 +120,8 @@ def test_a_crafted_row_is_never_served(box, tmp_path, source_of, craft):
     mesh, obj, rows = box
     part = grasp_database.write_rows(tmp_path / "db", _crafted(rows, craft))
     source = source_of(tmp_path / "db")
-    assert source.answer(mesh, obj, OPTIONS) is None            # planned afresh
-    assert source.answer(mesh, obj, OPTIONS) is None            # and again (the verdict is kept)
+    assert source.answer(mesh, obj, OPTIONS)[0] is None            # planned afresh
+    assert source.answer(mesh, obj, OPTIONS)[0] is None            # and again (the verdict is kept)
     assert any(part.name in w and "row 0" in w for w in source.warnings), list(source.warnings)
 
 
@@ -133,13 +133,13 @@ def test_the_honest_rows_are_served_and_checked_once(box, tmp_path, source_of, m
     monkeypatch.setattr(database_source, "grasp_problems", lambda *a: checks.append(a) or real(*a))
     source = source_of(tmp_path / "db")
     for _ in range(3):
-        answer = source.answer(mesh, obj, OPTIONS)
+        answer = source.answer(mesh, obj, OPTIONS)[0]
         assert answer is not None and "from the grasp database" in answer.message
     assert len(checks) == 1 and not source.warnings
     assert [g.epsilon for g in answer.grasps] == [r["epsilon"] for r in rows]
     np.testing.assert_array_equal(answer.contact_points, rows[0]["contact_points"])
     other = load_object(mesh)                                   # another object: checked again
-    assert source.answer(mesh, other, OPTIONS) is not None and len(checks) == 2
+    assert source.answer(mesh, other, OPTIONS)[0] is not None and len(checks) == 2
 
 
 def test_null_values_in_any_column_crash_nothing(box, tmp_path, source_of):
@@ -148,7 +148,7 @@ def test_null_values_in_any_column_crash_nothing(box, tmp_path, source_of):
         crafted = _crafted(rows, lambda row: row.update({column: None}))
         grasp_database.write_rows(tmp_path / column, crafted)
         source = source_of(tmp_path / column)
-        served = source.answer(mesh, obj, OPTIONS)
+        served = source.answer(mesh, obj, OPTIONS)[0]
         if column in database_source.NODE_COLUMNS:
             assert served is None and any(f"null {column}" in w for w in source.warnings), column
         else:  # a column the node does not read
@@ -200,7 +200,7 @@ def test_a_bad_part_is_left_out_and_the_others_served(box, tmp_path, source_of, 
     bad(folder, good)
     name = next(p.name for p in folder.iterdir() if p.name != good.name)
     source = source_of(folder)
-    assert source.answer(mesh, obj, OPTIONS) is not None
+    assert source.answer(mesh, obj, OPTIONS)[0] is not None
     assert any(name in w for w in source.warnings), list(source.warnings)
     warnings = []
     assert len(grasp_database.GraspDatabase.load(folder, on_warning=warnings.append)) == len(rows)
@@ -218,15 +218,15 @@ def test_a_reload_reads_only_the_new_parts_and_drops_the_removed(box, tmp_path, 
     monkeypatch.setattr(database_source, "read_part",
                         lambda path, *a: read.append(path.name) or real(path, *a))
     source = source_of(folder)
-    assert read == [first.name] and source.answer(mesh, obj, OPTIONS) is None
+    assert read == [first.name] and source.answer(mesh, obj, OPTIONS)[0] is None
     second = grasp_database.write_rows(folder, rows)
     reload(source)
-    assert read == [first.name, second.name] and source.answer(mesh, obj, OPTIONS) is not None
+    assert read == [first.name, second.name] and source.answer(mesh, obj, OPTIONS)[0] is not None
     reload(source)                                   # nothing changed: nothing read
     assert read == [first.name, second.name] and source.loads == 2
     second.unlink()
     reload(source)
-    assert read == [first.name, second.name] and source.answer(mesh, obj, OPTIONS) is None
+    assert read == [first.name, second.name] and source.answer(mesh, obj, OPTIONS)[0] is None
     assert len(source) == len(rows) and source.loads == 3
 
 
@@ -251,9 +251,9 @@ def test_a_slow_load_serves_the_previous_contents_meanwhile(box, tmp_path, sourc
     grasp_database.write_rows(folder, rows)
     started, release = held_part_reads
     assert source.wait(5.0) and source.refresh() and started.wait(5.0)
-    assert source.answer(mesh, obj, OPTIONS) is None and source.loading   # answered while it reads
+    assert source.answer(mesh, obj, OPTIONS)[0] is None and source.loading   # answered while it reads
     release.set()
-    assert source.wait(5.0) and source.answer(mesh, obj, OPTIONS) is not None
+    assert source.wait(5.0) and source.answer(mesh, obj, OPTIONS)[0] is not None
 
 
 def test_the_rows_read_are_the_rows_written(box, tmp_path):
@@ -281,7 +281,7 @@ def test_a_grasp_repeated_at_another_rank_is_never_served(box, tmp_path, source_
     crafted[1] = dict(copy.deepcopy(rows[0]), rank=1)
     part = grasp_database.write_rows(tmp_path / "db", crafted)
     source = source_of(tmp_path / "db")
-    assert source.answer(mesh, obj, OPTIONS) is None
+    assert source.answer(mesh, obj, OPTIONS)[0] is None
     assert any(part.name in w and "the grasp of rank 0 again" in w for w in source.warnings), source.warnings
 
 
@@ -295,7 +295,7 @@ def test_the_ranks_of_two_parts_are_never_mixed(box, tmp_path, source_of):
     for name, part_rows in (("part-1.parquet", rows), ("part-0.parquet", alone)):
         grasp_database.write_rows(tmp_path / "db", part_rows).rename(tmp_path / "db" / name)  # part-0 first
     source = source_of(tmp_path / "db")
-    answer = source.answer(mesh, obj, OPTIONS)
+    answer = source.answer(mesh, obj, OPTIONS)[0]
     assert answer is not None and [g.epsilon for g in answer.grasps] == [rows[1]["epsilon"]]
 
 
@@ -308,6 +308,6 @@ def test_the_first_check_stops_with_the_request_and_concludes_nothing(box, tmp_p
     source = source_of(tmp_path / "db")
     cancelled = Budget(60.0)
     cancelled.cancel.set()
-    assert source.answer(mesh, obj, OPTIONS, cancelled) is None and not source.warnings
-    assert source.answer(mesh, obj, OPTIONS, Budget(60.0)) is not None
-    assert source.answer(mesh, obj, OPTIONS, cancelled) is not None  # checked already: a lookup
+    assert source.answer(mesh, obj, OPTIONS, cancelled) == (None, '') and not source.warnings
+    assert source.answer(mesh, obj, OPTIONS, Budget(60.0))[0] is not None
+    assert source.answer(mesh, obj, OPTIONS, cancelled)[0] is not None  # checked already: a lookup
