@@ -154,7 +154,8 @@ def run_batch(paths: list[str], out: str, pairs, options: PlanOptions, *, schedu
     -------
     dict
         ``meshes``, ``skipped``, ``planned``, ``grasps``, ``failed``, ``timed_out``, ``no_grasp``,
-        ``wall_s``, ``tasks_s``, ``objects_per_s``, ``parts``.
+        ``wall_s``, ``tasks_s``, ``objects_per_s``, ``parts``, ``failures_replaced`` (old ``"failed"``
+        rows of meshes tried again, removed once their new rows were written).
 
     Raises
     ------
@@ -191,7 +192,7 @@ def run_batch(paths: list[str], out: str, pairs, options: PlanOptions, *, schedu
                 planned_hashes.add(sha)
             else:
                 skipped += 1
-        writer = _Writer(out, len(jobs))
+        writer = _Writer(out, len(jobs), database.failed_keys())
         counts = {"grasps": 0, "failed": 0, "timed_out": 0, "no_grasp": 0, "done": 0}
         timed_out = grasp_rows.timeout_reason(mesh_timeout)
 
@@ -221,7 +222,7 @@ def run_batch(paths: list[str], out: str, pairs, options: PlanOptions, *, schedu
     return {"meshes": len(paths), "skipped": skipped, "planned": counts["done"], "grasps": counts["grasps"],
             "failed": counts["failed"], "timed_out": counts["timed_out"], "no_grasp": counts["no_grasp"],
             "wall_s": wall, "tasks_s": tasks_s, "objects_per_s": counts["done"] / wall if wall > 0 else 0.0,
-            "parts": writer.parts}
+            "parts": writer.parts, "failures_replaced": writer.replaced}
 
 
 def _run(jobs, options, limits, take, scheduler, workers, synchronous, mesh_timeout) -> float:
@@ -414,11 +415,13 @@ class _Writer:
     which counts the meshes written before it.
     """
 
-    def __init__(self, out: str, total: int) -> None:
+    def __init__(self, out: str, total: int, retried: set[tuple[str, str]] = frozenset()) -> None:
         from formclosure_ros.catalogue import grasp_database
         self._grasp_db = grasp_database
         self.out, self.total, self.rows, self.parts, self._last = out, total, [], 0, time.monotonic()
         self.meshes_written = self._meshes_held = 0
+        self._retried = set(retried)  # keys whose old "failed" rows go once their new rows are written
+        self.replaced = 0
 
     def add(self, rows: list[dict]) -> None:
         self.rows += rows
@@ -433,5 +436,12 @@ class _Writer:
             raise DatabaseWriteError(self.out, exc, self.meshes_written, self.total) from None
         if written is not None:
             self.parts += 1
+            again = {(r["mesh_sha256"], r["options_hash"]) for r in self.rows} & self._retried
+            if again:
+                try:
+                    self.replaced += self._grasp_db.drop_rows(self.out, again, keep={written.name})
+                except OSError as exc:
+                    raise DatabaseWriteError(self.out, exc, self.meshes_written, self.total) from None
+                self._retried -= again
         self.meshes_written += self._meshes_held
         self.rows, self._meshes_held, self._last = [], 0, time.monotonic()

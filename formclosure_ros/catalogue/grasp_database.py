@@ -1,9 +1,12 @@
 """The grasp database: a Parquet dataset of :mod:`~formclosure_ros.catalogue.grasp_rows` rows.
 
 A database is a folder of Parquet files (``part-*.parquet``), one row per grasp (see
-:data:`formclosure_ros.catalogue.grasp_rows.COLUMNS`); a batch adds a part, never rewrites one, so an
-interrupted batch loses nothing it wrote and a resumed one skips what is there.  Any Parquet reader
-(pandas, Dask, DuckDB, pyarrow) reads the folder as one table.
+:data:`formclosure_ros.catalogue.grasp_rows.COLUMNS`); a batch adds a part, never changes one in place, so
+an interrupted batch loses nothing it wrote and a resumed one skips what is there.  A mesh that failed is
+tried again by the next batch, and its new rows replace the old ``"failed"`` ones: each part that held
+them is replaced by a part of its other rows (:func:`drop_rows`: written aside and renamed in, then the
+old part removed), so the table holds each mesh and options once.  Any Parquet reader (pandas, Dask,
+DuckDB, pyarrow) reads the folder as one table.
 
 :class:`GraspDatabase` loads it for lookups by mesh hash and options; :func:`scan` lists the part files
 and their versions (the node reads again those whose version changed).
@@ -276,6 +279,42 @@ def write_rows(path: str | os.PathLike, rows: list[dict]) -> Path | None:
     return final
 
 
+def drop_rows(path: str | os.PathLike, keys: set[tuple[str, str]], status: str = "failed",
+              keep: Iterable[str] = ()) -> int:
+    """Remove the rows of ``status`` whose ``(mesh_sha256, options_hash)`` is in ``keys`` from the parts
+    of the database at ``path`` (but the parts named in ``keep``); returns how many were removed.
+
+    A part holding such rows is replaced: its other rows are written as a new part first, then it is
+    removed, so a reader at any moment sees every other row (at worst twice, which readers keep once).
+    A part that cannot be read, or holds a row with a null, is left as it is.
+    """
+    if not keys:
+        return 0
+    removed, keep = 0, set(keep)
+    for part in scan(path):
+        if not part.regular or part.name in keep:
+            continue
+        try:
+            with PartReader(part.path, ("mesh_sha256", "options_hash", "status")) as reader:
+                hit = any(s == status and (a, b) in keys for batch in reader.batches()
+                          for a, b, s in zip(*(batch.column(c).to_pylist()
+                                               for c in ("mesh_sha256", "options_hash", "status"))))
+            if not hit:
+                continue
+            nulls = []
+            rows = read_rows(part.path, lambda number, why: nulls.append(number))
+        except PartError:
+            continue
+        if nulls:
+            continue
+        stay = [r for r in rows
+                if not (r["status"] == status and (r["mesh_sha256"], r["options_hash"]) in keys)]
+        write_rows(path, stay)
+        os.unlink(part.path)
+        removed += len(rows) - len(stay)
+    return removed
+
+
 class DatabaseBusyError(InvalidInputError):
     """Another batch holds the database's writer lock (:func:`writer_lock`)."""
 
@@ -421,6 +460,10 @@ class GraspDatabase:
     def has(self, mesh_sha256: str, options_hash: str) -> bool:
         """Rows of any status for the mesh and options."""
         return (mesh_sha256, options_hash) in self._by_key
+
+    def failed_keys(self) -> set[tuple[str, str]]:
+        """The ``(mesh_sha256, options_hash)`` with a ``"failed"`` row (the next batch tries them again)."""
+        return {key for key, rows in self._by_key.items() if any(r["status"] == "failed" for r in rows)}
 
     def done(self, mesh_sha256: str, options_hash: str) -> bool:
         """Planned already: grasps, or none found (a failed mesh is tried again by the next batch)."""

@@ -17,6 +17,7 @@ def test_batch_on_a_local_dask_cluster_is_deterministic_and_resumable(meshes, tm
     assert [p.rsplit("/", 1)[1] for p in paths] == ["box.stl", "broken.stl", "cylinder.stl", "sphere.obj"]
     local = dask_runner.run_batch(paths, str(tmp_path / "local"), PAIRS, OPTIONS, workers=2)
     assert local["planned"] == 4 and local["failed"] == 1 and local["grasps"] == 18
+    table = _table(tmp_path / "local")
     synchronous = dask_runner.run_batch(paths, str(tmp_path / "sync"), PAIRS, OPTIONS, synchronous=True)
     assert canonical(grasp_database.GraspDatabase.load(tmp_path / "local")) == \
         canonical(grasp_database.GraspDatabase.load(tmp_path / "sync"))
@@ -34,6 +35,8 @@ def test_batch_on_a_local_dask_cluster_is_deterministic_and_resumable(meshes, tm
         canonical(grasp_database.GraspDatabase.load(tmp_path / "sync"))
     again = dask_runner.run_batch(paths, str(tmp_path / "local"), PAIRS, OPTIONS, workers=2)
     assert (again["planned"], again["skipped"], again["failed"]) == (1, 3, 1)   # the failed one again
+    # its new rows replaced the old ones: the table, as any Parquet reader sees it, holds it once
+    assert again["failures_replaced"] == len(PAIRS) and _table(tmp_path / "local") == table
     copy = tmp_path / "copy of box.stl"
     copy.write_bytes(pathlib.Path(paths[0]).read_bytes())     # the same bytes: planned once, not twice
     twice = dask_runner.run_batch([paths[0], str(copy)], str(tmp_path / "twice"), PAIRS, OPTIONS,
@@ -44,6 +47,16 @@ def test_batch_on_a_local_dask_cluster_is_deterministic_and_resumable(meshes, tm
     more = dask_runner.run_batch([*paths, str(extra)], str(tmp_path / "local"), PAIRS, OPTIONS,
                                  synchronous=True)
     assert (more["planned"], more["skipped"]) == (2, 3)      # the new mesh, and the failed one again
+    rows = _table(tmp_path / "local")
+    assert more["failures_replaced"] == len(PAIRS) and len(rows) == len(set(rows))
+    assert sum(status == "failed" for _, _, status, _ in rows) == len(PAIRS)
+
+
+def _table(folder):
+    """(mesh, options, status, rank) of every row of every part, sorted: what pandas reads of it."""
+    import pyarrow.parquet as pq
+    table = pq.read_table(folder, columns=["mesh_sha256", "options_hash", "status", "rank"])
+    return sorted(zip(*(table.column(c).to_pylist() for c in table.column_names)))
 
 
 def _slow_meshes(meshes, tmp_path):
