@@ -16,7 +16,7 @@ SOURCES := package.xml setup.py setup.cfg resource/formclosure_ros \
 	$(wildcard config/*.yaml config/*.rviz launch/* meshes/*) $(shell find formclosure_ros -name '*.py' -o -name '*.c' 2>/dev/null) \
 	formclosure_interfaces/package.xml formclosure_interfaces/CMakeLists.txt $(wildcard formclosure_interfaces/srv/*.srv formclosure_interfaces/msg/*.msg formclosure_interfaces/action/*.action)
 
-.PHONY: venv build test demo benchmark clean
+.PHONY: venv build test demo benchmark figure clean
 
 venv: $(VENV_STAMP)
 
@@ -46,6 +46,10 @@ demo: build
 
 benchmark: build
 	$(SOURCE_INSTALL); $(PY) -m formclosure_ros.benchmarks.benchmark
+
+# The README's picture, headless (matplotlib's Agg canvas): no ROS, the venv's library.
+figure: venv
+	$(PY) tools/readme_figure.py docs/images/ranked-grasp.png
 
 clean:
 	rm -rf build install log .pytest_cache *.egg-info benchmark_results.json

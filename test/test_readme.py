@@ -126,3 +126,29 @@ def test_the_readme_names_what_the_node_offers():
             'markers'} <= names
     for name in names - LIFECYCLE_SERVICES:
         assert f"'~/{name}'" in sources, f'README.md names ~/{name}, which the node does not offer'
+
+
+def test_the_readme_picture_is_a_verified_grasp_drawn_headless_by_make_figure(tmp_path):
+    """``make figure`` runs tools/readme_figure.py; it plans a grasp that the independent checks pass and
+    writes a picture that is not blank; the README shows the committed one near its top."""
+    from matplotlib.image import imread
+
+    from formclosure_ros.solver.verification import fingertip_problems, grasp_problems
+    spec = importlib.util.spec_from_file_location('readme_figure', ROOT / 'tools' / 'readme_figure.py')
+    figure = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(figure)
+    result, fig = figure.render(tmp_path / 'figure.png')
+    obj = figure.bottle()
+    assert result.success and len(result.grasps) == figure.OPTIONS.max_grasps
+    assert not grasp_problems(obj, result, figure.OPTIONS)
+    scene = figure.Scene().with_support(figure.TABLE)
+    assert not fingertip_problems(obj, result.face_indices, result.contact_points, figure.OPTIONS, scene)
+    assert f'epsilon {result.epsilon:.3g}' in fig.axes[0].get_title()
+    pixels = imread(tmp_path / 'figure.png')
+    assert pixels.shape[:2] == (650, 750) and pixels[..., :3].std() > 0.05
+    makefile = (ROOT / 'Makefile').read_text()
+    assert re.search(r'^figure: venv\n\t\$\(PY\) tools/readme_figure\.py docs/images/ranked-grasp\.png$',
+                     makefile, flags=re.M)
+    top = '\n'.join(README.read_text().splitlines()[:20])
+    assert '](docs/images/ranked-grasp.png)' in top
+    assert (ROOT / 'docs' / 'images' / 'ranked-grasp.png').is_file()

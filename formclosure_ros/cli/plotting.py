@@ -1,6 +1,6 @@
-"""Figure of a plan: ``|PO| - |PQ|`` per iteration and a 3D view of the grasp.
+"""Figures of a plan: ``|PO| - |PQ|`` per iteration and a 3D view of the grasp, or the grasp alone.
 
-Matplotlib is imported inside :func:`plot_plan` and drawn on a bare
+Matplotlib is imported inside the functions and drawn on a bare
 :class:`matplotlib.figure.Figure` with the Agg canvas, so importing this
 module is cheap and no GUI backend or global pyplot state is involved.
 """
@@ -21,16 +21,12 @@ CONE_LENGTH = 0.25
 
 
 def plot_plan(obj: GraspObject, result: PlanResult, options: PlanOptions, path: str | os.PathLike,
-              scene=None) -> None:
-    """Write a two-panel figure of a plan to ``path`` (PNG).
+              scene=None):
+    """Write a two-panel figure of a plan to ``path`` (PNG); returns the figure.
 
-    Left: ``|PO| - |PQ|`` against the iteration, one line per start, with
-    the zero line and the form-closure point marked (the paper's Figs. 5, 7
-    and 8).  Right: the mesh, the chosen faces, the contact points and their
-    linearized friction cones.  Each cone edge ``s_jl`` (the force the
-    finger can apply, pointing into the object) is drawn as a segment of
-    length ``CONE_LENGTH * characteristic_length`` that *ends* at the
-    contact point, so the cone opens outside the object, where the finger is.
+    Left: ``|PO| - |PQ|`` against the iteration, one line per start of each face set, with the zero
+    line and the form-closure point marked (the paper's Figs. 5, 7 and 8).  Right: the grasp
+    (:func:`draw_grasp`).
 
     Parameters
     ----------
@@ -40,24 +36,60 @@ def plot_plan(obj: GraspObject, result: PlanResult, options: PlanOptions, path: 
         The plan's result.
     options
         The options of the plan (friction coefficient and cone edges; the fingertip's radius and
-        approach, drawn as a line from each fingertip's centre out along its normal).
+        approach).
     path
         Output file.
     scene
-        The plan's :class:`~formclosure_ros.scene.model.Scene` (its primitives and meshes drawn as
-        meshes, its planes as squares 3 characteristic lengths wide under the object), or None.
+        The plan's :class:`~formclosure_ros.scene.model.Scene`, or None.
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
     from matplotlib.ticker import MaxNLocator
 
-    fig = Figure(figsize=(12, 5.5), dpi=100)
-    FigureCanvasAgg(fig)
+    fig = _figure((12, 5.5))
     ax = fig.add_subplot(1, 2, 1)
     _plot_history(ax, result)
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    draw_grasp(fig.add_subplot(1, 2, 2, projection="3d"), obj, result, options, scene)
+    name = os.path.basename(obj.path) if obj.path else "mesh"
+    fig.suptitle(f"{name}: {result.status.value}, {result.iterations} iteration(s), "
+                 f"epsilon = {result.epsilon:.3g}")
+    fig.tight_layout()
+    fig.savefig(path, format="png")
+    return fig
 
-    ax3 = fig.add_subplot(1, 2, 2, projection="3d")
+
+def plot_grasp(obj: GraspObject, result: PlanResult, options: PlanOptions, path: str | os.PathLike,
+               title: str = "", scene=None, view: tuple[float, float] = (22.0, -60.0)):
+    """Write a figure of the grasp alone (:func:`draw_grasp`, seen from ``view``: elevation and azimuth
+    in degrees) to ``path`` (PNG); returns the figure."""
+    fig = _figure((7.5, 6.5))
+    ax = fig.add_subplot(1, 1, 1, projection="3d")
+    draw_grasp(ax, obj, result, options, scene)
+    ax.view_init(*view)
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, format="png")
+    return fig
+
+
+def _figure(size):
+    """A bare Agg figure: no GUI backend, no pyplot state (matplotlib imported here only)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=size, dpi=100)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def draw_grasp(ax3, obj: GraspObject, result: PlanResult, options: PlanOptions, scene=None) -> None:
+    """The mesh, the chosen faces, the contact points, their linearized friction cones, the fingertips
+    (spheres of ``fingertip_radius``) and their approaches, on a 3D axes with equal scales.
+
+    Each cone edge ``s_jl`` (the force the finger can apply, pointing into the object) is drawn as a
+    segment of length ``CONE_LENGTH * characteristic_length`` that *ends* at the contact point, so the
+    cone opens outside the object, where the finger is.  A scene's primitives and meshes are drawn as
+    meshes, its planes as squares 3 characteristic lengths wide under the object.
+    """
     mesh = obj.mesh
     x, y, z = np.asarray(mesh.vertices, dtype=float).T
     # plot_trisurf draws a Poly3DCollection (and spares an import of mpl_toolkits).
@@ -81,6 +113,15 @@ def plot_plan(obj: GraspObject, result: PlanResult, options: PlanOptions, path: 
         ax3.plot(*np.vstack([tails, tails[:1]]).T, color="tab:orange", linewidth=0.6)
         ax3.text(*(tails.mean(axis=0)), f" {j}", color="tab:red", fontsize=9)
         extent.append(tails)
+    if options.fingertip_radius > 0:
+        u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 16), np.linspace(0, np.pi, 9))
+        ball = options.fingertip_radius * np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)])
+        for j, pose in enumerate(result.fingertip_poses):
+            c = np.asarray(pose.position, dtype=float)
+            ax3.plot_wireframe(*(ball + c[:, None, None]), color="tab:purple", linewidth=0.5,
+                               label="fingertips" if j == 0 else None)
+            extent.append(c + options.fingertip_radius * np.eye(3))
+            extent.append(c - options.fingertip_radius * np.eye(3))
     if options.approach_distance > 0:
         for j, (face, p) in enumerate(zip(chosen, points)):
             centre = p + options.fingertip_radius * np.asarray(face.normal)
@@ -102,20 +143,22 @@ def plot_plan(obj: GraspObject, result: PlanResult, options: PlanOptions, path: 
     ax3.set_title(f"faces {' '.join(map(str, result.face_indices))}, mu = {options.friction_coefficient:g}, "
                   f"m = {options.cone_edges}" + ("" if len(points) else "\n(no contact points)"))
 
-    name = os.path.basename(obj.path) if obj.path else "mesh"
-    fig.suptitle(f"{name}: {result.status.value}, {result.iterations} iteration(s), "
-                 f"epsilon = {result.epsilon:.3g}")
-    fig.tight_layout()
-    fig.savefig(path, format="png")
+
+#: Lines of the history panel that get a legend entry (more: the legend is left out).
+LEGEND_LINES = 8
 
 
 def _plot_history(ax, result: PlanResult) -> None:
-    """``|PO| - |PQ|`` against the iteration, one line per start."""
-    starts = sorted({r.start for r in result.history})
-    for s in starts:
-        records = [r for r in result.history if r.start == s]
+    """``|PO| - |PQ|`` against the iteration, one line per start of each face set (automatic faces plan
+    several sets, each from its own start 0)."""
+    starts = list(dict.fromkeys((r.face_indices, r.start) for r in result.history))
+    sets = len({faces for faces, _ in starts})
+    for faces, s in starts:
+        records = [r for r in result.history if (r.face_indices, r.start) == (faces, s)]
+        label = "|PO| - |PQ|" if len(starts) == 1 else \
+            (f"faces {' '.join(map(str, faces))}, " if sets > 1 else "") + f"start {s}"
         ax.plot([r.k for r in records], [r.distance_difference for r in records], marker="o", markersize=3,
-                label=f"start {s}" if len(starts) > 1 else "|PO| - |PQ|")
+                label=label)
     closure = [r for r in result.history if r.form_closure]
     if closure:
         ax.plot([r.k for r in closure[:1]], [r.distance_difference for r in closure[:1]], linestyle="none",
@@ -128,7 +171,7 @@ def _plot_history(ax, result: PlanResult) -> None:
     ax.set_ylabel("|PO| - |PQ|")
     ax.set_title("distance difference (negative: form closure)")
     ax.grid(True, alpha=0.3)
-    if starts:
+    if starts and len(starts) <= LEGEND_LINES:
         ax.legend(fontsize=8)
 
 

@@ -3,6 +3,7 @@
 import dataclasses
 import json
 import os
+import pathlib
 import subprocess
 import sys
 
@@ -12,6 +13,7 @@ import pytest
 from formclosure_ros.cli.plan import build_parser, main, plan_options
 from formclosure_ros.common.options import PLAN_OPTIONS, PlanOptions
 
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 PAPER_FACES = ['--faces', '0', '1', '2', '3']
 # Example 1's random initial grip points (Approach 1).
 PAPER_INITIAL = ['--initial=2,1.9,-1.8', '--initial=-1.9,2,-1.8', '--initial=1.5,1.8,2',
@@ -248,6 +250,31 @@ def test_plot_writes_png(capsys, tmp_path, CUBE):
     data = png.read_bytes()
     assert data[:8] == b'\x89PNG\r\n\x1a\n'
     assert len(data) > 20_000
+
+
+@pytest.mark.parametrize('mesh, scale', [('meshes/example1_cube.obj', (1.0,)),
+                                         ('test/meshes/bracket_coacd.obj', (3.0, 0.5, 1.0))])
+def test_the_plot_of_a_grasp_has_equal_axes_and_draws_the_fingertips(tmp_path, mesh, scale):
+    """Equal scales on x, y and z however long the object (the bracket stretched 6 to 1), the view
+    around the object, its contacts and fingertips; one history line per face set and start."""
+    from formclosure_ros.cli.plotting import plot_plan
+    from formclosure_ros.geometry.mesh import load_object
+    from formclosure_ros.planning.request import plan_grasp
+    obj = load_object(str(ROOT / mesh), scale=scale)
+    options = PlanOptions(fingertip_radius=0.02 * obj.characteristic_length, ascent_patience=0)
+    result = plan_grasp(obj, None, options)
+    assert result.success, result.message
+    fig = plot_plan(obj, result, options, tmp_path / 'plan.png')
+    history, view = fig.axes
+    spans = [np.ptp(limits) for limits in (view.get_xlim(), view.get_ylim(), view.get_zlim())]
+    aspect = view.get_box_aspect()
+    assert spans == pytest.approx([spans[0]] * 3) and aspect == pytest.approx([aspect[0]] * 3)
+    for axis, limits in enumerate((view.get_xlim(), view.get_ylim(), view.get_zlim())):
+        assert limits[0] <= obj.mesh.vertices[:, axis].min() and obj.mesh.vertices[:, axis].max() <= limits[1]
+    labels = view.get_legend_handles_labels()[1]
+    assert 'fingertips' in labels and 'contact points' in labels
+    lines = {(r.face_indices, r.start) for r in result.history}
+    assert len(history.get_lines()) == len(lines) + 1 + bool(any(r.form_closure for r in result.history))
 
 
 def test_plot_without_matplotlib_is_bad_input_before_planning(capsys, tmp_path, CUBE, monkeypatch):
