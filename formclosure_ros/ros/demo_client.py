@@ -133,8 +133,10 @@ class DemoClient:
 
         def on_feedback(message) -> None:
             received.append(message.feedback)
-            if len(received) <= FEEDBACK_LINES:
-                f = message.feedback
+            f = message.feedback
+            if f.queue_position:  # waiting behind other goals (max_concurrent_goals)
+                print(f'   feedback {len(received):>3}: queued, place {f.queue_position}', flush=True)
+            elif len(received) <= FEEDBACK_LINES:
                 print(f'   feedback {len(received):>3}: start {f.start} iteration {f.iteration} faces '
                       f'{list(f.face_indices)}  |PO|-|PQ| {f.distance_difference:.4g}  {f.closure_status}  '
                       f'best epsilon so far {f.best_epsilon:.4g}', flush=True)

@@ -105,6 +105,29 @@ def test_installed_node_answers_and_stops_cleanly_on_sigint(tmp_path):
         assert 'Traceback' not in log_path.read_text(), log_path.read_text()
 
 
+def test_a_managed_node_is_driven_through_its_lifecycle_and_exits_on_shutdown(tmp_path):
+    """``managed:=true`` (as ``ros2 launch ... managed:=true`` passes it): unconfigured until configured and
+    activated through ~/change_state, then the shutdown transition ends the process, exit 0."""
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+    with _running_node(tmp_path, 'managed:=true') as (node, log_path, client_node, executor, plan):
+        change = client_node.create_client(ChangeState, '/grasp_planner/change_state')
+        state = client_node.create_client(GetState, '/grasp_planner/get_state')
+        assert change.wait_for_service(timeout_sec=CALL_TIMEOUT)
+        assert state.wait_for_service(timeout_sec=CALL_TIMEOUT)
+        assert _call(executor, state, GetState.Request()).current_state.label == 'unconfigured'
+        request = PlanGrasp.Request(face_indices=[0, 1, 2, 3])
+        assert _call(executor, plan, request).status == PlanGrasp.Response.UNAVAILABLE
+        for transition in (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE):
+            assert _call(executor, change, ChangeState.Request(transition=Transition(id=transition))).success
+        assert _call(executor, plan, request).success
+        assert _call(executor, change, ChangeState.Request(
+            transition=Transition(id=Transition.TRANSITION_ACTIVE_SHUTDOWN))).success
+        assert node.wait(timeout=STOP_TIMEOUT) == 0, log_path.read_text()
+        text = log_path.read_text()
+        assert 'finalized' in text and 'Traceback' not in text, text
+
+
 def test_sigint_during_a_plan_exits_at_once_and_quietly(tmp_path):
     """A plan of up to 60 s is in flight when SIGINT comes: the node cancels it and exits 0 within 1 s
     (asserted with a generous margin), printing nothing but its own log lines."""
