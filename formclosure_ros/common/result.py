@@ -230,8 +230,7 @@ class PlanResult(_Checked):
     def message(self) -> str:
         """The one-line text of the result, built from its fields (the one place they become words): the
         status, the search's counts and figures, then :attr:`detail`."""
-        searched = self.status is PlanStatus.NOT_FOUND or (self.status is PlanStatus.FORM_CLOSURE
-                                                           and self.starts_used > 0)
+        searched = self.starts_used > 0 and self.status in (PlanStatus.FORM_CLOSURE, PlanStatus.NOT_FOUND)
         head = STATUS_WORDS[self.status]
         if self.status is PlanStatus.NOT_FOUND and self.termination is not Termination.FORM_CLOSURE:
             head += f" ({self.termination.replace('_', ' ')})"

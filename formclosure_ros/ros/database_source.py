@@ -5,8 +5,11 @@ A request for automatic faces on a mesh file is answered from the database (para
 :func:`formclosure_ros.catalogue.grasp_rows.options_hash`) have grasps there that no time limit cut short:
 the same grasps a fresh plan gives, ranked, at the cost of a lookup.  A request for ``k`` grasps is also
 served by rows planned for ``n > k`` with otherwise the same options: their first ``k``, the ranking's
-prefix (:func:`~formclosure_ros.catalogue.grasp_rows.ranking_hash`).  Rows a fresh plan might not give (a
-plan that reached a share of its time limit, a grasp dropped by the checks) are not served.  When the
+prefix (:func:`~formclosure_ros.catalogue.grasp_rows.ranking_hash`).  That is what a plan asked for ``n``
+found first, not always what a fresh plan asked for ``k`` gives: asked for more, a plan searches more
+face sets and keeps more of its ascent's optima (docs/batch.md has what was measured).  Rows a fresh plan
+might not give (a plan that reached a share of its time limit, a grasp dropped by the checks) are not
+served.  When the
 mesh is there but the request is planned, :meth:`DatabaseSource.answer` says why: which options differ
 from the closest option set held, or what kept its rows from being served.
 
@@ -651,16 +654,16 @@ class DatabaseSource:
             sha = self.mesh_sha256(mesh_path)
         except OSError:
             return None, ''
-        entries = self.database()
+        self.database()  # a background load may start: what it publishes comes in one piece, below
         with self._lock:
-            rankings, held = self._rankings, self._by_mesh.get(sha, ())
+            entries, rankings, held = self._entries, self._rankings, self._by_mesh.get(sha, ())
         hashed = hashed_options(options, load)
         key = (sha, options_hash(options, load))
         if key not in entries:
             larger = [(n, k) for n, k in rankings.get((sha, ranking_hash(hashed)), ())
                       if n >= options.max_grasps]
             if not larger:
-                return None, _differences(hashed, [entries[k].options for k in held if k in entries])
+                return None, _differences(hashed, [entries[k].options for k in held])
             key = min(larger)[1]
         entry = entries[key]
         grasps, why = self._verdict(key, entry, mesh_path, obj, options, budget)

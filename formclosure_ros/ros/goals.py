@@ -20,9 +20,9 @@ from formclosure_ros.ros.plans import Plan, PlanRegister
 #: Seconds an accepted goal holds its slot until it starts (a goal whose acceptance could not be sent
 #: never starts: its slot is free again after this).
 ACCEPT_WINDOW = 2.0
-#: Seconds a goal whose cancel was accepted waits for rclpy to mark it canceling, so that it ends
-#: CANCELED even when its plan ended at once.
-CANCEL_STATE_WAIT = 0.2
+#: Seconds at most a goal whose cancel was accepted waits for rclpy to mark it canceling (rclpy does so
+#: right after the cancel callback), so that it ends CANCELED even when its plan ended at once.
+CANCEL_STATE_WAIT = 2.0
 
 #: ``serve(request, plan, feedback, goal_handle)``: the node's answer to one request.
 Serve = Callable[..., Answer]
@@ -67,6 +67,7 @@ class Goals:
         self._queue: collections.deque = collections.deque()  # goal handles waiting, first to start first
         self._running = 0  # goals handed to the executor (planning, or answering a cancel in the queue)
         self._told: dict[bytes, int] = {}  # the place each queued goal was last told
+        self._cancelled_early: set[bytes] = set()  # cancelled between acceptance and on_accepted
 
     def __len__(self) -> int:
         """Goals accepted whose result is not set yet (queued ones too)."""
@@ -99,33 +100,41 @@ class Goals:
 
     def on_accepted(self, goal_handle) -> None:
         """Register an accepted goal (so that a cancel finds it), then start it or queue it."""
+        key = bytes(goal_handle.goal_id.uuid)
         with self._plans.lock:
             if self._accepting:
                 self._accepting.pop(0)
-            self._goals[bytes(goal_handle.goal_id.uuid)] = Plan(watched=False)
-            start = self._running < self.capacity or self._plans.stopping
+            plan = self._goals.setdefault(key, Plan(watched=False))
+            if key in self._cancelled_early or goal_handle.is_cancel_requested:
+                self._cancelled_early.discard(key)
+                plan.cancel_requested = True
+                plan.cancel.set()
+            start = self._running < self.capacity or self._plans.stopping or plan.cancel.is_set()
             if start:
                 self._running += 1
             else:
                 self._queue.append(goal_handle)
         if start:
-            goal_handle.execute()
+            self._start(goal_handle)
         else:
             self._tell_places()
 
     def on_cancel(self, goal_handle) -> CancelResponse:
         """Accept every cancel request: a planning goal stops within an iteration, a queued one at once."""
+        key = bytes(goal_handle.goal_id.uuid)
         with self._plans.lock:
-            plan = self._goals.get(bytes(goal_handle.goal_id.uuid))
+            plan = self._goals.get(key)
             if plan is not None:
                 plan.cancel_requested = True
                 plan.cancel.set()
+            elif goal_handle.is_active:  # accepted, not registered yet: on_accepted sees it
+                self._cancelled_early.add(key)
             queued = goal_handle in self._queue
             if queued:
                 self._queue.remove(goal_handle)
                 self._running += 1
         if queued:
-            goal_handle.execute()  # answers at once (CANCELED), see execute()
+            self._start(goal_handle)  # answers at once (CANCELED), see execute()
             self._tell_places()
         return CancelResponse.ACCEPT
 
@@ -136,7 +145,7 @@ class Goals:
             self._queue.clear()
             self._running += len(released)
         for goal_handle in released:
-            goal_handle.execute()
+            self._start(goal_handle)
 
     def execute(self, goal_handle) -> ComputeGrasp.Result:
         """Plan a goal with feedback; succeeded (form closure), canceled (on request) or aborted."""
@@ -158,15 +167,34 @@ class Goals:
                     time.sleep(0.005)
             return self._finish(goal_handle, answer)
         finally:
-            with self._plans.lock:
-                self._goals.pop(key, None)
-                self._running -= 1
-                following = self._queue.popleft() if self._queue and self._running < self.capacity else None
-                if following is not None:
-                    self._running += 1
+            self._done(key)
+
+    def _start(self, goal_handle) -> None:
+        """Hand a goal (counted in ``_running``) to the executor; never raises.
+
+        rclpy's ``execute()`` checks whether a cancel was asked, then marks the goal executing: a cancel
+        taken in between makes the second step fail, and the goal is handed over again (as a canceling
+        goal: it is scheduled only).  A goal that cannot be handed over (the node is going) is let go.
+        """
+        for _ in range(2):
+            try:
+                goal_handle.execute()
+                return
+            except Exception:  # RCLError: the cancel came in between; or the action server is gone
+                continue
+        self._done(bytes(goal_handle.goal_id.uuid))
+
+    def _done(self, key: bytes) -> None:
+        """A goal handed over has ended: its slot goes to the first goal queued."""
+        with self._plans.lock:
+            self._goals.pop(key, None)
+            self._running -= 1
+            following = self._queue.popleft() if self._queue and self._running < self.capacity else None
             if following is not None:
-                following.execute()
-                self._tell_places()
+                self._running += 1
+        if following is not None:
+            self._start(following)
+            self._tell_places()
 
     def _tell_places(self) -> None:
         """Feedback to each queued goal whose place is new: its place in the queue (1 = the next)."""
@@ -177,9 +205,9 @@ class Goals:
         for place, goal_handle in news:
             try:
                 goal_handle.publish_feedback(ComputeGrasp.Feedback(queue_position=place))
-            except Exception:  # the goal or the node is being destroyed: it hears at its end
+            except Exception as exc:  # the goal or the node is being destroyed: it hears at its end
                 if not self._plans.stopping and rclpy.ok(context=self._context):
-                    raise
+                    self._logger.warning(f'compute_grasp: the place of a queued goal was not sent: {exc}')
 
     def _finish(self, goal_handle, answer: Answer) -> ComputeGrasp.Result:
         result = answer.fill(ComputeGrasp.Result())

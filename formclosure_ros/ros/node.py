@@ -32,6 +32,7 @@ and the publishers.
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
 import threading
@@ -92,6 +93,20 @@ class NodeInactiveError(Exception):
     """A request came while the managed node was not active."""
 
 
+def _said(transition):
+    """A lifecycle transition whose unexpected exception is logged with its traceback (then ERROR, as
+    rclpy would answer it; FAILURE from ``on_error``)."""
+    @functools.wraps(transition)
+    def logged(node, state):
+        try:
+            return transition(node, state)
+        except Exception:
+            node.get_logger().error(f'{transition.__name__} failed unexpectedly:\n{traceback.format_exc()}')
+            return TransitionCallbackReturn.FAILURE if transition.__name__ == 'on_error' else \
+                TransitionCallbackReturn.ERROR
+    return logged
+
+
 class GraspPlannerNode(LifecycleNodeMixin, Node):
     """The ``grasp_planner`` node (see the module docstring for its interfaces).
 
@@ -140,9 +155,10 @@ class GraspPlannerNode(LifecycleNodeMixin, Node):
         if self.managed:
             self.get_logger().info('unconfigured: a managed node, waiting for configure and activate on '
                                    '~/change_state')
-        else:
-            self.trigger_configure()
-            self.trigger_activate()
+        elif self.trigger_configure() is not TransitionCallbackReturn.SUCCESS or \
+                self.trigger_activate() is not TransitionCallbackReturn.SUCCESS:
+            raise RuntimeError(f'{NODE_NAME}: the plain node could not configure and activate itself '
+                               '(the reason is logged)')
 
     @property
     def lifecycle_state(self) -> str:
@@ -150,7 +166,8 @@ class GraspPlannerNode(LifecycleNodeMixin, Node):
         transition's)."""
         return self._state_machine.current_state[1]
 
-    # -- lifecycle transitions -------------------------------------------------------------------------
+    # -- lifecycle transitions (rclpy turns an exception into ERROR without a word: _said logs it) --------
+    @_said
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Load the mesh and open the grasp database (a managed node: a failure stays unconfigured)."""
         settings = self.settings()
@@ -169,6 +186,7 @@ class GraspPlannerNode(LifecycleNodeMixin, Node):
                                f'faces {list(settings.face_indices) or "automatic"}')
         return TransitionCallbackReturn.SUCCESS
 
+    @_said
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         with self.plans.lock:
             self._active = True
@@ -176,6 +194,7 @@ class GraspPlannerNode(LifecycleNodeMixin, Node):
             self.get_logger().info('active: serving ~/plan_grasp, ~/compute_grasp and ~/list_faces')
         return super().on_activate(state)
 
+    @_said
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Refuse new requests (``UNAVAILABLE``) and stop the plans in flight (they answer what they have)."""
         stopped = self._cancel_all(stopping=False)
@@ -183,21 +202,27 @@ class GraspPlannerNode(LifecycleNodeMixin, Node):
                                'stopped')
         return super().on_deactivate(state)
 
+    @_said
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._release()
         self.get_logger().info('unconfigured: mesh cache and grasp database released')
         return TransitionCallbackReturn.SUCCESS
 
+    @_said
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._cancel_all(stopping=False)
+        """From any state: refuse every request from now on, stop the plans and goals, release everything."""
+        with self.plans.lock:
+            self._active = False
+        self._cancel_all(stopping=True)
         self._release()
         self.finalized = True
         self.get_logger().info('finalized: the node stops')
         return TransitionCallbackReturn.SUCCESS
 
+    @_said
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
-        with self.plans.lock:
-            self._active = False
+        """A transition failed unexpectedly: stop what runs and release everything (unconfigured)."""
+        self._cancel_all(stopping=False)
         self._release()
         return TransitionCallbackReturn.SUCCESS
 

@@ -67,8 +67,10 @@ def test_the_message_states_the_fields_it_names(cube, faces, options, paper_rand
     assert message.startswith(STATUS_WORDS[result.status]), message
     assert f'{result.status.value}: {result.status.value}' not in message.replace('_', ' ')
     counts, epsilon, ranked = _figures(message)
-    if result.status in (PlanStatus.FORM_CLOSURE, PlanStatus.NOT_FOUND):
+    if result.status in (PlanStatus.FORM_CLOSURE, PlanStatus.NOT_FOUND) and result.starts_used:
         assert counts == (result.iterations, result.starts_used), message
+    else:
+        assert counts is None, message  # nothing searched: no counts to state
     if result.success:
         assert epsilon == pytest.approx(result.epsilon, rel=1e-3), message
         assert ranked == (len(result.grasps) if len(result.grasps) > 1 else None), message

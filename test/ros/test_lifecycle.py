@@ -83,7 +83,9 @@ def test_every_transition_and_what_each_state_serves(planner_graph, tmp_path):
     assert graph.plan(face_indices=PAPER_FACES).success and node.meshes.loads == 2
     assert _change(graph, Transition.TRANSITION_ACTIVE_SHUTDOWN) and _state(graph) == 'finalized'
     assert node.finalized and len(node.meshes) == 0
-    _unavailable(graph, 'finalized')
+    answer = graph.plan(face_indices=PAPER_FACES)  # answered until the process ends, nothing planned
+    assert answer.status == UNAVAILABLE and 'is finalized' in answer.message
+    assert not graph.send_goal(face_indices=PAPER_FACES).accepted  # a node that stops takes no goal
 
 
 def test_deactivate_stops_the_plans_in_flight_and_they_answer(planner_graph, paper_random_start):

@@ -363,8 +363,7 @@ def test_a_budget_spent_before_the_plan_says_so(cube, paper_faces):
     assert result.status is PlanStatus.NOT_FOUND and result.termination is Termination.TIME_LIMIT
     plan, _, about_the_object = result.detail.partition('the object: ')
     assert plan == 'time limit before any grasp was tested; ' and not result.history
-    assert result.message == ('no form-closure grasp found (time limit) after 0 iteration(s) from 0 '
-                              'start(s): ' + result.detail)
+    assert result.message == 'no form-closure grasp found (time limit): ' + result.detail
     assert about_the_object == '; '.join(result.object_notes)
 
 
