@@ -21,6 +21,7 @@ asserts nothing and prints ``met`` or ``not met``.
 
 from __future__ import annotations
 
+import math
 import os
 import statistics
 import sys
@@ -39,8 +40,11 @@ from formclosure_ros.solver.verification import contact_problems
 
 #: The plan of the per-soup table (as the library's tests plan on the soups).
 OPTIONS = PlanOptions(friction_coefficient=0.5, max_grasps=3, ascent_patience=0)   # the search's grasps
-#: The plan of the solve target: automatic faces, 4 fingers, mu 0.5, otherwise default options.
-TARGET_OPTIONS = PlanOptions(friction_coefficient=0.5, finger_count=4)
+#: The plan of the solve target: automatic faces, 4 fingers, mu 0.5, the search alone (issue 19's target
+#: predates the epsilon ascent, which spends the time limit on a better grasp: see DEFAULT_OPTIONS).
+TARGET_OPTIONS = PlanOptions(friction_coefficient=0.5, finger_count=4, ascent_patience=0)
+#: The same with every other option at its default (the ascent on): its total time and its first grasp.
+DEFAULT_OPTIONS = PlanOptions(friction_coefficient=0.5, finger_count=4)
 #: Issue 19's targets: seconds to load a ~100k-triangle soup, median seconds of a plan up to 10k triangles.
 LOAD_TARGET_S = 2.0
 SOLVE_TARGET_S = 0.1
@@ -257,10 +261,13 @@ def solve_meshes() -> dict:
 
 
 def solve_target(repeats: int) -> dict:
-    """Target (b): plan time with automatic faces (4 fingers, mu 0.5, default options) on each soup of
-    :func:`solve_meshes`.  ``cold``: the first plan on a freshly built object (each repeat builds one,
-    not timed); ``warm``: further plans on the same object (its planners cached).  The figure is the
-    median over the soups of each soup's median cold plan."""
+    """Target (b): plan time with automatic faces (4 fingers, mu 0.5, the search alone:
+    :data:`TARGET_OPTIONS`) on each soup of :func:`solve_meshes`.  ``cold``: the first plan on a freshly
+    built object (each repeat builds one, not timed); ``warm``: further plans on the same object (its
+    planners cached).  The figure is the median over the soups of each soup's median cold plan.  Beside
+    it, one plan with :data:`DEFAULT_OPTIONS` on a fresh object: ``default_s``, its whole time (the ascent
+    runs to its patience or the time limit), and ``first_s``, when its first form-closure grasp was
+    found (what the action's feedback gets then)."""
     rows = []
     for name, make in solve_meshes().items():
         soup, original = make()
@@ -275,10 +282,17 @@ def solve_target(repeats: int) -> dict:
                                              TARGET_OPTIONS, original=_truth(original)))
                        for g in result.grasps)
         warm, _ = _median_s(lambda: plan_grasp(obj, options=TARGET_OPTIONS), repeats)
+        fresh, found = object_from_mesh(soup), []
+        t0 = time.perf_counter()
+        plan_grasp(fresh, options=DEFAULT_OPTIONS, on_grasp=lambda _: found.append(time.perf_counter()))
+        default = time.perf_counter() - t0
         rows.append({"soup": name, "triangles": len(soup.faces), "cold_s": statistics.median(cold),
-                     "warm_s": warm, "status": status, "false_claims": problems})
+                     "warm_s": warm, "status": status, "false_claims": problems, "default_s": default,
+                     "first_s": found[0] - t0 if found else math.nan})
     return {"rows": rows, "median_cold_s": statistics.median(r["cold_s"] for r in rows),
-            "median_warm_s": statistics.median(r["warm_s"] for r in rows)}
+            "median_warm_s": statistics.median(r["warm_s"] for r in rows),
+            "median_default_s": statistics.median(r["default_s"] for r in rows),
+            "median_first_s": statistics.median(r["first_s"] for r in rows)}
 
 
 def run(quick: bool = False, targets: bool = True) -> dict:
@@ -322,15 +336,18 @@ def text_report(results: dict) -> str:
                          f"{r['solid']:8s}{r['center_of_mass_source']:20s} com err {r['com_error']:.1e}")
     if "solve_target" in results:
         t = results["solve_target"]
-        lines.append(f"\nTarget (b): plan, automatic faces, 4 fingers, mu 0.5, default options, "
-                     f"target median <= {t['target_s']:g} s")
+        lines.append(f"\nTarget (b): plan, automatic faces, 4 fingers, mu 0.5, the search alone "
+                     f"(ascent_patience 0), target median <= {t['target_s']:g} s; beside it the default "
+                     "options (the ascent on): the whole plan and its first grasp")
         for r in t["rows"]:
             lines.append(f"  {r['soup']:46s}{r['triangles']:>6d} tri  cold {1e3 * r['cold_s']:7.1f} ms  "
                          f"warm {1e3 * r['warm_s']:7.1f} ms  {r['status']:13s} "
-                         f"false claims {r['false_claims']}")
+                         f"false claims {r['false_claims']}  default {r['default_s']:6.2f} s, first grasp "
+                         f"{1e3 * r['first_s']:6.1f} ms")
         lines.append(f"  median over the soups: cold {1e3 * t['median_cold_s']:.1f} ms "
                      f"({_met(t['median_cold_s'] <= t['target_s'])}), warm {1e3 * t['median_warm_s']:.1f} ms "
-                     f"({_met(t['median_warm_s'] <= t['target_s'])})")
+                     f"({_met(t['median_warm_s'] <= t['target_s'])}); default options "
+                     f"{t['median_default_s']:.2f} s, first grasp {1e3 * t['median_first_s']:.1f} ms")
     return "\n".join(lines)
 
 
