@@ -374,15 +374,17 @@ class EpsilonAscent:
 
 
 class _Pool:
-    """Screened form-closure grasps, one per face set (the best ratio), taken best first."""
+    """Screened form-closure grasps, one per face set (the best ratio), taken best first; a face set taken
+    once comes again only with ``again`` (other points on the same faces: another local optimum)."""
 
     def __init__(self) -> None:
         self.best: dict[tuple[int, ...], tuple[float, np.ndarray, np.ndarray]] = {}
         self.taken: set[tuple[int, ...]] = set()
+        self.again = False
 
     def add(self, ratio: float, faces: np.ndarray, points: np.ndarray) -> None:
         key = tuple(sorted(int(f) for f in faces))
-        if key not in self.taken and (key not in self.best or ratio < self.best[key][0]):
+        if (self.again or key not in self.taken) and (key not in self.best or ratio < self.best[key][0]):
             self.best[key] = (ratio, faces, points)
             if len(self.best) > POOL_SIZE:   # bounded: the worst goes
                 del self.best[max(self.best, key=lambda k: self.best[k][0])]
@@ -402,7 +404,9 @@ def ascend_over_surface(obj: GraspObject, options: PlanOptions, starts: list[tup
     """Multi-start ascents from ``starts`` (faces and points) and then fresh draws, anytime.
 
     Ascents run until ``budget`` expires, ``options.ascent_patience`` in a row end without an epsilon
-    above the best's by ``BETTER``, or ``EMPTY_SCREENS`` screens in a row bring no new face set.
+    above the best's by ``BETTER``, or ``EMPTY_SCREENS`` screens in a row bring no new face set and then
+    as many no grasp at all (after the first time, face sets ascended already come again from other
+    draws: on a polyhedron of few faces, each face set has several local optima).
     Returns the distinct local optima (contacts farther apart than
     ``min_contact_distance`` for some finger, or other faces), best epsilon first, and the ascents made;
     ``on_better`` is called with each optimum that raises the best.
@@ -422,8 +426,10 @@ def ascend_over_surface(obj: GraspObject, options: PlanOptions, starts: list[tup
             ascent.screen(rng, budget, fingers, pool)
             start = pool.take()
             empty = 0 if start is not None else empty + 1
-            if empty >= EMPTY_SCREENS:   # every form-closure face set the draws meet was ascended
-                break
+            if empty >= EMPTY_SCREENS:   # every form-closure face set the draws meet was ascended:
+                if pool.again:           # and from other points too
+                    break
+                pool.again, empty = True, 0
             state = None if start is None else ascent.state(*start)
         if state is None:
             idle += 1
