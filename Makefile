@@ -13,7 +13,7 @@ ROS_ENV := export PATH="$(VENV)/bin:$$PATH" AMENT_PREFIX_PATH="$(VENV)" CMAKE_PR
 SOURCE_INSTALL := $(ROS_ENV); set +u; source $(CURDIR)/install/setup.bash
 
 SOURCES := package.xml setup.py setup.cfg resource/formclosure_ros \
-	$(wildcard config/*.yaml config/*.rviz launch/* meshes/*) $(shell find formclosure_ros -name '*.py' -o -name '*.c' 2>/dev/null) \
+	$(wildcard config/*.yaml config/*.rviz launch/* meshes/* hands/*) $(shell find formclosure_ros -name '*.py' -o -name '*.c' 2>/dev/null) \
 	formclosure_interfaces/package.xml formclosure_interfaces/CMakeLists.txt $(wildcard formclosure_interfaces/srv/*.srv formclosure_interfaces/msg/*.msg formclosure_interfaces/action/*.action)
 
 .PHONY: venv build test demo benchmark figure clean

@@ -19,6 +19,7 @@ setup(
         ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.rviz')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py') + glob('launch/*.launch.xml')),
         ('share/' + package_name + '/meshes', glob('meshes/*')),
+        ('share/' + package_name + '/hands', glob('hands/*.urdf')),
     ],
     # Liu's ray-shooting LP in C, loaded with ctypes (no Python API); closure.py uses HiGHS without it.
     ext_modules=[Extension('formclosure_ros.solver._ray_lp', ['formclosure_ros/solver/_ray_lp.c'],

@@ -17,13 +17,15 @@ ALLOWED = {
     'geometry': {'common', 'geometry'},
     'solver': {'common', 'geometry', 'solver'},
     'scene': {'common', 'geometry', 'solver', 'scene'},
-    'planning': {'common', 'geometry', 'solver', 'scene', 'planning'},
-    'catalogue': {'common', 'geometry', 'solver', 'scene', 'planning', 'catalogue'},
-    'cli': {'common', 'geometry', 'solver', 'scene', 'planning', 'catalogue', 'cli'},
-    'ros': {'common', 'geometry', 'solver', 'scene', 'planning', 'catalogue', 'ros'},
-    'benchmarks': {'common', 'geometry', 'solver', 'scene', 'planning', 'catalogue', 'ros', 'benchmarks'},
+    'hand': {'common', 'geometry', 'solver', 'scene', 'hand'},
+    'planning': {'common', 'geometry', 'solver', 'scene', 'hand', 'planning'},
+    'catalogue': {'common', 'geometry', 'solver', 'scene', 'hand', 'planning', 'catalogue'},
+    'cli': {'common', 'geometry', 'solver', 'scene', 'hand', 'planning', 'catalogue', 'cli'},
+    'ros': {'common', 'geometry', 'solver', 'scene', 'hand', 'planning', 'catalogue', 'ros'},
+    'benchmarks': {'common', 'geometry', 'solver', 'scene', 'hand', 'planning', 'catalogue', 'ros',
+                   'benchmarks'},
 }
-ROS_FREE = ('common', 'geometry', 'solver', 'scene', 'planning', 'catalogue', 'cli')
+ROS_FREE = ('common', 'geometry', 'solver', 'scene', 'hand', 'planning', 'catalogue', 'cli')
 
 
 def _modules(layer):

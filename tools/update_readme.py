@@ -24,13 +24,14 @@ README = ROOT / 'README.md'
 LAYOUT = ROOT / 'docs' / 'layout.md'
 
 #: The packages in their layer order (each imports only those before it; test/test_layers.py checks it).
-PACKAGES = ('common', 'geometry', 'solver', 'scene', 'planning', 'catalogue', 'cli', 'ros', 'benchmarks')
+PACKAGES = ('common', 'geometry', 'solver', 'scene', 'hand', 'planning', 'catalogue', 'cli', 'ros',
+            'benchmarks')
 LAYOUT_BEGIN = '<!-- layout: begin'
 LAYOUT_END = '<!-- layout: end -->'
 PARAMETERS_BEGIN = '<!-- parameters: begin'
 PARAMETERS_END = '<!-- parameters: end -->'
 #: Packages free of ROS (the layer test checks that they import none).
-ROS_FREE = ('common', 'geometry', 'solver', 'scene', 'planning', 'catalogue', 'cli')
+ROS_FREE = ('common', 'geometry', 'solver', 'scene', 'hand', 'planning', 'catalogue', 'cli')
 
 
 def _markdown(text: str) -> str:

@@ -1,0 +1,166 @@
+"""A hand from a URDF: its kinematics (Pinocchio), a free-floating wrist and a sphere on each fingertip.
+
+The model is the URDF's tree on a free-flyer root joint, so that a configuration ``q`` is the wrist
+pose (the root link's position and unit quaternion ``x, y, z, w`` in the object's frame, metres) then
+the positions of the URDF's joints.  Each fingertip is a sphere of ``fingertip_radius`` centred at
+``fingertip_offset`` in its link's frame: a frame ``<link>_fingertip`` is added there.
+:meth:`HandModel.reach` puts the sphere centres on given points (damped least squares on their
+positions, the joints held to their limits).
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Callable, Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from formclosure_ros.common.exceptions import InvalidInputError
+
+#: Position error (metres) under which a fingertip centre is on its target.
+REACH_TOLERANCE = 5e-4
+#: Damping of the least-squares steps (metres): the step's size where the Jacobian is singular.
+DAMPING = 1e-3
+#: Steps of one descent at most.
+MAX_STEPS = 300
+#: Descents of :meth:`HandModel.reach_anyhow` at most (the first from ``q0``, then random wrists).
+STARTS = 16
+
+
+class HandModel:
+    """A hand: the URDF's kinematic tree on a free-floating wrist, with one fingertip sphere per finger.
+
+    Parameters
+    ----------
+    urdf
+        The URDF's text.
+    fingertip_links
+        One link per finger, in finger order.
+    fingertip_offset : (3,) array_like
+        The sphere's centre in each fingertip link's frame (default its origin).
+    fingertip_radius
+        The sphere's radius (metres, >= 0).
+    palm_link
+        The link the wrist pose is reported for (default the URDF's root link).
+
+    Raises
+    ------
+    InvalidInputError
+        A URDF Pinocchio cannot read, a link it does not have, fewer than 3 fingertips, a bad offset or
+        radius.
+    """
+
+    def __init__(self, urdf: str, fingertip_links: Sequence[str], fingertip_offset=(0.0, 0.0, 0.0),
+                 fingertip_radius: float = 0.0, palm_link: str | None = None) -> None:
+        try:
+            model = pin.buildModelFromXML(urdf, pin.JointModelFreeFlyer())
+        except (RuntimeError, ValueError) as exc:
+            raise InvalidInputError(f"the hand's URDF cannot be read: {' '.join(str(exc).split())}") from None
+        links = [str(link) for link in fingertip_links]
+        if len(links) < 3:
+            raise InvalidInputError(f"a hand needs at least 3 fingertip links, got {len(links)}")
+        offset = np.asarray(fingertip_offset, dtype=float)
+        if offset.shape != (3,) or not np.isfinite(offset).all():
+            raise InvalidInputError(f"fingertip_offset must be 3 finite numbers, got {fingertip_offset!r}")
+        if not (np.isfinite(fingertip_radius) and fingertip_radius >= 0):
+            raise InvalidInputError(f"fingertip_radius must be >= 0, got {fingertip_radius!r}")
+        for link in [*links, *([palm_link] if palm_link else [])]:
+            if not model.existBodyName(link):
+                raise InvalidInputError(f"the hand's URDF has no link {link!r}")
+        self.fingertip_links = tuple(links)
+        self.fingertip_radius = float(fingertip_radius)
+        self.palm_link = palm_link or model.frames[2].name  # frames: universe, root_joint, root link
+        self._tips = []
+        for link in links:
+            body = model.frames[model.getBodyId(link)]
+            placement = body.placement * pin.SE3(np.eye(3), offset)
+            frame = pin.Frame(f"{link}_fingertip", body.parentJoint, model.getBodyId(link), placement,
+                              pin.FrameType.OP_FRAME)
+            self._tips.append(model.addFrame(frame))
+        self.model = model
+        self._data = model.createData()
+        self._palm = model.getFrameId(self.palm_link)
+        #: The URDF's moving joints, in the order of ``q[7:]``, and their limits.
+        self.joint_names = tuple(model.names[j] for j in range(2, model.njoints))
+        self.lower = np.asarray(model.lowerPositionLimit[7:], dtype=float)
+        self.upper = np.asarray(model.upperPositionLimit[7:], dtype=float)
+
+    @classmethod
+    def load(cls, source: str, fingertip_links: Sequence[str], *,
+             resolve: Callable[[str], str] | None = None, **keywords) -> "HandModel":
+        """A hand from ``source``: the URDF's text (as ``robot_description`` is passed), or a path that
+        ``resolve`` turns into a file path (a ``package://`` URI, say; default: taken as it is)."""
+        text = source.lstrip()
+        if not text.startswith("<"):
+            path = resolve(source) if resolve is not None else os.path.expanduser(source)
+            try:
+                with open(path, encoding="utf-8") as f:
+                    text = f.read()
+            except OSError as exc:
+                raise InvalidInputError(f"cannot read the hand's URDF {source!r}: "
+                                        f"{exc.strerror or exc}") from None
+        return cls(text, fingertip_links, **keywords)
+
+    @property
+    def fingers(self) -> int:
+        return len(self._tips)
+
+    def neutral(self) -> np.ndarray:
+        """The wrist at the origin, unturned, every joint at 0 clamped to its limits."""
+        q = pin.neutral(self.model)
+        q[7:] = np.clip(q[7:], self.lower, self.upper)
+        return q
+
+    def fingertip_centres(self, q: np.ndarray) -> np.ndarray:
+        """``(fingers, 3)`` centres of the fingertip spheres at configuration ``q``."""
+        pin.framesForwardKinematics(self.model, self._data, np.asarray(q, dtype=float))
+        return np.array([self._data.oMf[f].translation for f in self._tips])
+
+    def wrist_pose(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Position and unit quaternion ``(x, y, z, w)`` of the palm link at ``q``."""
+        pin.framesForwardKinematics(self.model, self._data, np.asarray(q, dtype=float))
+        placement = self._data.oMf[self._palm]
+        return placement.translation.copy(), pin.Quaternion(placement.rotation).coeffs().copy()
+
+    def reach(self, targets: np.ndarray, q0: np.ndarray | None = None,
+              steps: int = MAX_STEPS) -> tuple[np.ndarray, np.ndarray]:
+        """A configuration whose fingertip centres are on ``targets`` (``(fingers, 3)``, finger order),
+        from ``q0`` (default :meth:`neutral`): damped least squares on the centres' positions, the joints
+        clamped to their limits after each step.  Returns it and each centre's distance to its target
+        (all below :data:`REACH_TOLERANCE` when reached)."""
+        targets = np.asarray(targets, dtype=float).reshape(self.fingers, 3)
+        q = self.neutral() if q0 is None else np.array(q0, dtype=float)
+        model, data = self.model, self._data
+        for _ in range(steps):
+            pin.computeJointJacobians(model, data, q)
+            pin.updateFramePlacements(model, data)
+            residual = targets - np.array([data.oMf[f].translation for f in self._tips])
+            if np.linalg.norm(residual, axis=1).max() < REACH_TOLERANCE:
+                break
+            J = np.vstack([pin.getFrameJacobian(model, data, f, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
+                           for f in self._tips])
+            e = residual.reshape(-1)
+            dv = J.T @ np.linalg.solve(J @ J.T + DAMPING ** 2 * np.eye(len(e)), e)
+            q = pin.integrate(model, q, dv)
+            q[7:] = np.clip(q[7:], self.lower, self.upper)
+        return q, np.linalg.norm(targets - self.fingertip_centres(q), axis=1)
+
+    def reach_anyhow(self, targets: np.ndarray, rng: np.random.Generator, q0: np.ndarray | None = None,
+                     starts: int = STARTS) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`reach` from ``q0``, then from random wrist orientations (the joints half closed, the
+        fingertips' centroid on the targets'), until one reaches; the best of them otherwise."""
+        targets = np.asarray(targets, dtype=float).reshape(self.fingers, 3)
+        best = self.reach(targets, q0)
+        for _ in range(starts - 1):
+            if best[1].max() < REACH_TOLERANCE:
+                break
+            q = self.neutral()
+            q[7:] = self.lower + 0.5 * (self.upper - self.lower)
+            quaternion = rng.normal(size=4)
+            q[3:7] = quaternion / np.linalg.norm(quaternion)
+            q[:3] += targets.mean(axis=0) - self.fingertip_centres(q).mean(axis=0)
+            found = self.reach(targets, q)
+            if found[1].max() < best[1].max():
+                best = found
+        return best
