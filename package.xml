@@ -48,8 +48,9 @@
   <exec_depend>python3-dask</exec_depend>
   <exec_depend>python3-distributed</exec_depend>
   <exec_depend>python3-pyarrow-pip</exec_depend>
-  <!-- a hand from a URDF (hand/): Pinocchio, from PyPI as pin (requirements.txt) -->
+  <!-- a hand from a URDF (hand/): Pinocchio and its collision library coal, from PyPI as pin -->
   <exec_depend>pinocchio</exec_depend>
+  <exec_depend>coal</exec_depend>
   <!-- scene files of the command lines (formclosure-plan, formclosure-batch) -->
   <exec_depend>python3-yaml</exec_depend>
 

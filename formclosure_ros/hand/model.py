@@ -79,6 +79,7 @@ class HandModel:
                               pin.FrameType.OP_FRAME)
             self._tips.append(model.addFrame(frame))
         self.model = model
+        self.urdf = urdf
         self._data = model.createData()
         self._palm = model.getFrameId(self.palm_link)
         #: The URDF's moving joints, in the order of ``q[7:]``, and their limits.

@@ -1,0 +1,87 @@
+"""What of a hand enters an object: the URDF's collision geometry against the object's triangles (coal,
+through Pinocchio's placements), and the inside of its solid (the generalized winding number) for a
+link that is wholly inside without crossing the surface."""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from formclosure_ros.common.exceptions import InvalidInputError
+from formclosure_ros.geometry.solid import INSIDE, WindingSolid
+from formclosure_ros.hand.model import HandModel
+
+#: Contacts asked of coal per link (the deepest is the link's penetration).
+CONTACTS = 8
+
+
+class HandCollision:
+    """A hand's collision geometry against one object.
+
+    Parameters
+    ----------
+    hand
+        The hand.
+    vertices : (v, 3) float array
+    triangles : (t, 3) int array
+        The object's surface, in the frame of the hand's configurations (the wrist pose's).
+    package_dirs
+        Where ``package://`` meshes of the URDF's collision geometry are looked for.
+
+    Raises
+    ------
+    InvalidInputError
+        A URDF whose collision geometry cannot be loaded.
+    """
+
+    def __init__(self, hand: HandModel, vertices: np.ndarray, triangles: np.ndarray,
+                 package_dirs: Sequence[str] = ()) -> None:
+        try:
+            self._geometry = pin.buildGeomFromUrdfString(hand.model, hand.urdf, pin.GeometryType.COLLISION,
+                                                         package_dirs=list(package_dirs))
+        except (RuntimeError, ValueError) as exc:
+            raise InvalidInputError(f"the hand's collision geometry cannot be loaded: "
+                                    f"{' '.join(str(exc).split())}") from None
+        self._hand = hand
+        self._data = self._geometry.createData()
+        self._model_data = hand.model.createData()
+        V = np.ascontiguousarray(vertices, dtype=float)
+        T = np.ascontiguousarray(triangles, dtype=np.int32)
+        self._surface = coal.BVHModelOBBRSS()
+        self._surface.beginModel(len(T), len(V))
+        self._surface.addVertices(V)
+        self._surface.addTriangles(T)
+        self._surface.endModel()
+        self._solid = WindingSolid(V, T)
+        frames = hand.model.frames
+        #: The link of each collision geometry, in the geometry model's order.
+        self.links = tuple(frames[g.parentFrame].name for g in self._geometry.geometryObjects)
+
+    def penetrations(self, q: np.ndarray, skip: Sequence[str] = ()) -> dict[str, float]:
+        """Depth (metres) by which each link but those in ``skip`` enters the object at configuration
+        ``q``, for the links that do: the deepest of coal's contacts with the object's triangles, or
+        ``inf`` for a link whose geometry's origin is inside the solid (winding number above 1/2)
+        without touching its surface."""
+        pin.updateGeometryPlacements(self._hand.model, self._model_data, self._geometry, self._data,
+                                     np.asarray(q, dtype=float))
+        request = coal.CollisionRequest()
+        request.enable_contact, request.num_max_contacts = True, CONTACTS
+        identity = coal.Transform3s.Identity()
+        origins = np.array([self._data.oMg[i].translation for i in range(len(self.links))])
+        inside = self._solid.winding(origins) > INSIDE
+        found: dict[str, float] = {}
+        for i, (link, shape) in enumerate(zip(self.links, self._geometry.geometryObjects)):
+            if link in skip:
+                continue
+            result = coal.CollisionResult()
+            if coal.collide(shape.geometry, self._data.oMg[i], self._surface, identity, request, result):
+                depth = max((-c.penetration_depth for c in result.getContacts()), default=0.0)
+            else:
+                depth = math.inf if inside[i] else 0.0
+            if depth > 0.0:
+                found[link] = max(found.get(link, 0.0), depth)
+        return found
