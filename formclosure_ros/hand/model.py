@@ -26,6 +26,8 @@ DAMPING = 1e-3
 MAX_STEPS = 300
 #: Descents of :meth:`HandModel.reach_anyhow` at most (the first from ``q0``, then random wrists).
 STARTS = 16
+#: Damping of the steps that turn the fingertip links' z axes (in the positions' null space).
+DIRECTION_DAMPING = 0.1
 
 
 class HandModel:
@@ -124,12 +126,14 @@ class HandModel:
         placement = self._data.oMf[self._palm]
         return placement.translation.copy(), pin.Quaternion(placement.rotation).coeffs().copy()
 
-    def reach(self, targets: np.ndarray, q0: np.ndarray | None = None,
-              steps: int = MAX_STEPS) -> tuple[np.ndarray, np.ndarray]:
+    def reach(self, targets: np.ndarray, q0: np.ndarray | None = None, steps: int = MAX_STEPS,
+              directions: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """A configuration whose fingertip centres are on ``targets`` (``(fingers, 3)``, finger order),
         from ``q0`` (default :meth:`neutral`): damped least squares on the centres' positions, the joints
-        clamped to their limits after each step.  Returns it and each centre's distance to its target
-        (all below :data:`REACH_TOLERANCE` when reached)."""
+        clamped to their limits after each step.  With ``directions`` (``(fingers, 3)`` unit vectors),
+        each fingertip link's z axis is also turned toward its direction, in the null space of the
+        positions' task (the positions come first).  Returns it and each centre's distance to
+        its target (all below :data:`REACH_TOLERANCE` when reached)."""
         targets = np.asarray(targets, dtype=float).reshape(self.fingers, 3)
         q = self.neutral() if q0 is None else np.array(q0, dtype=float)
         model, data = self.model, self._data
@@ -137,22 +141,38 @@ class HandModel:
             pin.computeJointJacobians(model, data, q)
             pin.updateFramePlacements(model, data)
             residual = targets - np.array([data.oMf[f].translation for f in self._tips])
-            if np.linalg.norm(residual, axis=1).max() < REACH_TOLERANCE:
+            if np.linalg.norm(residual, axis=1).max() < REACH_TOLERANCE and directions is None:
                 break
-            J = np.vstack([pin.getFrameJacobian(model, data, f, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
-                           for f in self._tips])
+            jacobians = [pin.getFrameJacobian(model, data, f, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+                         for f in self._tips]
+            J = np.vstack([j[:3] for j in jacobians])
             e = residual.reshape(-1)
-            dv = J.T @ np.linalg.solve(J @ J.T + DAMPING ** 2 * np.eye(len(e)), e)
+            inverse = J.T @ np.linalg.inv(J @ J.T + DAMPING ** 2 * np.eye(len(e)))
+            dv = inverse @ e
+            if directions is not None:  # second, in the positions' null space: the links' z axes
+                axes = np.array([data.oMf[f].rotation[:, 2] for f in self._tips])
+                turn = (np.asarray(directions, dtype=float).reshape(self.fingers, 3) - axes).reshape(-1)
+                if np.linalg.norm(residual, axis=1).max() < REACH_TOLERANCE and np.abs(turn).max() < 1e-3:
+                    break
+                # d(axis) = omega x axis = -[axis]x omega
+                A = np.vstack([-_cross_matrix(a) @ j[3:] for a, j in zip(axes, jacobians)])
+                free = np.eye(len(dv)) - inverse @ J
+                AN = A @ free
+                damped = AN @ AN.T + DIRECTION_DAMPING ** 2 * np.eye(len(turn))
+                dv = dv + free @ (AN.T @ np.linalg.solve(damped, turn - A @ dv))
             q = pin.integrate(model, q, dv)
             q[7:] = np.clip(q[7:], self.lower, self.upper)
+        if directions is not None:  # the joint limits may have traded positions for directions: back
+            return self.reach(targets, q, steps)
         return q, np.linalg.norm(targets - self.fingertip_centres(q), axis=1)
 
     def reach_anyhow(self, targets: np.ndarray, rng: np.random.Generator, q0: np.ndarray | None = None,
-                     starts: int = STARTS) -> tuple[np.ndarray, np.ndarray]:
+                     starts: int = STARTS,
+                     directions: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`reach` from ``q0``, then from random wrist orientations (the joints half closed, the
         fingertips' centroid on the targets'), until one reaches; the best of them otherwise."""
         targets = np.asarray(targets, dtype=float).reshape(self.fingers, 3)
-        best = self.reach(targets, q0)
+        best = self.reach(targets, q0, directions=directions)
         for _ in range(starts - 1):
             if best[1].max() < REACH_TOLERANCE:
                 break
@@ -161,7 +181,12 @@ class HandModel:
             quaternion = rng.normal(size=4)
             q[3:7] = quaternion / np.linalg.norm(quaternion)
             q[:3] += targets.mean(axis=0) - self.fingertip_centres(q).mean(axis=0)
-            found = self.reach(targets, q)
+            found = self.reach(targets, q, directions=directions)
             if found[1].max() < best[1].max():
                 best = found
         return best
+
+
+def _cross_matrix(v: np.ndarray) -> np.ndarray:
+    """The matrix of ``x -> v x x``."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])

@@ -120,3 +120,29 @@ def test_a_hand_comes_from_urdf_text_or_a_resolved_uri():
 def test_a_bad_hand_is_refused_with_its_reason(source, links, keywords, words):
     with pytest.raises(InvalidInputError, match=words):
         HandModel.load(source, links, **keywords)
+
+
+def test_reach_turns_the_fingertip_links_toward_their_directions_after_the_positions():
+    """Targets and directions (each fingertip link's z axis) of the hand's own random configurations:
+    every position reached, and the directions met where the hand can meet them with its positions
+    held (a finger of this hand flexes in one plane: not every direction can be)."""
+    hand = _hand(THREE, fingertip_radius=0.009)
+    rng = np.random.default_rng(0)
+    aligned = 0
+    for _ in range(30):
+        goal = _random_configuration(hand, rng)
+        targets = hand.fingertip_centres(goal)
+        directions = _axes(hand, goal)
+        q, errors = hand.reach_anyhow(targets, rng, directions=directions)
+        assert errors.max() < REACH_TOLERANCE
+        aligned += np.einsum('ij,ij->i', _axes(hand, q), directions).min() > 0.99
+    assert aligned >= 24  # 27 of 30 when written
+
+
+def _axes(hand, q):
+    """Each fingertip link's z axis at ``q`` (by Pinocchio from the file alone)."""
+    path, links = THREE
+    model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    return np.array([data.oMf[model.getFrameId(link)].rotation[:, 2] for link in links])
