@@ -8,6 +8,7 @@ import itertools
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
 from formclosure_ros.hand.collision import HandCollision
 from formclosure_ros.hand.model import REACH_TOLERANCE, HandModel
@@ -16,8 +17,10 @@ from formclosure_ros.hand.model import REACH_TOLERANCE, HandModel
 MAX_PENETRATION = 1e-3
 #: Finger-to-contact assignments tried at most (all of them for up to 4 fingers).
 MAX_ASSIGNMENTS = 24
-#: Descents per assignment (:meth:`HandModel.reach_anyhow`).
+#: Descents per assignment from random wrists (:meth:`HandModel.reach_anyhow`), after the seeded ones.
 STARTS = 8
+#: Turns of the palm about its own axis in the seeded wrist starts.
+SPINS = 3
 
 
 @dataclass(frozen=True)
@@ -59,14 +62,38 @@ def place_hand(hand: HandModel, collision: HandCollision, contact_points: np.nda
     rejected = {"reach": 0, "collision": 0}
     for assignment in itertools.islice(itertools.permutations(range(hand.fingers)), MAX_ASSIGNMENTS):
         order = list(assignment)
-        q, errors = hand.reach_anyhow(centres[order], rng, starts=STARTS, directions=-normals[order])
-        if errors.max() >= REACH_TOLERANCE:
-            rejected["reach"] += 1
-            continue
-        depths = collision.penetrations(q)
-        deepest = max(depths.values(), default=0.0)
-        if deepest > max_penetration:
-            rejected["collision"] += 1
-            continue
-        return HandPlacement(tuple(assignment), q, errors, float(deepest)), rejected
+        reason = "reach"
+        for q0 in (*_wrist_starts(hand, centres), None):
+            if q0 is None:  # the seeds failed: random wrists
+                q, errors = hand.reach_anyhow(centres[order], rng, starts=STARTS, directions=-normals[order])
+            else:
+                q, errors = hand.reach(centres[order], q0, directions=-normals[order])
+            if errors.max() >= REACH_TOLERANCE:
+                continue
+            deepest = max(collision.penetrations(q).values(), default=0.0)
+            if deepest > max_penetration:
+                reason = "collision"
+                continue
+            return HandPlacement(tuple(assignment), q, errors, float(deepest)), rejected
+        rejected[reason] += 1
     return None, rejected
+
+
+def _wrist_starts(hand: HandModel, centres: np.ndarray) -> list[np.ndarray]:
+    """Configurations to start from: the joints half closed, the palm's axis (its root link's z, the way
+    the test hands' fingers rise) along either normal of the plane of the first three fingertip
+    centres, turned :data:`SPINS` ways about it, the fingertips' centroid on the centres'."""
+    plane = np.cross(centres[1] - centres[0], centres[2] - centres[0])
+    if np.linalg.norm(plane) < 1e-12:
+        return []
+    plane /= np.linalg.norm(plane)
+    starts = []
+    for axis in (plane, -plane):
+        toward = pin.Quaternion.FromTwoVectors(np.array([0.0, 0.0, 1.0]), axis).matrix()
+        for spin in np.arange(SPINS) * (2 * np.pi / SPINS):
+            q = hand.neutral()
+            q[7:] = hand.lower + 0.5 * (hand.upper - hand.lower)
+            q[3:7] = pin.Quaternion(toward @ pin.AngleAxis(spin, np.array([0.0, 0.0, 1.0])).matrix()).coeffs()
+            q[:3] += centres.mean(axis=0) - hand.fingertip_centres(q).mean(axis=0)
+            starts.append(q)
+    return starts

@@ -70,7 +70,7 @@ def test_the_three_finger_hand_on_ranked_grasps_of_objects_its_size(name, mesh):
         assert sorted(placement.contacts) == [0, 1, 2] and placement.penetration <= MAX_PENETRATION
         assert (placement.q[7:] >= hand.lower).all() and (placement.q[7:] <= hand.upper).all()
         assert _independent_problems(placement.q, placement, grasp.contact_points, normals, obj.mesh) == []
-    assert placed >= 1, (name, rejected)  # box 2, sphere 3 of 10 when written
+    assert placed >= 5, (name, rejected)  # 7 of 10 each when written (a 3 cm cylinder's: 1 of 10)
 
 
 def test_a_grasp_of_another_finger_count_is_refused():
