@@ -16,6 +16,11 @@ import numpy as np
 from formclosure_ros.common.outcomes import STATUS_WORDS, ClosureStatus, PlanStatus, Termination
 
 
+def joined(*parts: str) -> str:
+    """The non-empty ``parts`` as one :attr:`PlanResult.detail`: separated by ``;``."""
+    return "; ".join(p for p in parts if p)
+
+
 class _Checked:
     """Unpickled and copied through ``__init__``, so that the checks and read-only arrays hold again."""
 
@@ -256,7 +261,7 @@ class PlanResult(_Checked):
 
     def said(self, *clauses: str) -> "PlanResult":
         """This result with ``clauses`` (the empty ones left out) added to its :attr:`detail`."""
-        detail = "; ".join(c for c in (self.detail, *clauses) if c)
+        detail = joined(self.detail, *clauses)
         return self if detail == self.detail else dataclasses.replace(self, detail=detail)
 
     def with_grasps(self, grasps, detail: str) -> "PlanResult":

@@ -34,7 +34,7 @@ from formclosure_ros.common.budget import Budget
 from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.common.outcomes import PlanStatus, Termination
-from formclosure_ros.common.result import PlanResult
+from formclosure_ros.common.result import PlanResult, joined
 from formclosure_ros.geometry.mesh import GraspObject
 from formclosure_ros.planning.sampling import Sampling, sample_face_sets
 from formclosure_ros.solver.certificates import infeasibility_reason
@@ -169,10 +169,9 @@ def choose_and_plan(obj: GraspObject, finger_count: int | None = None,
     # Totals over every face set tried; the grasp and its figures are the best set's.
     summary = dataclasses.replace(
         best, **_totals(plans), timings={"solve": elapsed, "quality": best.timings.get("quality", 0.0)},
-        detail="; ".join(c for c in (
-            f"faces {list(best.face_indices)} chosen automatically ({len(plans)} set(s) planned, "
-            f"{certified} certified infeasible; {sampling.draws} random grasps over the surface, "
-            f"{len(sampling.sets)} face set(s) form closure)", best.detail) if c))
+        detail=joined(f"faces {list(best.face_indices)} chosen automatically ({len(plans)} set(s) planned, "
+                      f"{certified} certified infeasible; {sampling.draws} random grasps over the surface, "
+                      f"{len(sampling.sets)} face set(s) form closure)", best.detail))
     return summary, [(summary, best_planner), *found[1:]]
 
 

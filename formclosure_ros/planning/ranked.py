@@ -16,7 +16,7 @@ from typing import Callable
 import numpy as np
 
 from formclosure_ros.common.budget import Budget
-from formclosure_ros.common.result import Grasp, PlanResult
+from formclosure_ros.common.result import Grasp, PlanResult, joined
 from formclosure_ros.solver.planner import GraspPlanner, IterationCallback, random_points_on_faces
 
 #: Searches for further grasps allowed per grasp still wanted.
@@ -100,4 +100,4 @@ def ranked(result: PlanResult, grasps: list[PlanResult], wanted: int,
         clauses.append(f"{len(order)} of {wanted} grasps asked, ranked by epsilon{fewer}")
     if best is not result:
         clauses.append(f"the best is on faces {list(best.face_indices)}")
-    return result.with_grasps([Grasp.of(r) for r in order], result.said(*clauses).detail)
+    return result.with_grasps([Grasp.of(r) for r in order], joined(result.detail, *clauses))

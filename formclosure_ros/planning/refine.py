@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from formclosure_ros.common.budget import Budget
-from formclosure_ros.common.result import PlanResult
+from formclosure_ros.common.result import PlanResult, joined
 from formclosure_ros.solver.planner import GraspPlanner, IterationCallback
 from formclosure_ros.solver.quality import ferrari_canny_epsilon
 from formclosure_ros.solver.wrenches import ContactWrenchModel, tangent_basis
@@ -56,7 +56,7 @@ def refine_grasp(planner: GraspPlanner, result: PlanResult, budget: Budget,
     return dataclasses.replace(
         result, contact_points=points, fingertip_poses=planner.poses(points), epsilon=epsilon,
         distance_difference=float(test.distance_difference), history=result.history + (record,),
-        detail=result.said(f"epsilon raised from {result.epsilon:.4g} in {used} evaluation(s)").detail,
+        detail=joined(result.detail, f"epsilon raised from {result.epsilon:.4g} in {used} evaluation(s)"),
         timings=timings)
 
 

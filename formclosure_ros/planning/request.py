@@ -18,7 +18,7 @@ from formclosure_ros.common.budget import Budget
 from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.common.options import PlanOptions, is_integer
 from formclosure_ros.common.outcomes import PlanStatus, Termination
-from formclosure_ros.common.result import PlanResult
+from formclosure_ros.common.result import PlanResult, joined
 from formclosure_ros.geometry.mesh import GraspObject
 from formclosure_ros.planning.ascent import ascended
 from formclosure_ros.planning.auto_faces import choose_and_plan
@@ -104,7 +104,8 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
     result = _planned(view, face_indices, options, initial_points, budget, callback, admissible_found,
                       ascend=False)
     result = _admissible_only(robust_only(result, obj, options, _automatic(face_indices)), faces)
-    result = dataclasses.replace(result.said(what), timings={**result.timings, "admissible": setup})
+    result = dataclasses.replace(result, detail=joined(result.detail, what),
+                                 timings={**result.timings, "admissible": setup})
     return with_object_notes(result, obj)
 
 
@@ -122,8 +123,8 @@ def _admissible_only(result: PlanResult, faces) -> PlanResult:
             result, status=PlanStatus.NOT_FOUND, grasps=(), epsilon=0.0,
             detail=f"no admissible form-closure grasp: the {dropped} found failed the fingertip's check at "
                    f"their contacts" + (f" ({result.detail})" if result.detail else ""))
-    return result.with_grasps(kept, result.said(f"{dropped} grasp(s) failed the fingertip's check at their "
-                                                "contacts and were dropped").detail)
+    return result.with_grasps(kept, joined(result.detail, f"{dropped} grasp(s) failed the fingertip's check "
+                                           "at their contacts and were dropped"))
 
 
 def with_object_notes(result: PlanResult, obj: GraspObject) -> PlanResult:
@@ -132,7 +133,8 @@ def with_object_notes(result: PlanResult, obj: GraspObject) -> PlanResult:
     notes = obj.notes()
     if not notes:
         return result
-    return dataclasses.replace(result.said(f"the object: {'; '.join(notes)}"), object_notes=tuple(notes))
+    return dataclasses.replace(result, detail=joined(result.detail, f"the object: {'; '.join(notes)}"),
+                               object_notes=tuple(notes))
 
 
 def _automatic(face_indices) -> bool:
@@ -147,8 +149,8 @@ def _summarized(summary: PlanResult, best: PlanResult) -> PlanResult:
         summary, face_indices=best.face_indices, contact_points=best.contact_points,
         fingertip_poses=best.fingertip_poses, epsilon=best.epsilon,
         distance_difference=best.distance_difference,
-        detail=summary.said(f"the grasp returned is on faces {list(best.face_indices)}"
-                            if best.face_indices != summary.face_indices else "").detail)
+        detail=joined(summary.detail, f"the grasp returned is on faces {list(best.face_indices)}"
+                      if best.face_indices != summary.face_indices else ""))
 
 
 def _planned(obj: GraspObject, face_indices: Sequence[int] | None, options: PlanOptions, initial_points,

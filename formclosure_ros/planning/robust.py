@@ -19,7 +19,7 @@ import numpy as np
 
 from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.common.outcomes import PlanStatus
-from formclosure_ros.common.result import Grasp, PlanResult
+from formclosure_ros.common.result import Grasp, PlanResult, joined
 from formclosure_ros.geometry.mesh import GraspObject
 from formclosure_ros.geometry.normals import NormalCones
 from formclosure_ros.solver.planner import GraspPlanner, cached_planner
@@ -71,7 +71,7 @@ def robust_results(found: list, obj: GraspObject, options: PlanOptions,
         return dataclasses.replace(
             result, contact_points=points, fingertip_poses=planner.poses(points), epsilon=epsilon,
             distance_difference=float(test.distance_difference),
-            detail=result.said(f"moved off an edge (epsilon was {result.epsilon:.4g})").detail), planner
+            detail=joined(result.detail, f"moved off an edge (epsilon was {result.epsilon:.4g})")), planner
     kept, words = _robust_each(found, lambda pair: pair[1], lambda pair: pair[0].contact_points, moved,
                                enforce)
     kept.sort(key=lambda pair: -pair[0].epsilon)
@@ -102,7 +102,7 @@ def robust_answer(result: PlanResult, kept: list[Grasp], words: str) -> PlanResu
         return dataclasses.replace(result, status=PlanStatus.NOT_FOUND, grasps=(), epsilon=0.0,
                                    detail=f"no grasp robust to its contacts' normals: {words}"
                                           + (f" ({result.detail})" if result.detail else ""))
-    return result.with_grasps(sorted(kept, key=lambda g: -g.epsilon), result.said(words).detail)
+    return result.with_grasps(sorted(kept, key=lambda g: -g.epsilon), joined(result.detail, words))
 
 
 def _robust_each(items, planner_of, points_of, moved, enforce: bool) -> tuple[list, str]:
