@@ -80,6 +80,14 @@ def check_allowed(path: str, uri: str, directories: str) -> None:
                                 '(parameter mesh_directories)')
 
 
+def allowed_path(uri: str, directories: str) -> str:
+    """The file path of a mesh URI (:func:`resolve_mesh_uri`), refused outside ``directories``
+    (:func:`check_allowed`)."""
+    path = resolve_mesh_uri(uri)
+    check_allowed(path, uri, directories)
+    return path
+
+
 class MeshCache:
     """An LRU cache of loaded meshes, bounded by the memory they hold; thread safe.
 

@@ -13,7 +13,7 @@ from formclosure_ros.geometry.mesh import GraspObject
 from formclosure_ros.ros import convert
 from formclosure_ros.ros.database_source import DatabaseSource
 from formclosure_ros.ros.memory import release_free_memory
-from formclosure_ros.ros.meshes import MeshCache, check_allowed, resolve_mesh_uri
+from formclosure_ros.ros.meshes import MeshCache, allowed_path
 from formclosure_ros.ros.parameters import NodeSettings
 
 #: Vertices and triangles of an inline mesh above which the memory its message held is handed back to
@@ -41,8 +41,7 @@ class ObjectSource:
         """The file path of a mesh URI and its object, within the loading limits (and ``budget``, a
         request's); the messages name the URI as the request gave it, not the path it resolved to (no
         install paths in answers)."""
-        path = resolve_mesh_uri(uri)
-        check_allowed(path, uri, settings.mesh_directories)
+        path = allowed_path(uri, settings.mesh_directories)
         self.meshes.capacity_bytes = settings.mesh_cache_bytes
         try:
             return path, self.meshes.get(path, max_bytes=settings.max_mesh_bytes,
@@ -87,8 +86,7 @@ class ObjectSource:
         if 'mesh_path' in changed:
             uri = settings.mesh_path
             try:
-                path = resolve_mesh_uri(uri)
-                check_allowed(path, uri, settings.mesh_directories)
+                path = allowed_path(uri, settings.mesh_directories)
                 if not os.path.isfile(path):
                     raise InvalidInputError(f'{uri!r}: no such file')
                 if not os.access(path, os.R_OK):
