@@ -115,6 +115,15 @@ class HandModel:
         q[7:] = np.clip(q[7:], self.lower, self.upper)
         return q
 
+    def start(self, quaternion: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """A configuration to start a descent from: the wrist turned by the unit ``quaternion`` (``x, y, z,
+        w``), every joint half way between its limits, the fingertips' centroid on the ``targets``'."""
+        q = self.neutral()
+        q[7:] = self.lower + 0.5 * (self.upper - self.lower)
+        q[3:7] = quaternion
+        q[:3] += np.mean(targets, axis=0) - self.fingertip_centres(q).mean(axis=0)
+        return q
+
     def fingertip_centres(self, q: np.ndarray) -> np.ndarray:
         """``(fingers, 3)`` centres of the fingertip spheres at configuration ``q``."""
         pin.framesForwardKinematics(self.model, self._data, np.asarray(q, dtype=float))
@@ -176,12 +185,9 @@ class HandModel:
         for _ in range(starts - 1):
             if best[1].max() < REACH_TOLERANCE:
                 break
-            q = self.neutral()
-            q[7:] = self.lower + 0.5 * (self.upper - self.lower)
             quaternion = rng.normal(size=4)
-            q[3:7] = quaternion / np.linalg.norm(quaternion)
-            q[:3] += targets.mean(axis=0) - self.fingertip_centres(q).mean(axis=0)
-            found = self.reach(targets, q, directions=directions)
+            found = self.reach(targets, self.start(quaternion / np.linalg.norm(quaternion), targets),
+                               directions=directions)
             if found[1].max() < best[1].max():
                 best = found
         return best

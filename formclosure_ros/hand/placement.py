@@ -91,9 +91,6 @@ def _wrist_starts(hand: HandModel, centres: np.ndarray) -> list[np.ndarray]:
     for axis in (plane, -plane):
         toward = pin.Quaternion.FromTwoVectors(np.array([0.0, 0.0, 1.0]), axis).matrix()
         for spin in np.arange(SPINS) * (2 * np.pi / SPINS):
-            q = hand.neutral()
-            q[7:] = hand.lower + 0.5 * (hand.upper - hand.lower)
-            q[3:7] = pin.Quaternion(toward @ pin.AngleAxis(spin, np.array([0.0, 0.0, 1.0])).matrix()).coeffs()
-            q[:3] += centres.mean(axis=0) - hand.fingertip_centres(q).mean(axis=0)
-            starts.append(q)
+            turn = toward @ pin.AngleAxis(spin, np.array([0.0, 0.0, 1.0])).matrix()
+            starts.append(hand.start(pin.Quaternion(turn).coeffs(), centres))
     return starts
