@@ -672,7 +672,7 @@ class DatabaseSource:
         best, scale = grasps[0], options.torque_scale_for(obj.characteristic_length)
         fewer = '' if len(grasps) >= options.max_grasps else f' ({len(grasps)} of {options.max_grasps} asked)'
         prefix = '' if entry.max_grasps <= options.max_grasps else \
-            f', the first of the {len(entry)} of a plan asked for {entry.max_grasps}'
+            f', the first {len(grasps)} of the {len(entry)} of a plan asked for {entry.max_grasps}'
         detail = f'from the grasp database: {len(grasps)} ranked grasp(s){fewer}{prefix}'
         return with_object_notes(PlanResult(
             PlanStatus.FORM_CLOSURE, detail, Termination.FORM_CLOSURE, face_indices=best.face_indices,
