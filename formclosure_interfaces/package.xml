@@ -14,6 +14,7 @@
   <depend>shape_msgs</depend>
   <depend>action_msgs</depend>
   <depend>rcl_interfaces</depend>
+  <depend>trajectory_msgs</depend>
 
   <exec_depend>rosidl_default_runtime</exec_depend>
 

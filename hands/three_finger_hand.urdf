@@ -1,5 +1,5 @@
 <?xml version="1.0"?>
-<!-- A three-finger test hand: fingers at 120 degrees, phalanges 5, 4 and 3 cm, radius 9 mm. Written by tools/make_test_hands.py. -->
+<!-- A three-finger test hand: fingers at 120 degrees, phalanges 5, 4 and 3 cm of radius 7 mm, fingertip balls of 9 mm. Written by tools/make_test_hands.py. -->
 <robot name="three_finger_hand">
   <link name="palm">
     <visual><geometry><box size="0.09 0.09 0.02"/></geometry></visual>
@@ -13,8 +13,8 @@
     <limit lower="-0.35" upper="1.4" effort="5" velocity="3"/>
   </joint>
   <link name="finger0_link0">
-    <visual><origin xyz="0 0 0.025"/><geometry><cylinder radius="0.009" length="0.05"/></geometry></visual>
-    <collision><origin xyz="0 0 0.025"/><geometry><cylinder radius="0.009" length="0.05"/></geometry></collision>
+    <visual><origin xyz="0 0 0.025"/><geometry><cylinder radius="0.007" length="0.05"/></geometry></visual>
+    <collision><origin xyz="0 0 0.025"/><geometry><cylinder radius="0.007" length="0.05"/></geometry></collision>
   </link>
   <joint name="finger0_joint1" type="revolute">
     <parent link="finger0_link0"/>
@@ -24,8 +24,8 @@
     <limit lower="0" upper="1.6" effort="5" velocity="3"/>
   </joint>
   <link name="finger0_link1">
-    <visual><origin xyz="0 0 0.02"/><geometry><cylinder radius="0.009" length="0.04"/></geometry></visual>
-    <collision><origin xyz="0 0 0.02"/><geometry><cylinder radius="0.009" length="0.04"/></geometry></collision>
+    <visual><origin xyz="0 0 0.02"/><geometry><cylinder radius="0.007" length="0.04"/></geometry></visual>
+    <collision><origin xyz="0 0 0.02"/><geometry><cylinder radius="0.007" length="0.04"/></geometry></collision>
   </link>
   <joint name="finger0_joint2" type="revolute">
     <parent link="finger0_link1"/>
@@ -35,8 +35,8 @@
     <limit lower="0" upper="1.6" effort="5" velocity="3"/>
   </joint>
   <link name="finger0_link2">
-    <visual><origin xyz="0 0 0.015"/><geometry><cylinder radius="0.009" length="0.03"/></geometry></visual>
-    <collision><origin xyz="0 0 0.015"/><geometry><cylinder radius="0.009" length="0.03"/></geometry></collision>
+    <visual><origin xyz="0 0 0.015"/><geometry><cylinder radius="0.007" length="0.03"/></geometry></visual>
+    <collision><origin xyz="0 0 0.015"/><geometry><cylinder radius="0.007" length="0.03"/></geometry></collision>
   </link>
   <joint name="finger0_tip_joint" type="fixed">
     <parent link="finger0_link2"/>
@@ -54,8 +54,8 @@
     <limit lower="-0.35" upper="1.4" effort="5" velocity="3"/>
   </joint>
   <link name="finger1_link0">
-    <visual><origin xyz="0 0 0.025"/><geometry><cylinder radius="0.009" length="0.05"/></geometry></visual>
-    <collision><origin xyz="0 0 0.025"/><geometry><cylinder radius="0.009" length="0.05"/></geometry></collision>
+    <visual><origin xyz="0 0 0.025"/><geometry><cylinder radius="0.007" length="0.05"/></geometry></visual>
+    <collision><origin xyz="0 0 0.025"/><geometry><cylinder radius="0.007" length="0.05"/></geometry></collision>
   </link>
   <joint name="finger1_joint1" type="revolute">
     <parent link="finger1_link0"/>
@@ -65,8 +65,8 @@
     <limit lower="0" upper="1.6" effort="5" velocity="3"/>
   </joint>
   <link name="finger1_link1">
-    <visual><origin xyz="0 0 0.02"/><geometry><cylinder radius="0.009" length="0.04"/></geometry></visual>
-    <collision><origin xyz="0 0 0.02"/><geometry><cylinder radius="0.009" length="0.04"/></geometry></collision>
+    <visual><origin xyz="0 0 0.02"/><geometry><cylinder radius="0.007" length="0.04"/></geometry></visual>
+    <collision><origin xyz="0 0 0.02"/><geometry><cylinder radius="0.007" length="0.04"/></geometry></collision>
   </link>
   <joint name="finger1_joint2" type="revolute">
     <parent link="finger1_link1"/>
@@ -76,8 +76,8 @@
     <limit lower="0" upper="1.6" effort="5" velocity="3"/>
   </joint>
   <link name="finger1_link2">
-    <visual><origin xyz="0 0 0.015"/><geometry><cylinder radius="0.009" length="0.03"/></geometry></visual>
-    <collision><origin xyz="0 0 0.015"/><geometry><cylinder radius="0.009" length="0.03"/></geometry></collision>
+    <visual><origin xyz="0 0 0.015"/><geometry><cylinder radius="0.007" length="0.03"/></geometry></visual>
+    <collision><origin xyz="0 0 0.015"/><geometry><cylinder radius="0.007" length="0.03"/></geometry></collision>
   </link>
   <joint name="finger1_tip_joint" type="fixed">
     <parent link="finger1_link2"/>
@@ -95,8 +95,8 @@
     <limit lower="-0.35" upper="1.4" effort="5" velocity="3"/>
   </joint>
   <link name="finger2_link0">
-    <visual><origin xyz="0 0 0.025"/><geometry><cylinder radius="0.009" length="0.05"/></geometry></visual>
-    <collision><origin xyz="0 0 0.025"/><geometry><cylinder radius="0.009" length="0.05"/></geometry></collision>
+    <visual><origin xyz="0 0 0.025"/><geometry><cylinder radius="0.007" length="0.05"/></geometry></visual>
+    <collision><origin xyz="0 0 0.025"/><geometry><cylinder radius="0.007" length="0.05"/></geometry></collision>
   </link>
   <joint name="finger2_joint1" type="revolute">
     <parent link="finger2_link0"/>
@@ -106,8 +106,8 @@
     <limit lower="0" upper="1.6" effort="5" velocity="3"/>
   </joint>
   <link name="finger2_link1">
-    <visual><origin xyz="0 0 0.02"/><geometry><cylinder radius="0.009" length="0.04"/></geometry></visual>
-    <collision><origin xyz="0 0 0.02"/><geometry><cylinder radius="0.009" length="0.04"/></geometry></collision>
+    <visual><origin xyz="0 0 0.02"/><geometry><cylinder radius="0.007" length="0.04"/></geometry></visual>
+    <collision><origin xyz="0 0 0.02"/><geometry><cylinder radius="0.007" length="0.04"/></geometry></collision>
   </link>
   <joint name="finger2_joint2" type="revolute">
     <parent link="finger2_link1"/>
@@ -117,8 +117,8 @@
     <limit lower="0" upper="1.6" effort="5" velocity="3"/>
   </joint>
   <link name="finger2_link2">
-    <visual><origin xyz="0 0 0.015"/><geometry><cylinder radius="0.009" length="0.03"/></geometry></visual>
-    <collision><origin xyz="0 0 0.015"/><geometry><cylinder radius="0.009" length="0.03"/></geometry></collision>
+    <visual><origin xyz="0 0 0.015"/><geometry><cylinder radius="0.007" length="0.03"/></geometry></visual>
+    <collision><origin xyz="0 0 0.015"/><geometry><cylinder radius="0.007" length="0.03"/></geometry></collision>
   </link>
   <joint name="finger2_tip_joint" type="fixed">
     <parent link="finger2_link2"/>

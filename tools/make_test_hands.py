@@ -10,7 +10,7 @@
 
 Every finger has three revolute joints flexing toward the palm's axis (positive angles close the hand)
 and ends in a link ``<finger>_tip`` whose origin is the end of the last phalanx; every phalanx is a
-cylinder of radius 9 mm and the fingertip a sphere of 9 mm. The root link is ``palm``; the fingers rise
+cylinder of radius 7 mm and the fingertip a sphere of 9 mm. The root link is ``palm``; the fingers rise
 along its +z.
 """
 
@@ -21,6 +21,9 @@ from pathlib import Path
 
 HANDS = Path(__file__).resolve().parents[1] / "hands"
 RADIUS = 0.009
+#: Radius of the phalanges: thinner than the fingertip ball, so that the ball touches at any angle of the
+#: last phalanx up to 90 degrees to the surface without the phalanx touching too.
+PHALANX = 0.007
 #: Limits of the first joint and of the others (radians).
 LIMITS = ((-0.35, 1.4), (0.0, 1.6))
 
@@ -32,7 +35,7 @@ def _finger(name: str, xyz, yaw: float, lengths) -> str:
         origin = (f'xyz="{xyz[0]:g} {xyz[1]:g} {xyz[2]:g}" rpy="0 0 {yaw:.6f}"' if k == 0
                   else f'xyz="0 0 {lengths[k - 1]:g}" rpy="0 0 0"')
         cylinder = (f'<origin xyz="0 0 {length / 2:g}"/>'
-                    f'<geometry><cylinder radius="{RADIUS:g}" length="{length:g}"/>')
+                    f'<geometry><cylinder radius="{PHALANX:g}" length="{length:g}"/>')
         parts.append(f"""  <joint name="{name}_joint{k}" type="revolute">
     <parent link="{parent}"/>
     <child link="{link}"/>
@@ -77,13 +80,15 @@ def main() -> None:
              for i, a in enumerate((0.0, 2 * math.pi / 3, 4 * math.pi / 3))]
     (HANDS / "three_finger_hand.urdf").write_text(_hand(
         "three_finger_hand", (0.09, 0.09, 0.02), three,
-        "A three-finger test hand: fingers at 120 degrees, phalanges 5, 4 and 3 cm, radius 9 mm."))
+        "A three-finger test hand: fingers at 120 degrees, phalanges 5, 4 and 3 cm of radius 7 mm, "
+        "fingertip balls of 9 mm."))
     four = [(f"finger{i}", (0.035, y, 0.01), 0.0, (0.05, 0.035, 0.025))
             for i, y in enumerate((-0.03, 0.0, 0.03))]
     four.append(("thumb", (-0.035, 0.0, 0.01), math.pi, (0.045, 0.035, 0.03)))
     (HANDS / "four_finger_hand.urdf").write_text(_hand(
         "four_finger_hand", (0.09, 0.10, 0.02), four,
-        "A four-finger test hand: three fingers side by side and an opposable thumb, radius 9 mm."))
+        "A four-finger test hand: three fingers side by side and an opposable thumb, phalanges of radius "
+        "7 mm, fingertip balls of 9 mm."))
 
 
 if __name__ == "__main__":

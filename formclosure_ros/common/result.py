@@ -118,6 +118,69 @@ def _read_only(array) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class HandPosture(_Checked):
+    """Where a hand is for a grasp, in the object's frame (metres, radians): ``moveit_msgs/Grasp``'s
+    ``grasp_pose``, ``grasp_posture``, ``pre_grasp_posture`` and ``pre_grasp_approach``.
+
+    Attributes
+    ----------
+    frame
+        The link whose pose ``position`` and ``orientation`` are (the URDF's root link).
+    position : (3,) array
+    orientation : (4,) array
+        Unit quaternion ``(x, y, z, w)``.
+    joint_names
+        The hand's moving joints, in the URDF's order.
+    positions : (joints,) array
+        Their positions at the grasp (``grasp_posture``).
+    pre_grasp_positions : (joints,) array
+        Their positions before it, the hand open (``pre_grasp_posture``).
+    approach_direction : (3,) array
+        Unit direction in which the wrist moves from the pre-grasp to the grasp.
+    approach_distance
+        How far it moves: the pre-grasp wrist is ``position - approach_distance * approach_direction``.
+    fingers
+        The fingertip link of each contact, in contact order.
+    penetration
+        The deepest any link of the hand at the grasp enters the object (metres).
+    """
+
+    frame: str
+    position: np.ndarray
+    orientation: np.ndarray
+    joint_names: tuple[str, ...]
+    positions: np.ndarray
+    pre_grasp_positions: np.ndarray
+    approach_direction: np.ndarray
+    approach_distance: float
+    fingers: tuple[str, ...]
+    penetration: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("position", "orientation", "positions", "pre_grasp_positions", "approach_direction"):
+            object.__setattr__(self, name, _read_only(getattr(self, name)))
+        object.__setattr__(self, "joint_names", tuple(str(n) for n in self.joint_names))
+        object.__setattr__(self, "fingers", tuple(str(n) for n in self.fingers))
+
+    @property
+    def pre_grasp_position(self) -> np.ndarray:
+        """The wrist's position at the pre-grasp."""
+        return self.position - self.approach_distance * self.approach_direction
+
+    def to_dict(self) -> dict:
+        """The CLI's JSON fields of a hand grasp (``moveit_msgs/Grasp``'s names)."""
+        return {"grasp_pose": {"frame": self.frame, "position": self.position.tolist(),
+                               "orientation": self.orientation.tolist()},
+                "grasp_posture": {"joint_names": list(self.joint_names), "positions": self.positions.tolist()},
+                "pre_grasp_posture": {"joint_names": list(self.joint_names),
+                                      "positions": self.pre_grasp_positions.tolist()},
+                "pre_grasp_approach": {"direction": self.approach_direction.tolist(),
+                                       "desired_distance": float(self.approach_distance),
+                                       "min_distance": float(self.approach_distance)},
+                "fingers": list(self.fingers), "penetration": float(self.penetration)}
+
+
+@dataclass(frozen=True)
 class Grasp(_Checked):
     """One form-closure grasp of a ranked list (:attr:`PlanResult.grasps`), in the mesh frame."""
 
@@ -126,6 +189,7 @@ class Grasp(_Checked):
     fingertip_poses: tuple[FingertipPose, ...]
     epsilon: float
     distance_difference: float
+    hand: HandPosture | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "face_indices", tuple(int(i) for i in self.face_indices))
@@ -136,12 +200,13 @@ class Grasp(_Checked):
     def of(cls, result: "PlanResult") -> "Grasp":
         """The grasp of a result."""
         return cls(result.face_indices, result.contact_points, result.fingertip_poses, result.epsilon,
-                   result.distance_difference)
+                   result.distance_difference, result.hand)
 
     def to_dict(self) -> dict:
-        return {"face_indices": list(self.face_indices), "contact_points": self.contact_points.tolist(),
-                "fingertip_poses": [p.to_dict() for p in self.fingertip_poses],
-                "epsilon": float(self.epsilon), "distance_difference": float(self.distance_difference)}
+        d = {"face_indices": list(self.face_indices), "contact_points": self.contact_points.tolist(),
+             "fingertip_poses": [p.to_dict() for p in self.fingertip_poses],
+             "epsilon": float(self.epsilon), "distance_difference": float(self.distance_difference)}
+        return d if self.hand is None else {**d, **self.hand.to_dict()}
 
 
 @dataclass(frozen=True)
@@ -183,6 +248,11 @@ class PlanResult(_Checked):
     grasps
         The ranked form-closure grasps (:class:`Grasp`), best epsilon first, at most ``max_grasps``;
         ``grasps[0]`` is the grasp of the fields above.  Empty unless form closure.
+    hand
+        With a hand: where it is for the grasp of the fields above (:class:`HandPosture`).
+    hand_rejections
+        With a hand: the candidate grasps rejected, by reason (``reach``, ``joint_limits``,
+        ``collision``, ...; see :mod:`formclosure_ros.planning.hand_grasps`).
     object_notes
         What a reply must say about the object, one sentence each (an open surface, pieces joined,
         parts not graspable, pieces left out, a size implausible in metres); also at the end of
@@ -213,6 +283,8 @@ class PlanResult(_Checked):
     timings: Mapping[str, float] = field(default_factory=dict)
     grasps: tuple[Grasp, ...] = ()
     object_notes: tuple[str, ...] = ()
+    hand: HandPosture | None = None
+    hand_rejections: Mapping[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -225,6 +297,7 @@ class PlanResult(_Checked):
         set_(self, "history", tuple(self.history))
         set_(self, "timings", Timings(self.timings))
         set_(self, "grasps", tuple(self.grasps))
+        set_(self, "hand_rejections", {str(k): int(v) for k, v in dict(self.hand_rejections).items()})
 
     @property
     def success(self) -> bool:
@@ -271,7 +344,7 @@ class PlanResult(_Checked):
         return dataclasses.replace(
             self, face_indices=best.face_indices, contact_points=best.contact_points,
             fingertip_poses=best.fingertip_poses, epsilon=best.epsilon,
-            distance_difference=best.distance_difference, grasps=tuple(grasps), detail=detail)
+            distance_difference=best.distance_difference, grasps=tuple(grasps), detail=detail, hand=best.hand)
 
     @classmethod
     def invalid(cls, message: str) -> "PlanResult":
@@ -313,4 +386,7 @@ class PlanResult(_Checked):
             "timings": {k: float(v) for k, v in self.timings.items()},
             "grasps": [g.to_dict() for g in self.grasps],
             "object_notes": list(self.object_notes),
+            **({"hand": None if self.hand is None else self.hand.to_dict(),
+                "hand_rejections": dict(self.hand_rejections)}
+               if self.hand is not None or self.hand_rejections else {}),
         }

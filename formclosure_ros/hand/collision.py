@@ -5,6 +5,7 @@ link that is wholly inside without crossing the surface."""
 from __future__ import annotations
 
 import math
+import threading
 from typing import Sequence
 
 import coal
@@ -47,8 +48,7 @@ class HandCollision:
             raise InvalidInputError(f"the hand's collision geometry cannot be loaded: "
                                     f"{' '.join(str(exc).split())}") from None
         self._hand = hand
-        self._data = self._geometry.createData()
-        self._model_data = hand.model.createData()
+        self._local = threading.local()   # Pinocchio data per thread: plans run concurrently
         V = np.ascontiguousarray(vertices, dtype=float)
         T = np.ascontiguousarray(triangles, dtype=np.int32)
         self._surface = coal.BVHModelOBBRSS()
@@ -61,24 +61,31 @@ class HandCollision:
         #: The link of each collision geometry, in the geometry model's order.
         self.links = tuple(frames[g.parentFrame].name for g in self._geometry.geometryObjects)
 
+    @property
+    def _datas(self) -> tuple[pin.Data, pin.GeometryData]:
+        datas = getattr(self._local, "datas", None)
+        if datas is None:
+            datas = self._local.datas = (self._hand.model.createData(), self._geometry.createData())
+        return datas
+
     def penetrations(self, q: np.ndarray, skip: Sequence[str] = ()) -> dict[str, float]:
         """Depth (metres) by which each link but those in ``skip`` enters the object at configuration
         ``q``, for the links that do: the deepest of coal's contacts with the object's triangles, or
         ``inf`` for a link whose geometry's origin is inside the solid (winding number above 1/2)
         without touching its surface."""
-        pin.updateGeometryPlacements(self._hand.model, self._model_data, self._geometry, self._data,
-                                     np.asarray(q, dtype=float))
+        model_data, data = self._datas
+        pin.updateGeometryPlacements(self._hand.model, model_data, self._geometry, data, np.asarray(q, dtype=float))
         request = coal.CollisionRequest()
         request.enable_contact, request.num_max_contacts = True, CONTACTS
         identity = coal.Transform3s.Identity()
-        origins = np.array([self._data.oMg[i].translation for i in range(len(self.links))])
+        origins = np.array([data.oMg[i].translation for i in range(len(self.links))])
         inside = self._solid.winding(origins) > INSIDE
         found: dict[str, float] = {}
         for i, (link, shape) in enumerate(zip(self.links, self._geometry.geometryObjects)):
             if link in skip:
                 continue
             result = coal.CollisionResult()
-            if coal.collide(shape.geometry, self._data.oMg[i], self._surface, identity, request, result):
+            if coal.collide(shape.geometry, data.oMg[i], self._surface, identity, request, result):
                 depth = max((-c.penetration_depth for c in result.getContacts()), default=0.0)
             else:
                 depth = math.inf if inside[i] else 0.0

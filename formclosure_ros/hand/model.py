@@ -11,6 +11,7 @@ positions, the joints held to their limits).
 from __future__ import annotations
 
 import os
+import threading
 from typing import Callable, Sequence
 
 import numpy as np
@@ -54,7 +55,8 @@ class HandModel:
     """
 
     def __init__(self, urdf: str, fingertip_links: Sequence[str], fingertip_offset=(0.0, 0.0, 0.0),
-                 fingertip_radius: float = 0.0, palm_link: str | None = None) -> None:
+                 fingertip_radius: float = 0.0, palm_link: str | None = None,
+                 package_dirs: Sequence[str] = ()) -> None:
         try:
             model = pin.buildModelFromXML(urdf, pin.JointModelFreeFlyer())
         except (RuntimeError, ValueError) as exc:
@@ -71,8 +73,14 @@ class HandModel:
             if not model.existBodyName(link):
                 raise InvalidInputError(f"the hand's URDF has no link {link!r}")
         self.fingertip_links = tuple(links)
+        self.fingertip_offset = tuple(float(x) for x in offset)
         self.fingertip_radius = float(fingertip_radius)
-        self.palm_link = palm_link or model.frames[2].name  # frames: universe, root_joint, root link
+        #: The URDF's root link (whose pose a grasp's wrist pose is) and robot name.
+        self.root_link = model.frames[2].name  # frames: universe, root_joint, root link
+        self.name = _robot_name(urdf)
+        self.palm_link = palm_link or self.root_link
+        #: Where ``package://`` meshes of the URDF's collision geometry are looked for.
+        self.package_dirs = tuple(str(d) for d in package_dirs)
         self._tips = []
         for link in links:
             body = model.frames[model.getBodyId(link)]
@@ -82,12 +90,40 @@ class HandModel:
             self._tips.append(model.addFrame(frame))
         self.model = model
         self.urdf = urdf
-        self._data = model.createData()
+        self._radii: dict[float, HandModel] = {}
+        self._lock = threading.Lock()
+        self._local = threading.local()   # Pinocchio data per thread: plans run concurrently
         self._palm = model.getFrameId(self.palm_link)
         #: The URDF's moving joints, in the order of ``q[7:]``, and their limits.
         self.joint_names = tuple(model.names[j] for j in range(2, model.njoints))
         self.lower = np.asarray(model.lowerPositionLimit[7:], dtype=float)
         self.upper = np.asarray(model.upperPositionLimit[7:], dtype=float)
+        if model.nq - 7 != len(self.joint_names) or not (np.isfinite(self.lower).all()
+                                                         and np.isfinite(self.upper).all()):
+            raise InvalidInputError("the hand's URDF has a joint other than revolute or prismatic with "
+                                    "limits (continuous, planar, floating): not supported")
+        #: Per finger, the indices into ``q[7:]`` of the joints that move its fingertip alone.
+        self.finger_joints = self._finger_joints()
+        #: Per joint, the limit that opens the hand and the one that closes it (see :meth:`_open_closed`).
+        self.open, self.closed = self._open_closed()
+        #: In the palm link's frame: the centroid of the fingertip centres half closed (where the hand
+        #: holds an object), and the unit mean of the directions in which the open fingers point (from
+        #: each finger's first joint to its fingertip): the way the hand approaches an object.
+        half = self.configuration(0.5)
+        centroid = self.fingertip_centres(half).mean(axis=0)
+        palm = self._data.oMf[self._palm].copy()
+        self.grasp_centre = palm.rotation.T @ (centroid - palm.translation)
+        opened = self.configuration(0.0)
+        tips = self.fingertip_centres(opened)
+        bases = np.array([self._data.oMi[self._first_joint(k)].translation for k in range(self.fingers)])
+        pointing = tips - bases
+        pointing /= np.maximum(np.linalg.norm(pointing, axis=1, keepdims=True), 1e-12)
+        axis = palm.rotation.T @ pointing.mean(axis=0)
+        norm = np.linalg.norm(axis)
+        self.approach_axis = axis / norm if norm > 1e-9 else np.array([0.0, 0.0, 1.0])
+        #: The hand's span: the largest distance between two fingertip centres, the hand open.
+        tips = self.fingertip_centres(self.configuration(0.0))
+        self.span = float(np.linalg.norm(tips[:, None] - tips[None], axis=2).max())
 
     @classmethod
     def load(cls, source: str, fingertip_links: Sequence[str], *,
@@ -105,6 +141,30 @@ class HandModel:
                                         f"{exc.strerror or exc}") from None
         return cls(text, fingertip_links, **keywords)
 
+    def with_radius(self, radius: float) -> "HandModel":
+        """This hand with fingertip spheres of ``radius`` (made once per radius)."""
+        radius = float(radius)
+        if radius == self.fingertip_radius:
+            return self
+        with self._lock:
+            if radius not in self._radii:
+                self._radii[radius] = HandModel(self.urdf, self.fingertip_links, self.fingertip_offset, radius,
+                                                self.palm_link if self.palm_link != self.root_link else None,
+                                                self.package_dirs)
+            return self._radii[radius]
+
+    def at_limit(self, q: np.ndarray, tol: float = 1e-6) -> bool:
+        """Whether a joint of ``q`` is at one of its limits."""
+        joints = np.asarray(q, dtype=float)[7:]
+        return bool(((joints <= self.lower + tol) | (joints >= self.upper - tol)).any())
+
+    @property
+    def _data(self) -> pin.Data:
+        data = getattr(self._local, "data", None)
+        if data is None:
+            data = self._local.data = self.model.createData()
+        return data
+
     @property
     def fingers(self) -> int:
         return len(self._tips)
@@ -114,6 +174,24 @@ class HandModel:
         q = pin.neutral(self.model)
         q[7:] = np.clip(q[7:], self.lower, self.upper)
         return q
+
+    def configuration(self, closure: float, wrist: np.ndarray | None = None) -> np.ndarray:
+        """The wrist at ``wrist`` (position and quaternion, default the origin, unturned), every finger's
+        joints ``closure`` of the way from open (0) to closed (1), the other joints half way."""
+        q = self.neutral()
+        if wrist is not None:
+            q[:7] = wrist
+        q[7:] = self.lower + 0.5 * (self.upper - self.lower)
+        between = self.open + closure * (self.closed - self.open)
+        for joints in self.finger_joints:
+            ids = np.asarray(joints, dtype=int)
+            q[7 + ids] = between[ids]
+        return q
+
+    def palm_placement(self, q: np.ndarray) -> pin.SE3:
+        """The palm link's placement at ``q``."""
+        pin.framesForwardKinematics(self.model, self._data, np.asarray(q, dtype=float))
+        return self._data.oMf[self._palm].copy()
 
     def start(self, quaternion: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """A configuration to start a descent from: the wrist turned by the unit ``quaternion`` (``x, y, z,
@@ -191,6 +269,54 @@ class HandModel:
             if found[1].max() < best[1].max():
                 best = found
         return best
+
+
+    def _first_joint(self, finger: int) -> int:
+        """The joint (Pinocchio's index) nearest the root that moves ``finger`` alone (the root joint for a
+        finger without one)."""
+        model = self.model
+        own = set(model.idx_qs[j] - 7 for j in range(2, model.njoints)) & set(self.finger_joints[finger])
+        path = model.supports[model.frames[self._tips[finger]].parentJoint]
+        for j in path:
+            if j >= 2 and model.idx_qs[j] - 7 in own:
+                return j
+        return 1
+
+    def _finger_joints(self) -> tuple[tuple[int, ...], ...]:
+        model = self.model
+        paths = [set(model.supports[model.frames[f].parentJoint]) for f in self._tips]
+        joints = []
+        for k, path in enumerate(paths):
+            shared = set().union(*(p for j, p in enumerate(paths) if j != k))
+            joints.append(tuple(sorted(model.idx_qs[j] - 7 for j in path - shared if j >= 2)))
+        return tuple(joints)
+
+    def _open_closed(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per joint, the limit toward which its fingertip moves away from the others (open) and the one
+        toward which it moves nearer (closed), from the neutral configuration (every joint at 0 within its
+        limits: a URDF's straight hand)."""
+        opened, closed = self.lower.copy(), self.upper.copy()
+        step = 1e-4
+
+        def spread(q):
+            tips = self.fingertip_centres(q)
+            return np.linalg.norm(tips[:, None] - tips[None], axis=2).sum()
+        for joints in self.finger_joints:
+            for j in joints:
+                q_more, q_less = self.neutral(), self.neutral()
+                q_more[7 + j] += step
+                q_less[7 + j] -= step
+                if spread(q_more) > spread(q_less):
+                    opened[j], closed[j] = self.upper[j], self.lower[j]
+        return opened, closed
+
+def _robot_name(urdf: str) -> str:
+    """The ``name`` of the URDF's ``<robot>`` element ("" if it has none)."""
+    import xml.etree.ElementTree as ElementTree
+    try:
+        return ElementTree.fromstring(urdf).get("name", "")
+    except ElementTree.ParseError:
+        return ""
 
 
 def _cross_matrix(v: np.ndarray) -> np.ndarray:

@@ -20,8 +20,10 @@ from formclosure_ros.common.options import PlanOptions, is_integer
 from formclosure_ros.common.outcomes import PlanStatus, Termination
 from formclosure_ros.common.result import PlanResult, joined
 from formclosure_ros.geometry.mesh import GraspObject
+from formclosure_ros.hand.model import HandModel
 from formclosure_ros.planning.ascent import ascended
 from formclosure_ros.planning.auto_faces import choose_and_plan
+from formclosure_ros.planning.hand_grasps import plan_with_hand
 from formclosure_ros.planning.ranked import add_distinct, more_grasps, ranked
 from formclosure_ros.planning.refine import refine_grasp
 from formclosure_ros.planning.robust import robust_answer, robust_only, robust_results
@@ -35,7 +37,7 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
                options: PlanOptions = PlanOptions(), *, initial_points=None, budget: Budget | None = None,
                callback: IterationCallback | None = None,
                on_grasp: Callable[[PlanResult], None] | None = None,
-               scene: Scene | None = None) -> PlanResult:
+               scene: Scene | None = None, hand: HandModel | None = None) -> PlanResult:
     """Plan a form-closure grasp.
 
     Parameters
@@ -65,6 +67,12 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
         scene, or a fingertip with a body (``fingertip_radius``, ``approach_distance``, ``min_clearance``),
         the plan is on the faces' admissible parts (:mod:`formclosure_ros.scene.admissible`) and every
         grasp returned is admissible at its contacts.
+    hand
+        The :class:`~formclosure_ros.hand.model.HandModel` that takes the grasp, or None for point
+        fingertips.  With a hand, the contacts are where its fingertips arrive as it closes on the object
+        (:mod:`formclosure_ros.planning.hand_grasps`): only hand-feasible grasps are returned, each with
+        its :class:`~formclosure_ros.common.result.HandPosture`, in the hand's finger order.  The faces
+        and the finger count are then the hand's, and a scene is not supported yet.
 
     Returns
     -------
@@ -75,6 +83,9 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
     InvalidInputError
         For unusable faces or initial points (and initial points without faces).
     """
+    if hand is not None:
+        return with_object_notes(_hand_plan(obj, face_indices, options, initial_points, budget, on_grasp, scene,
+                                            hand), obj)
     fingertip = Fingertip.of(options)
     if not fingertip.active and (scene is None or scene.empty):
         result = _planned(obj, face_indices, options, initial_points, budget, callback, on_grasp)
@@ -107,6 +118,17 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
     result = dataclasses.replace(result, detail=joined(result.detail, what),
                                  timings={**result.timings, "admissible": setup})
     return with_object_notes(result, obj)
+
+
+def _hand_plan(obj, face_indices, options: PlanOptions, initial_points, budget, on_grasp, scene,
+               hand: HandModel) -> PlanResult:
+    if not _automatic(face_indices) or initial_points is not None:
+        raise InvalidInputError("with a hand the faces are where its fingertips arrive: give no face_indices "
+                                "or initial_points")
+    if scene is not None and not scene.empty:
+        raise InvalidInputError("a hand in a scene is not supported yet: the hand's links are checked "
+                                "against the object only; plan without the scene, or without the hand")
+    return plan_with_hand(obj, hand, options, budget, on_grasp)
 
 
 def _admissible_only(result: PlanResult, faces) -> PlanResult:

@@ -12,7 +12,7 @@ from formclosure_ros.hand.model import HandModel
 
 HANDS = pathlib.Path(__file__).resolve().parents[2] / 'hands'
 TIPS = ('finger0_tip', 'finger1_tip', 'finger2_tip')
-RADIUS = 0.009  # the test hands' phalanges and fingertips
+RADIUS = 0.009  # the test hands' fingertips (their phalanges are 7 mm)
 
 
 @pytest.fixture(scope='module')

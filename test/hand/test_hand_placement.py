@@ -19,7 +19,8 @@ HANDS = pathlib.Path(__file__).resolve().parents[2] / 'hands'
 URDF = HANDS / 'three_finger_hand.urdf'
 TIPS = ('finger0_tip', 'finger1_tip', 'finger2_tip')
 RADIUS = 0.009
-#: Phalanges of the test hand: (link, length); each a cylinder of RADIUS along its link's z axis.
+#: Phalanges of the test hand: (link, length); each a cylinder of PHALANX along its link's z axis.
+PHALANX = 0.007
 PHALANGES = [(f'finger{i}_link{k}', length) for i in range(3) for k, length in enumerate((0.05, 0.04, 0.03))]
 
 
@@ -40,8 +41,8 @@ def _independent_problems(q, placement, contacts, normals, mesh):
         frame = data.oMf[model.getFrameId(link)]
         axis = frame.translation + np.outer(np.linspace(0.0, length, 12), frame.rotation[:, 2])
         depth = trimesh.proximity.signed_distance(mesh, axis)  # positive inside
-        if (depth > -(RADIUS - MAX_PENETRATION) + 1e-9).any():
-            problems.append(f'{link} within {RADIUS + depth.max():.2e} m of the object')
+        if (depth > -(PHALANX - MAX_PENETRATION) + 1e-9).any():
+            problems.append(f'{link} within {PHALANX + depth.max():.2e} m of the object')
     return problems
 
 

@@ -1,0 +1,311 @@
+"""Form-closure grasps a given hand can take (beyond the paper): where its fingertips arrive when it closes
+on the object, tested as the paper's grasps are, kept only when no link enters the object.
+
+Each candidate is drawn as a hand would be brought to the object:
+
+1. **a wrist pose**: the palm's approach axis (:attr:`HandModel.approach_axis`) along the inward normal of a
+   surface point drawn uniformly by area, turned at random about it, the hand's grasp centre between that
+   point and the object's centre of mass; then backed off along the axis until the open hand is clear of
+   the object (and of the scene);
+2. **a closing** from the open hand toward a random closed one
+   (:func:`~formclosure_ros.hand.closing.close_fingers`): every finger stops where its fingertip sphere
+   meets the surface; a finger that meets nothing rejects the draw;
+3. **the contacts**: each fingertip's nearest point of the contact regions, on its face, in finger order
+   (two fingers may share a face); form closure by Liu's test (eqs. 5-8) with the faces' normals and
+   with the robust cones of contacts near an edge (:mod:`formclosure_ros.planning.robust`), epsilon by
+   Ferrari-Canny;
+4. **the placement**: damped least squares put each fingertip centre exactly at ``contact + r n``
+   (:meth:`HandModel.reach`, joints within their limits), and no link may enter the object deeper than
+   ``MAX_PENETRATION`` (:class:`~formclosure_ros.hand.collision.HandCollision`); the pre-grasp is the
+   open preshape backed off ``approach`` along the axis, clear of the object too.
+
+Draws go on until the budget or ``HAND_PATIENCE`` draws in a row without a better grasp (after
+``max_grasps`` were found); the distinct grasps are ranked by epsilon.  Every rejected draw is counted by
+its reason (:data:`REASONS`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+import weakref
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import pinocchio as pin
+
+from formclosure_ros.common.budget import Budget
+from formclosure_ros.common.options import PlanOptions
+from formclosure_ros.common.outcomes import PlanStatus, Termination
+from formclosure_ros.common.result import HandPosture, PlanResult
+from formclosure_ros.geometry.mesh import GraspObject
+from formclosure_ros.hand.closing import SurfaceDistance, close_fingers
+from formclosure_ros.hand.collision import HandCollision
+from formclosure_ros.hand.model import REACH_TOLERANCE, HandModel
+from formclosure_ros.planning.ranked import distinct, ranked, same_grasp_distance
+from formclosure_ros.planning.robust import robust_mu
+from formclosure_ros.planning.sampling import SurfaceSampler, surface_geometry
+from formclosure_ros.solver.closure import shared_test
+from formclosure_ros.solver.planner import cached_planner
+from formclosure_ros.solver.quality import ferrari_canny_epsilon
+from formclosure_ros.solver.wrenches import edge_wrenches, narrowed_cones
+
+#: Deepest a link may enter the object (metres).
+MAX_PENETRATION = 1e-3
+#: Why a draw was rejected, in the order a reply lists them.
+REASONS = ("clearance", "reach", "joint_limits", "closure", "collision", "approach")
+#: Draws in a row without a better grasp that end the search once ``max_grasps`` grasps were found.
+HAND_PATIENCE = 40
+#: Back-off steps of the open hand over the object's characteristic length and the hand's span, at most,
+#: and halvings of the last.
+BACK_OFF_STEPS, BACK_OFF_HALVINGS = 12, 3
+#: Then the hand is backed off farther by up to this share of its span, at random (fingertips that meet the
+#: object nearer its middle).
+BACK_OFF_EXTRA = 0.3
+#: The pre-grasp's distance back along the approach axis, relative to the hand's span, when the options
+#: give no ``approach_distance``.
+PRE_GRASP_SHARE = 0.25
+#: Angle (radians) by which the approach axis is tilted at random off the surface's inward normal, at most.
+TILT = 0.35
+#: The closing goes to at least ``1 - PRESHAPE`` of each joint's way from open to closed (at random).
+PRESHAPE = 0.4
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    face_indices: tuple[int, ...]
+    contact_points: np.ndarray
+    epsilon: float
+    q: np.ndarray
+    pre_grasp: np.ndarray
+    direction: np.ndarray
+    distance: float
+    penetration: float
+
+
+class HandGraspSearch:
+    """Draws of a hand closing on one object (see the module docstring), for one set of options."""
+
+    def __init__(self, obj: GraspObject, hand: HandModel, options: PlanOptions,
+                 collision: HandCollision | None = None) -> None:
+        if options.fingertip_radius != hand.fingertip_radius:
+            hand = hand.with_radius(options.fingertip_radius)
+        self.obj, self.hand, self.options = obj, hand, options
+        self.collision = collision if collision is not None else hand_collision(obj, hand)
+        geometry = surface_geometry(obj)
+        self.surface = SurfaceDistance(geometry.triangles)
+        self.triangle_face = geometry.face
+        self.sampler = SurfaceSampler(obj, options)
+        self.test = shared_test(options.boundary_tol)
+        self.length = obj.characteristic_length
+        self.approach = options.approach_distance or PRE_GRASP_SHARE * hand.span
+        self.rejected = dict.fromkeys(REASONS, 0)
+
+    def draw(self, rng: np.random.Generator) -> _Candidate | None:
+        """One draw: a hand-feasible form-closure grasp, or None (the reason counted in ``rejected``)."""
+        hand = self.hand
+        start, end = self._preshape(rng)
+        wrist = self._wrist(rng, start)
+        if wrist is None:
+            return self._reject("clearance")
+        start[:7] = end[:7] = wrist
+        closing = close_fingers(hand, start, end, self.surface)
+        if not closing.touched.all():
+            return self._reject("reach")
+        _, points, triangles = self.surface.nearest(hand.fingertip_centres(closing.q))
+        faces = self.triangle_face[triangles]
+        epsilon = self._closure(faces, points)
+        if epsilon is None:
+            return self._reject("closure")
+        normals = np.asarray(self.obj.faces.normals, dtype=float)[faces]
+        q, errors = hand.reach(points + hand.fingertip_radius * normals, closing.q)
+        if errors.max() >= REACH_TOLERANCE:
+            return self._reject("joint_limits" if hand.at_limit(q) else "reach")
+        deepest = max(self.collision.penetrations(q).values(), default=0.0)
+        if deepest > MAX_PENETRATION:
+            return self._reject("collision")
+        axis = hand.palm_placement(q).rotation @ hand.approach_axis
+        pre = start.copy()
+        pre[:3] = q[:3] - self.approach * axis
+        pre[3:7] = q[3:7]
+        if self.collision.penetrations(pre):
+            return self._reject("approach")
+        return _Candidate(tuple(int(f) for f in faces), points, epsilon, q, pre, axis, self.approach,
+                          float(deepest))
+
+    def _reject(self, reason: str) -> None:
+        self.rejected[reason] += 1
+        return None
+
+    def _preshape(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """The closing's start (the hand open) and end (each finger's joints at least ``1 - PRESHAPE`` of
+        the way to closed, at random)."""
+        hand = self.hand
+        start, end = hand.configuration(0.0), hand.configuration(1.0)
+        span, moving = hand.closed - hand.open, _moving(hand)
+        end[7:] = np.where(moving, hand.open + rng.uniform(1 - PRESHAPE, 1.0, len(span)) * span, end[7:])
+        return start, end
+
+    def _wrist(self, rng: np.random.Generator, q: np.ndarray) -> np.ndarray | None:
+        """The wrist pose of a draw (position, quaternion), the hand at ``q``'s joints clear of the object;
+        None when backing off does not clear it."""
+        hand = self.hand
+        faces, points = self.sampler.draw(rng, 1, 1)
+        face, point = int(faces[0, 0]), points[0, 0]
+        inward = -np.asarray(self.obj.faces.normals[face], dtype=float)
+        axis = _tilted(inward, rng.uniform(0.0, TILT), rng)
+        share = rng.uniform()   # the hand's axis: between its fingers' and the palm-to-grasp-centre direction
+        toward = share * hand.approach_axis + (1 - share) * hand.grasp_centre / np.linalg.norm(hand.grasp_centre)
+        turn = pin.Quaternion.FromTwoVectors(toward / np.linalg.norm(toward), axis).matrix()
+        turn = pin.AngleAxis(rng.uniform(0, 2 * np.pi), axis).matrix() @ turn
+        centre = point + rng.uniform(0.2, 1.0) * (self.obj.center_of_mass - point)
+        q = q.copy()
+        q[:3], q[3:7] = 0.0, pin.Quaternion(np.eye(3)).coeffs()
+        palm = hand.palm_placement(q)   # the palm's placement relative to the root at this preshape
+        rotation = turn @ palm.rotation.T
+        root = centre - rotation @ (palm.rotation @ hand.grasp_centre + palm.translation)
+        q[3:7] = pin.Quaternion(rotation).coeffs()
+        step = (self.length + hand.span) / BACK_OFF_STEPS
+        for k in range(BACK_OFF_STEPS + 1):
+            q[:3] = root - k * step * axis
+            if not self.collision.penetrations(q):
+                break
+        else:
+            return None
+        if k > 0:   # nearer: halve the last step while the hand stays clear
+            low, high = k - 1.0, float(k)
+            for _ in range(BACK_OFF_HALVINGS):
+                q[:3] = root - 0.5 * (low + high) * step * axis
+                if self.collision.penetrations(q):
+                    low = 0.5 * (low + high)
+                else:
+                    high = 0.5 * (low + high)
+            q[:3] = root - high * step * axis
+        q[:3] -= rng.uniform(0.0, BACK_OFF_EXTRA) * hand.span * axis   # then a little farther, at random
+        return q[:7]
+
+    def _closure(self, faces: np.ndarray, points: np.ndarray) -> float | None:
+        """Epsilon of the contacts with their faces' normals, if form closure both so and with the robust
+        cones of contacts near an edge; None otherwise."""
+        W = self.sampler.wrenches(faces[None], points[None])[0]
+        if not self.test(W).form_closure:
+            return None
+        mu = robust_mu(self.obj, self.options, faces, points)
+        if (mu <= 0.0).any():
+            return None
+        if (mu < self.options.friction_coefficient).any():
+            normals = np.asarray(self.obj.faces.normals, dtype=float)[faces]
+            edges = narrowed_cones(self.sampler.edges[faces], -normals, mu, self.options.friction_coefficient)
+            if not self.test(edge_wrenches(edges, points, self.sampler.center,
+                                           self.sampler.torque_scale)).form_closure:
+                return None
+        return ferrari_canny_epsilon(W)
+
+    def posture(self, candidate: _Candidate) -> HandPosture:
+        """The hand's part of a grasp, shaped as ``moveit_msgs/Grasp``."""
+        hand = self.hand
+        root = pin.XYZQUATToSE3(candidate.q[:7])
+        return HandPosture(
+            frame=hand.root_link, position=root.translation, orientation=pin.Quaternion(root.rotation).coeffs(),
+            joint_names=hand.joint_names, positions=candidate.q[7:], pre_grasp_positions=candidate.pre_grasp[7:],
+            approach_direction=candidate.direction, approach_distance=candidate.distance,
+            fingers=hand.fingertip_links, penetration=candidate.penetration)
+
+
+def _moving(hand: HandModel) -> np.ndarray:
+    """Per joint of ``q[7:]``, whether it is a finger's own."""
+    mask = np.zeros(len(hand.lower), dtype=bool)
+    for joints in hand.finger_joints:
+        mask[list(joints)] = True
+    return mask
+
+
+def _tilted(axis: np.ndarray, angle: float, rng: np.random.Generator) -> np.ndarray:
+    """``axis`` turned by ``angle`` about a random perpendicular."""
+    side = np.cross(axis, rng.normal(size=3))
+    side /= np.linalg.norm(side)
+    return np.cos(angle) * axis + np.sin(angle) * side
+
+
+_COLLISIONS: "weakref.WeakKeyDictionary[GraspObject, dict]" = weakref.WeakKeyDictionary()
+_COLLISIONS_LOCK = threading.Lock()
+
+
+def hand_collision(obj: GraspObject, hand: HandModel) -> HandCollision:
+    """The hand's collision geometry against ``obj``, built once per object and hand."""
+    with _COLLISIONS_LOCK:
+        per_object = _COLLISIONS.setdefault(obj, {})
+        key = id(hand.model)
+        if key not in per_object:
+            per_object[key] = (hand, HandCollision(hand, obj.mesh.vertices, obj.mesh.faces, hand.package_dirs))
+        return per_object[key][1]
+
+
+def plan_with_hand(obj: GraspObject, hand: HandModel, options: PlanOptions, budget: Budget | None = None,
+                   on_grasp: Callable[[PlanResult], None] | None = None) -> PlanResult:
+    """The ranked hand-feasible form-closure grasps of ``hand`` on ``obj`` (see the module docstring).
+
+    Each grasp's contacts are in finger order (``face_indices[k]`` is finger ``k``'s face) and carries
+    its :class:`~formclosure_ros.common.result.HandPosture`.  The result's ``hand_rejections`` counts the
+    draws rejected, by reason.
+    """
+    budget = Budget.of(budget, options.max_planning_time)
+    t0 = time.perf_counter()
+    search = HandGraspSearch(obj, hand, options)
+    rng = np.random.default_rng([options.seed, 3])
+    distance = same_grasp_distance(options, obj.characteristic_length)
+    found: list[PlanResult] = []
+    best, since, draws, first = 0.0, 0, 0, None
+    while not budget.expired():
+        if len(found) >= options.max_grasps and since >= HAND_PATIENCE:
+            break
+        draws += 1
+        since += 1
+        candidate = search.draw(rng)
+        if candidate is None:
+            continue
+        result = _as_result(obj, options, candidate, search.posture(candidate))
+        if result is None or not all(distinct(result, other, distance) for other in found):
+            continue
+        if first is None:
+            first = time.perf_counter() - t0
+        found.append(result)
+        if result.epsilon > best:
+            best, since = result.epsilon, 0
+            if on_grasp is not None:
+                on_grasp(result)
+    rejected = {k: v for k, v in search.rejected.items() if v}
+    words = (f"{draws} closing(s) of the hand {hand.name!r}, {len(found)} hand-feasible form-closure grasp(s); "
+             "rejected: " + (", ".join(f"{v} {k.replace('_', ' ')}" for k, v in rejected.items()) or "none"))
+    timings = {"hand": time.perf_counter() - t0, "solve": time.perf_counter() - t0}
+    if first is not None:
+        timings["first_grasp"] = first
+    if not found:
+        return PlanResult(PlanStatus.NOT_FOUND, f"no hand-feasible form-closure grasp: {words}", budget.why(),
+                          timings=timings,
+                          hand_rejections=rejected, torque_scale=search.sampler.torque_scale,
+                          center_of_mass=obj.center_of_mass, center_of_mass_source=obj.center_of_mass_source)
+    top = max(found, key=lambda r: r.epsilon)
+    base = dataclasses.replace(top, timings=timings, hand_rejections=rejected, detail=words,
+                               starts_used=draws)
+    return ranked(base, found, options.max_grasps, budget)
+
+
+def _as_result(obj: GraspObject, options: PlanOptions, candidate: _Candidate,
+               posture: HandPosture) -> PlanResult | None:
+    """The plan result of a candidate, on its faces in finger order, tested again by its planner's test."""
+    planner = cached_planner(obj, candidate.face_indices, options)
+    W = planner.model.primitive_wrenches(candidate.contact_points)
+    test = planner.test(W)
+    if not test.form_closure:
+        return None
+    record = planner.record(test, candidate.contact_points, k=0, start=0, qp_status="hand closing")
+    return PlanResult(
+        PlanStatus.FORM_CLOSURE, "", Termination.FORM_CLOSURE, face_indices=candidate.face_indices,
+        contact_points=candidate.contact_points, fingertip_poses=planner.poses(candidate.contact_points),
+        history=(record,), distance_difference=float(test.distance_difference),
+        epsilon=ferrari_canny_epsilon(W), torque_scale=planner.model.torque_scale,
+        center_of_mass=obj.center_of_mass, center_of_mass_source=obj.center_of_mass_source,
+        hand=posture)
