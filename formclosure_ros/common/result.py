@@ -171,7 +171,8 @@ class HandPosture(_Checked):
         """The CLI's JSON fields of a hand grasp (``moveit_msgs/Grasp``'s names)."""
         return {"grasp_pose": {"frame": self.frame, "position": self.position.tolist(),
                                "orientation": self.orientation.tolist()},
-                "grasp_posture": {"joint_names": list(self.joint_names), "positions": self.positions.tolist()},
+                "grasp_posture": {"joint_names": list(self.joint_names),
+                                  "positions": self.positions.tolist()},
                 "pre_grasp_posture": {"joint_names": list(self.joint_names),
                                       "positions": self.pre_grasp_positions.tolist()},
                 "pre_grasp_approach": {"direction": self.approach_direction.tolist(),

@@ -74,7 +74,8 @@ class HandCollision:
         ``inf`` for a link whose geometry's origin is inside the solid (winding number above 1/2)
         without touching its surface."""
         model_data, data = self._datas
-        pin.updateGeometryPlacements(self._hand.model, model_data, self._geometry, data, np.asarray(q, dtype=float))
+        pin.updateGeometryPlacements(self._hand.model, model_data, self._geometry, data,
+                                     np.asarray(q, dtype=float))
         request = coal.CollisionRequest()
         request.enable_contact, request.num_max_contacts = True, CONTACTS
         identity = coal.Transform3s.Identity()

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import threading
+import xml.etree.ElementTree as ElementTree
 from typing import Callable, Sequence
 
 import numpy as np
@@ -148,9 +149,9 @@ class HandModel:
             return self
         with self._lock:
             if radius not in self._radii:
-                self._radii[radius] = HandModel(self.urdf, self.fingertip_links, self.fingertip_offset, radius,
-                                                self.palm_link if self.palm_link != self.root_link else None,
-                                                self.package_dirs)
+                palm = self.palm_link if self.palm_link != self.root_link else None
+                self._radii[radius] = HandModel(self.urdf, self.fingertip_links, self.fingertip_offset,
+                                                radius, palm, self.package_dirs)
             return self._radii[radius]
 
     def at_limit(self, q: np.ndarray, tol: float = 1e-6) -> bool:
@@ -270,7 +271,6 @@ class HandModel:
                 best = found
         return best
 
-
     def _first_joint(self, finger: int) -> int:
         """The joint (Pinocchio's index) nearest the root that moves ``finger`` alone (the root joint for a
         finger without one)."""
@@ -310,9 +310,9 @@ class HandModel:
                     opened[j], closed[j] = self.upper[j], self.lower[j]
         return opened, closed
 
+
 def _robot_name(urdf: str) -> str:
     """The ``name`` of the URDF's ``<robot>`` element ("" if it has none)."""
-    import xml.etree.ElementTree as ElementTree
     try:
         return ElementTree.fromstring(urdf).get("name", "")
     except ElementTree.ParseError:

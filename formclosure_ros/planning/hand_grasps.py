@@ -157,7 +157,8 @@ class HandGraspSearch:
         inward = -np.asarray(self.obj.faces.normals[face], dtype=float)
         axis = _tilted(inward, rng.uniform(0.0, TILT), rng)
         share = rng.uniform()   # the hand's axis: between its fingers' and the palm-to-grasp-centre direction
-        toward = share * hand.approach_axis + (1 - share) * hand.grasp_centre / np.linalg.norm(hand.grasp_centre)
+        centre = hand.grasp_centre / np.linalg.norm(hand.grasp_centre)
+        toward = share * hand.approach_axis + (1 - share) * centre
         turn = pin.Quaternion.FromTwoVectors(toward / np.linalg.norm(toward), axis).matrix()
         turn = pin.AngleAxis(rng.uniform(0, 2 * np.pi), axis).matrix() @ turn
         centre = point + rng.uniform(0.2, 1.0) * (self.obj.center_of_mass - point)
@@ -208,8 +209,9 @@ class HandGraspSearch:
         hand = self.hand
         root = pin.XYZQUATToSE3(candidate.q[:7])
         return HandPosture(
-            frame=hand.root_link, position=root.translation, orientation=pin.Quaternion(root.rotation).coeffs(),
-            joint_names=hand.joint_names, positions=candidate.q[7:], pre_grasp_positions=candidate.pre_grasp[7:],
+            frame=hand.root_link, position=root.translation,
+            orientation=pin.Quaternion(root.rotation).coeffs(), joint_names=hand.joint_names,
+            positions=candidate.q[7:], pre_grasp_positions=candidate.pre_grasp[7:],
             approach_direction=candidate.direction, approach_distance=candidate.distance,
             fingers=hand.fingertip_links, penetration=candidate.penetration)
 
@@ -239,7 +241,8 @@ def hand_collision(obj: GraspObject, hand: HandModel) -> HandCollision:
         per_object = _COLLISIONS.setdefault(obj, {})
         key = id(hand.model)
         if key not in per_object:
-            per_object[key] = (hand, HandCollision(hand, obj.mesh.vertices, obj.mesh.faces, hand.package_dirs))
+            collision = HandCollision(hand, obj.mesh.vertices, obj.mesh.faces, hand.package_dirs)
+            per_object[key] = (hand, collision)
         return per_object[key][1]
 
 
@@ -277,8 +280,9 @@ def plan_with_hand(obj: GraspObject, hand: HandModel, options: PlanOptions, budg
             if on_grasp is not None:
                 on_grasp(result)
     rejected = {k: v for k, v in search.rejected.items() if v}
-    words = (f"{draws} closing(s) of the hand {hand.name!r}, {len(found)} hand-feasible form-closure grasp(s); "
-             "rejected: " + (", ".join(f"{v} {k.replace('_', ' ')}" for k, v in rejected.items()) or "none"))
+    reasons = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in rejected.items()) or "none"
+    words = (f"{draws} closing(s) of the hand {hand.name!r}, {len(found)} hand-feasible form-closure "
+             f"grasp(s); rejected: {reasons}")
     timings = {"hand": time.perf_counter() - t0, "solve": time.perf_counter() - t0}
     if first is not None:
         timings["first_grasp"] = first

@@ -84,8 +84,8 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
         For unusable faces or initial points (and initial points without faces).
     """
     if hand is not None:
-        return with_object_notes(_hand_plan(obj, face_indices, options, initial_points, budget, on_grasp, scene,
-                                            hand), obj)
+        result = _hand_plan(obj, face_indices, options, initial_points, budget, on_grasp, scene, hand)
+        return with_object_notes(result, obj)
     fingertip = Fingertip.of(options)
     if not fingertip.active and (scene is None or scene.empty):
         result = _planned(obj, face_indices, options, initial_points, budget, callback, on_grasp)
