@@ -101,6 +101,7 @@ class HandGraspSearch:
         self.test = shared_test(options.boundary_tol)
         self.length = obj.characteristic_length
         self.approach = options.approach_distance or PRE_GRASP_SHARE * hand.span
+        self.min_distance = options.min_contact_distance * self.length
         self.rejected = dict.fromkeys(REASONS, 0)
 
     def draw(self, rng: np.random.Generator) -> _Candidate | None:
@@ -116,6 +117,9 @@ class HandGraspSearch:
             return self._reject("reach")
         _, points, triangles = self.surface.nearest(hand.fingertip_centres(closing.q))
         faces = self.triangle_face[triangles]
+        gaps = np.linalg.norm(points[:, None] - points[None], axis=2)[np.triu_indices(len(points), 1)]
+        if gaps.min() < max(self.min_distance, 2.0 * hand.fingertip_radius):   # fingertips that overlap
+            return self._reject("collision")
         epsilon = self._closure(faces, points)
         if epsilon is None:
             return self._reject("closure")
