@@ -22,6 +22,7 @@
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>
+  <exec_depend>trajectory_msgs</exec_depend>
   <!-- the launch files (launch/): Python and XML front ends; rviz:=true starts rviz2 -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>

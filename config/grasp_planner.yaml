@@ -18,6 +18,10 @@ grasp_planner:
     goal_queue_size: 4           # goals waiting; a goal sent when it is full is rejected
     goal_result_timeout: 60.0    # s a finished goal's result is kept
     managed: false               # true: a lifecycle node, serving once configured and activated
+    hand_description: ""         # a hand's URDF (text, path or package:// URI); empty: point fingertips
+    fingertip_links: []          # with a hand: one link per finger, in finger order
+    fingertip_offset: [0.0, 0.0, 0.0]   # m, the fingertip sphere's centre in its link's frame
+    palm_link: ""                # empty: the hand URDF's root link
     max_frame_id_length: 256     # object_pose.header.frame_id
     # plan options (the library's PlanOptions and the CLI's flags, same names)
     friction_coefficient: 0.1

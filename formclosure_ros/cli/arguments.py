@@ -83,3 +83,32 @@ def add_option(p: argparse.ArgumentParser, opt: Option) -> None:
         metavar = "{" + ",".join(opt.choices) + "}" if opt.choices else {int: "N", float: "X"}[opt.type]
         p.add_argument(*opt.flags, dest=opt.name, type=option_type(opt), metavar=metavar,
                        default=argparse.SUPPRESS, help=help_text)
+
+
+def add_hand_arguments(p: argparse.ArgumentParser) -> None:
+    """The flags of a hand: ``--hand URDF --fingertip-links L1 L2 ... [--fingertip-offset X Y Z]
+    [--palm-link L]`` (the fingertip spheres' radius is the plan option ``--fingertip-radius``)."""
+    hand = p.add_argument_group("a hand (plan grasps it can take: wrist pose and joint positions)")
+    hand.add_argument("--hand", metavar="URDF",
+                      help="the hand's URDF file (its collision geometry is checked)")
+    hand.add_argument("--fingertip-links", metavar="LINK", nargs="+",
+                      help="one link per finger, in finger order (with --hand)")
+    hand.add_argument("--fingertip-offset", metavar=("X", "Y", "Z"), type=float, nargs=3,
+                      help="the fingertip sphere's centre in each fingertip link's frame "
+                      "(default its origin)")
+    hand.add_argument("--palm-link", metavar="LINK",
+                      help="the link the hand approaches with (default the URDF's root link)")
+
+
+def command_line_hand(args: argparse.Namespace, radius: float):
+    """The :class:`~formclosure_ros.hand.model.HandModel` of the hand flags (None without ``--hand``)."""
+    if args.hand is None:
+        if args.fingertip_links or args.fingertip_offset or args.palm_link:
+            raise InvalidInputError("--fingertip-links, --fingertip-offset and --palm-link need --hand URDF")
+        return None
+    if not args.fingertip_links:
+        raise InvalidInputError("--hand needs --fingertip-links: one link per finger, in finger order")
+    from formclosure_ros.hand.model import HandModel   # imports Pinocchio: only with a hand
+    return HandModel.load(args.hand, args.fingertip_links, fingertip_radius=radius,
+                          fingertip_offset=args.fingertip_offset or (0.0, 0.0, 0.0), palm_link=args.palm_link,
+                          package_dirs=[os.path.dirname(os.path.abspath(args.hand))])

@@ -30,7 +30,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from formclosure_ros.cli.arguments import OneLineParser, UsageError, add_option, broken_pipe, point_argument
+from formclosure_ros.cli.arguments import (OneLineParser, UsageError, add_hand_arguments, add_option,
+                                           broken_pipe, command_line_hand, point_argument)
 from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.common.options import PLAN_OPTIONS, PRESETS, PlanOptions
 
@@ -80,6 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", choices=sorted(PRESETS),
                    help="named settings under the flags given: 'paper' is the paper's method exactly "
                         f"({', '.join(f'{k}={v}' for k, v in PRESETS['paper'].items())})")
+    add_hand_arguments(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     p.add_argument("--plot", metavar="FILE.png",
                    help="write a figure: |PO| - |PQ| per iteration and a 3D view of the grasp")
@@ -162,7 +164,8 @@ def plan(args: argparse.Namespace) -> int:
     from formclosure_ros.planning.request import plan_grasp
     obj = load_object(args.mesh, scale=args.mesh_scale, largest_body=args.largest_body)
     scene, resting = command_line_scene(args, obj)
-    result = plan_grasp(obj, args.faces, options, initial_points=args.initial, scene=scene)
+    hand = command_line_hand(args, options.fingertip_radius)
+    result = plan_grasp(obj, args.faces, options, initial_points=args.initial, scene=scene, hand=hand)
     if args.plot is not None:
         from formclosure_ros.cli.plotting import plot_plan  # imports matplotlib: only when asked for
         try:
@@ -239,6 +242,13 @@ def print_result(mesh: str, result: "PlanResult") -> None:
     if not starts:
         print("|PO| - |PQ|: (no grasp tested)")
     print(f"epsilon: {result.epsilon:.4g}")
+    if result.hand is not None:
+        h = result.hand
+        print(f"hand: {h.frame} at {_vec(h.position)} orientation {_vec(h.orientation)}; fingers "
+              f"{' '.join(h.fingers)}")
+        print("  joints: " + ", ".join(f"{n} {p:.4g}" for n, p in zip(h.joint_names, h.positions)))
+        print(f"  pre-grasp: {h.approach_distance:.4g} back along {_vec(h.approach_direction, 3)}, joints "
+              + " ".join(f"{p:.4g}" for p in h.pre_grasp_positions))
     if len(result.grasps) > 1:
         print("ranked grasps (best epsilon first):")
         for k, grasp in enumerate(result.grasps):

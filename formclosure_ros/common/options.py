@@ -30,6 +30,10 @@ class Floats(tuple):
     """The default of an option that is an array of floats (a plain tuple is an array of integers)."""
 
 
+class Strings(tuple):
+    """The default of an option that is an array of strings (names)."""
+
+
 @dataclass(frozen=True)
 class Option:
     """The declaration of one option (or node parameter).
@@ -96,6 +100,8 @@ class Option:
             return "integers >= 0"
         if self.type is Floats:
             return "finite numbers"
+        if self.type is Strings:
+            return "non-empty strings"
         if self.type is str:
             return "not empty"
 
@@ -134,6 +140,9 @@ class Option:
             if not isinstance(value, (str, bytes)) and np.ndim(value) == 1 and len(value) \
                     and all(_is_number(x) and math.isfinite(x) and self._in_range(x) for x in value):
                 return Floats(float(x) for x in value)
+        elif self.type is Strings:
+            if not isinstance(value, (str, bytes)) and all(isinstance(x, str) and x for x in value):
+                return Strings(value)
         elif isinstance(value, str) and (value or self.default == "") and \
                 (not self.choices or value in self.choices):
             return value
@@ -147,6 +156,7 @@ class Option:
     def _expected(self) -> str:
         kind = {bool: "true or false", int: "an integer in ", float: "a finite number in ",
                 tuple: "a list of integers >= 0", Floats: f"a list of {self.range_text()}",
+                Strings: "a list of non-empty strings",
                 str: "a non-empty string"}[self.type]
         if self.choices:
             return "one of " + ", ".join(self.choices)
@@ -313,7 +323,8 @@ def markdown_table(options) -> str:
     """The README's parameter table of ``options`` (one row per :class:`Option`)."""
     rows = ["| name | CLI | type | default | allowed | unit | meaning |",
             "| --- | --- | --- | --- | --- | --- | --- |"]
-    types = {bool: "bool", int: "int", float: "double", str: "string", tuple: "int[]", Floats: "double[]"}
+    types = {bool: "bool", int: "int", float: "double", str: "string", tuple: "int[]", Floats: "double[]",
+             Strings: "string[]"}
     for opt in options:
         flags = opt.flags + (["--no-" + opt.flags[0][2:]] if opt.type is bool and opt.flags else [])
         cli = ", ".join(f"`{f}`" for f in flags) if opt.cli == "" else (opt.cli or "–")

@@ -1,4 +1,4 @@
-"""A hand closing on an object: each finger's joints move from a preshape toward closed until its fingertip
+"""A hand closing on an object: each finger's joints move from open toward closed until its fingertip
 sphere touches the surface (GraspIt!'s auto-grasp, on the fingertips), so that the contacts are where this
 hand's fingertips arrive, not points it must be bent to reach."""
 

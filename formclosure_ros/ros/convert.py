@@ -20,15 +20,18 @@ from typing import Sequence
 import numpy as np
 from formclosure_interfaces.action import ComputeGrasp
 from formclosure_interfaces.msg import Grasp as GraspMsg
+from formclosure_interfaces.msg import GripperTranslation
 from formclosure_interfaces.srv import PlanGrasp
-from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion, Vector3
+from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Quaternion, Vector3, Vector3Stamped
 from rclpy.parameter import Parameter
 from shape_msgs.msg import SolidPrimitive
+from std_msgs.msg import Header
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.common.options import PLAN_OPTIONS
 from formclosure_ros.common.outcomes import PlanStatus, Termination
-from formclosure_ros.common.result import FingertipPose, IterationRecord, PlanResult
+from formclosure_ros.common.result import FingertipPose, HandPosture, IterationRecord, PlanResult
 from formclosure_ros.geometry.mesh import GraspObject
 from formclosure_ros.ros.parameters import PARAMETER_NAMES, NodeSettings, coerced, settings_with
 from formclosure_ros.ros.placement import Placement
@@ -275,11 +278,16 @@ def fill_plan_response(response, result: PlanResult, placement: Placement, stamp
         else:
             points = placed_points(g.contact_points, placement)
             placed = placed_pose_array(g.fingertip_poses, placement, stamp)
-        return GraspMsg(face_indices=[int(i) for i in g.face_indices], contact_points=points,
-                        fingertip_poses=placed, epsilon=finite(g.epsilon),
-                        distance_difference=finite(g.distance_difference))
+        msg = GraspMsg(face_indices=[int(i) for i in g.face_indices], contact_points=points,
+                       fingertip_poses=placed, epsilon=finite(g.epsilon),
+                       distance_difference=finite(g.distance_difference))
+        if g.hand is not None:
+            fill_hand_fields(msg, g.hand, placement, stamp)
+        return msg
 
     response.grasps = [grasp_msg(g) for g in result.grasps]
+    response.rejected_reasons = list(result.hand_rejections)
+    response.rejected_counts = [int(v) for v in result.hand_rejections.values()]
     response.face_indices = [int(i) for i in result.face_indices]
     response.iterations = int(result.iterations)
     response.distance_difference = finite(result.distance_difference)
@@ -289,6 +297,27 @@ def fill_plan_response(response, result: PlanResult, placement: Placement, stamp
     response.starts_used = int(result.starts_used)
     response.planning_time = finite(planning_time)
     return response
+
+
+def fill_hand_fields(msg: GraspMsg, hand: HandPosture, placement: Placement, stamp) -> None:
+    """The moveit_msgs/Grasp fields of a Grasp message, in the placement's frame: ``grasp_pose`` (the
+    root link's pose), ``grasp_posture`` and ``pre_grasp_posture`` (one point each),
+    ``pre_grasp_approach`` and ``finger_links``."""
+    header = Header(frame_id=placement.frame_id, stamp=stamp)
+    position = placement.points([hand.position])[0]
+    orientation = placement.orientations([hand.orientation])[0]
+    msg.grasp_pose = PoseStamped(header=header, pose=Pose(position=point_msg(position),
+                                                          orientation=quaternion_msg(orientation)))
+    postures = (('grasp_posture', hand.positions), ('pre_grasp_posture', hand.pre_grasp_positions))
+    for field, positions in postures:
+        point = JointTrajectoryPoint(positions=[float(p) for p in positions])
+        setattr(msg, field, JointTrajectory(header=header, joint_names=list(hand.joint_names),
+                                            points=[point]))
+    direction = placement.points([hand.approach_direction])[0] - placement.points([np.zeros(3)])[0]
+    msg.pre_grasp_approach = GripperTranslation(
+        direction=Vector3Stamped(header=header, vector=vector3_msg(direction)),
+        desired_distance=float(hand.approach_distance), min_distance=float(hand.approach_distance))
+    msg.finger_links = list(hand.fingers)
 
 
 def _same_grasp(grasp, result: PlanResult) -> bool:

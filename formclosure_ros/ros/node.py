@@ -314,8 +314,9 @@ class GraspPlannerNode(LifecycleNodeMixin, Node):
                 initial_points = convert.initial_points(request, placement)
                 scene = convert.request_scene(request, placement, settings.max_triangles)
                 result, why = None, ''
+                hand = settings.hand()
                 if settings.grasp_database and not settings.face_indices and initial_points is None \
-                        and not inline and scene is None:
+                        and not inline and scene is None and hand is None:
                     database = self.objects.database(settings.grasp_database)
                     load = load_key(settings.mesh_scale, settings.largest_body)
                     result, why = database.answer(hardware_id, obj, settings.plan, budget, load)
@@ -324,7 +325,7 @@ class GraspPlannerNode(LifecycleNodeMixin, Node):
                                                        hardware_id, plan.cancel, feedback, goal_handle)
                     result = plan_grasp(obj, settings.face_indices, settings.plan,
                                         initial_points=initial_points, budget=budget, callback=publisher,
-                                        on_grasp=publisher.found, scene=scene).said(why)
+                                        on_grasp=publisher.found, scene=scene, hand=hand).said(why)
             except NodeInactiveError as exc:
                 result = PlanResult.unavailable(str(exc))
             except InvalidInputError as exc:

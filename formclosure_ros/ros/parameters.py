@@ -10,6 +10,8 @@ the check of every set (:func:`settings_with`), which is the library's own check
 from __future__ import annotations
 
 import dataclasses
+import functools
+import os
 import threading
 from dataclasses import dataclass, field
 from typing import Callable
@@ -20,8 +22,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from formclosure_ros.common.exceptions import InvalidInputError
-from formclosure_ros.common.options import (PLAN_OPTIONS, Floats, Option, PlanOptions, declared_options,
-                                            markdown_table, option)
+from formclosure_ros.common.options import (PLAN_OPTIONS, Floats, Option, PlanOptions, Strings,
+                                            declared_options, markdown_table, option)
 from formclosure_ros.geometry.mesh import check_scale
 from formclosure_ros.ros.placement import check_frame_id
 from formclosure_ros.solver.planner import check_finger_count
@@ -92,6 +94,20 @@ class NodeSettings:
         False, 'A managed (lifecycle) node: it starts unconfigured and serves only once ~/change_state has '
         'configured it (mesh and database loaded) and activated it; deactivate refuses requests (status '
         'UNAVAILABLE). false: the plain node, active from the start. Read-only: set at start-up.', cli=None)
+    hand_description: str = option(
+        '', "The hand that takes the grasps, as robot_description is passed: the URDF's text, a path, a "
+        "file:// or a package:// URI; with it, only grasps the hand can take are returned, with its wrist "
+        "pose and joint positions (fingertip spheres of radius fingertip_radius). Empty: point fingertips.",
+        cli='`--hand`', allowed='URDF text, a path or URI of one, or empty')
+    fingertip_links: Strings = option(
+        Strings(()), "The hand's fingertip links, one per finger, in finger order (with hand_description).",
+        cli='`--fingertip-links`', allowed='link names of the hand, or empty')
+    fingertip_offset: Floats = option(
+        Floats((0.0, 0.0, 0.0)), "Centre of each fingertip sphere in its link's frame.", unit='m',
+        cli='`--fingertip-offset`', allowed='3 finite numbers')
+    palm_link: str = option(
+        '', "The hand's link it approaches with; empty: the URDF's root link.", cli='`--palm-link`',
+        allowed='a link of the hand, or empty')
     max_frame_id_length: int = option(
         256, "Longest object_pose.header.frame_id accepted (a frame id is letters, digits, '_', '-', '.' "
         "and '/').", low=1, high=4096, cli=None)
@@ -104,6 +120,31 @@ class NodeSettings:
             check_finger_count(len(self.face_indices))
         check_frame_id(self.frame_id, self.max_frame_id_length, 'frame_id')
         check_scale(self.mesh_scale)
+
+    def hand(self):
+        """The :class:`~formclosure_ros.hand.model.HandModel` of the hand parameters (None without
+        ``hand_description``), with fingertip spheres of ``fingertip_radius``."""
+        if not self.hand_description:
+            if self.fingertip_links or self.palm_link:
+                raise InvalidInputError('fingertip_links and palm_link need hand_description (a URDF)')
+            return None
+        if len(self.fingertip_offset) != 3:
+            raise InvalidInputError(f'fingertip_offset must be 3 numbers, got {list(self.fingertip_offset)}')
+        return _hand(self.hand_description, self.fingertip_links, tuple(self.fingertip_offset),
+                     self.palm_link).with_radius(self.plan.fingertip_radius)
+
+
+@functools.lru_cache(maxsize=4)
+def _hand(description: str, links: tuple, offset: tuple, palm: str):
+    from formclosure_ros.hand.model import HandModel
+    from formclosure_ros.ros.meshes import resolve_mesh_uri
+    if not links:
+        raise InvalidInputError('hand_description needs fingertip_links: one link per finger, in finger '
+                                'order')
+    prefixes = os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)
+    shares = [os.path.join(p, 'share') for p in prefixes if p]
+    return HandModel.load(description, links, resolve=resolve_mesh_uri, fingertip_offset=offset,
+                          palm_link=palm or None, package_dirs=shares)
 
 
 #: The node's own parameters, then the plan options: every parameter the node declares, in order.
@@ -127,6 +168,7 @@ _TYPES = {
     bool: ParameterType.PARAMETER_BOOL,
     tuple: ParameterType.PARAMETER_INTEGER_ARRAY,
     Floats: ParameterType.PARAMETER_DOUBLE_ARRAY,
+    Strings: ParameterType.PARAMETER_STRING_ARRAY,
 }
 
 
@@ -159,6 +201,9 @@ def settings_with(settings: NodeSettings, changes: dict) -> NodeSettings:
     plan = {k: v for k, v in changes.items() if k not in _NODE_NAMES}
     return dataclasses.replace(settings, **node, plan=PlanOptions.from_mapping(plan, base=settings.plan))
 
+
+#: The array parameters whose default is empty, and their types (an empty list is declared without a value).
+_EMPTY_TYPES = {'face_indices': Parameter.Type.INTEGER_ARRAY, 'fingertip_links': Parameter.Type.STRING_ARRAY}
 
 #: Array types an empty list may arrive as (an empty list carries no element type).
 EMPTY_ARRAY_TYPES = (Parameter.Type.BYTE_ARRAY, Parameter.Type.BOOL_ARRAY, Parameter.Type.DOUBLE_ARRAY,
@@ -205,7 +250,7 @@ class NodeParameters:
 
     def _declare(self) -> None:
         self._declaring = True
-        self._untyped_empty_faces = False
+        self._untyped_empty: set[str] = set()
         try:
             for name, default in parameter_defaults().items():
                 descriptor = parameter_descriptor(name)
@@ -214,9 +259,14 @@ class NodeParameters:
                 self._node.declare_parameter(name, typed, descriptor)
         finally:
             self._declaring = False
-        if self._untyped_empty_faces:
-            # No value yet, or an empty YAML list (face_indices: []), which arrives untyped: store [].
-            self._node.set_parameters([Parameter('face_indices', Parameter.Type.INTEGER_ARRAY, [])])
+        # No value yet, or an empty YAML list (face_indices: []), which arrives untyped: store [].
+        empty = [Parameter(name, _EMPTY_TYPES[name], []) for name in sorted(self._untyped_empty)]
+        if empty:
+            self._node.set_parameters(empty)
+        try:   # at start-up: said, and the node starts (a request is then refused with the reason)
+            self.settings().hand()
+        except InvalidInputError as exc:
+            self._node.get_logger().warning(f'the hand parameters: {exc}')
 
     def _coerce(self, parameters: list[Parameter]) -> list[Parameter]:
         """``ros2 param set /grasp_planner step_size 1`` sends an integer, and ``... face_indices "[]"``
@@ -226,11 +276,14 @@ class NodeParameters:
     def _validate(self, parameters: list[Parameter]) -> SetParametersResult:
         """Refuse, with the reason, a set of values that would make the settings unusable."""
         changes = {p.name: p.value for p in parameters if p.name in PARAMETER_NAMES}
-        if self._declaring and changes.get('face_indices', ()) is None:
-            self._untyped_empty_faces = True
-            changes['face_indices'] = ()
+        for name in _EMPTY_TYPES:
+            if self._declaring and name in changes and changes[name] is None:
+                self._untyped_empty.add(name)
+                changes[name] = ()
         try:
             candidate = settings_with(self.settings(), changes)
+            if not self._declaring:
+                candidate.hand()   # a hand that cannot be loaded is refused when set
         except (InvalidInputError, TypeError, ValueError) as exc:  # never let a set take the node down
             return SetParametersResult(successful=False, reason=f'{", ".join(changes)}: {exc}')
         problems = self._file_problems(candidate, frozenset(changes))
@@ -242,8 +295,9 @@ class NodeParameters:
 
     def _store(self, parameters: list[Parameter]) -> None:
         changes = {p.name: p.value for p in parameters if p.name in PARAMETER_NAMES}
-        if changes.get('face_indices', ()) is None:
-            changes['face_indices'] = ()  # the untyped empty list of a YAML file, retyped just after
+        for name in _EMPTY_TYPES:
+            if name in changes and changes[name] is None:
+                changes[name] = ()  # the untyped empty list of a YAML file, retyped just after
         with self._lock:
             self._settings = settings_with(self._settings, changes)
         if changes.get('grasp_database'):
@@ -259,6 +313,9 @@ def coerced(p: Parameter) -> Parameter:
         return Parameter(p.name, Parameter.Type.DOUBLE_ARRAY, [float(x) for x in p.value])
     if p.name == 'face_indices' and p.type_ in EMPTY_ARRAY_TYPES and len(p.value) == 0:
         return Parameter(p.name, Parameter.Type.INTEGER_ARRAY, [])
+    if p.name == 'fingertip_links' and p.type_ in EMPTY_ARRAY_TYPES + (Parameter.Type.INTEGER_ARRAY,) \
+            and len(p.value) == 0:
+        return Parameter(p.name, Parameter.Type.STRING_ARRAY, [])
     return p
 
 

@@ -92,13 +92,15 @@ def _posture_problems(urdf, tips, hand_posture, contacts, mesh, pre_grasp=False)
     for link, points in _link_surfaces(urdf, q).items():
         depth = trimesh.proximity.signed_distance(mesh, points).max()   # positive inside
         if depth > 1e-3 + 1e-9:
-            problems.append(f'{link} {depth:.2e} m inside the object' + (' at the pre-grasp' if pre_grasp else ''))
+            where = ' at the pre-grasp' if pre_grasp else ''
+            problems.append(f'{link} {depth:.2e} m inside the object{where}')
     return problems
 
 
 @pytest.fixture(scope='module')
 def hands():
-    return {k: HandModel.load(str(HANDS / f), tips, fingertip_radius=RADIUS) for k, (f, tips) in SPECS.items()}
+    return {k: HandModel.load(str(HANDS / f), tips, fingertip_radius=RADIUS)
+            for k, (f, tips) in SPECS.items()}
 
 
 @pytest.mark.parametrize('which', SPECS)
@@ -115,7 +117,8 @@ def test_hand_grasps_are_form_closure_reached_and_clear_of_the_object(hands, whi
     assert result.timings['first_grasp'] <= result.timings['solve']
     for grasp in result.grasps:
         assert len(grasp.contact_points) == len(tips)
-        assert contact_problems(obj, grasp.face_indices, grasp.contact_points, result.torque_scale, options) == []
+        assert contact_problems(obj, grasp.face_indices, grasp.contact_points, result.torque_scale,
+                                options) == []
         assert _posture_problems(urdf, tips, grasp.hand, grasp.contact_points, mesh) == []
         assert _posture_problems(urdf, tips, grasp.hand, grasp.contact_points, mesh, pre_grasp=True) == []
         assert np.linalg.norm(grasp.hand.approach_direction) == pytest.approx(1.0)
@@ -132,12 +135,14 @@ def test_the_json_of_a_hand_grasp_has_moveits_fields(hands):
     result = plan_grasp(obj, None, _options(3), hand=hands['three'])
     d = result.to_dict()
     grasp = d['grasps'][0]
-    assert set(grasp['grasp_pose']) == {'frame', 'position', 'orientation'} and grasp['grasp_pose']['frame'] == 'palm'
+    assert set(grasp['grasp_pose']) == {'frame', 'position', 'orientation'}
+    assert grasp['grasp_pose']['frame'] == 'palm'
     assert grasp['grasp_posture']['joint_names'] == list(hands['three'].joint_names)
     assert len(grasp['pre_grasp_posture']['positions']) == len(hands['three'].joint_names)
     assert grasp['fingers'] == list(SPECS['three'][1])
     assert set(grasp['pre_grasp_approach']) == {'direction', 'desired_distance', 'min_distance'}
-    assert set(d['hand_rejections']) <= {'clearance', 'reach', 'joint_limits', 'closure', 'collision', 'approach'}
+    reasons = {'clearance', 'reach', 'joint_limits', 'closure', 'collision', 'approach'}
+    assert set(d['hand_rejections']) <= reasons
     assert d['hand']['grasp_pose'] == grasp['grasp_pose']
 
 

@@ -119,7 +119,7 @@ def test_parameters_are_the_option_spec_and_match_the_yaml(planner_graph):
         assert descriptor.description.startswith(opt.doc)
         assert descriptor.additional_constraints == opt.range_text()
         value = ros.get_parameter(opt.name)
-        arrays = ('face_indices', 'mesh_scale')
+        arrays = ('face_indices', 'mesh_scale', 'fingertip_offset', 'fingertip_links')
         assert (list(value) if opt.name in arrays else value) == yaml_values[opt.name], opt.name
     by_name = {d.name: d for d in response.descriptors}
     assert by_name['face_indices'].type == ParameterType.PARAMETER_INTEGER_ARRAY

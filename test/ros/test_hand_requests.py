@@ -1,0 +1,64 @@
+"""A hand on the node (``hand_description``, ``fingertip_links``, ...): every grasp of the answer carries
+moveit_msgs/Grasp's fields, placed in object_pose's frame, and a hand that cannot be loaded is refused
+when set, with the reason, the old value kept."""
+
+import pathlib
+
+import numpy as np
+import pinocchio as pin
+import trimesh
+from geometry_msgs.msg import Pose, PoseStamped
+from rclpy.parameter import Parameter
+
+from node_testing import xyz
+
+URDF = pathlib.Path(__file__).resolve().parents[2] / 'hands' / 'three_finger_hand.urdf'
+TIPS = ['finger0_tip', 'finger1_tip', 'finger2_tip']
+RADIUS = 0.009
+
+
+def _options(**values):
+    return [Parameter(name, value=value).to_parameter_msg() for name, value in values.items()]
+
+
+def test_a_hand_grasp_answered_in_the_requests_frame(planner_graph, tmp_path):
+    box = tmp_path / 'box.stl'
+    trimesh.creation.box(extents=(0.06, 0.05, 0.08)).export(box)
+    ros = planner_graph(overrides=[Parameter('hand_description', value=str(URDF)),
+                                   Parameter('fingertip_links', value=TIPS),
+                                   Parameter('fingertip_radius', value=RADIUS)])
+    pose = PoseStamped()
+    pose.header.frame_id = 'world'
+    pose.pose = Pose()
+    pose.pose.position.x = 0.6
+    answer = ros.plan(mesh_path=str(box), object_pose=pose,
+                      options=_options(friction_coefficient=0.5, max_grasps=2, max_planning_time=5.0))
+    assert answer.success, answer.message
+    assert 'closing(s) of the hand' in answer.message
+    assert len(answer.rejected_reasons) == len(answer.rejected_counts)
+    model = pin.buildModelFromUrdf(str(URDF), pin.JointModelFreeFlyer())
+    data = model.createData()
+    for grasp in answer.grasps:
+        assert grasp.grasp_pose.header.frame_id == 'world' and list(grasp.finger_links) == TIPS
+        names = [model.names[j] for j in range(2, model.njoints)]
+        assert list(grasp.grasp_posture.joint_names) == names == list(grasp.pre_grasp_posture.joint_names)
+        p, o = grasp.grasp_pose.pose.position, grasp.grasp_pose.pose.orientation
+        q = np.concatenate([[p.x, p.y, p.z, o.x, o.y, o.z, o.w], grasp.grasp_posture.points[0].positions])
+        pin.framesForwardKinematics(model, data, q)
+        centres = np.array([data.oMf[model.getFrameId(t)].translation for t in TIPS])
+        fingertips = xyz([f.position for f in grasp.fingertip_poses.poses])   # world: the box at x = 0.6
+        assert np.abs(centres - fingertips).max() < 1e-3
+        approach = grasp.pre_grasp_approach
+        assert approach.direction.header.frame_id == 'world' and approach.desired_distance > 0
+        v = approach.direction.vector
+        assert abs(np.linalg.norm([v.x, v.y, v.z]) - 1.0) < 1e-6
+
+
+def test_a_hand_that_cannot_be_loaded_is_refused_when_set(ros):
+    assert ros.set_parameter('fingertip_links', TIPS).successful is False   # no hand_description yet
+    result = ros.set_parameter('hand_description', str(URDF))
+    assert not result.successful and 'fingertip_links' in result.reason
+    assert ros.get_parameter('hand_description') == ''
+    plain = ros.plan()
+    assert plain.success and plain.grasps[0].grasp_pose.header.frame_id == ''   # no hand: empty fields
+    assert list(plain.grasps[0].grasp_posture.joint_names) == [] and list(plain.rejected_reasons) == []
