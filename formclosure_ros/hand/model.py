@@ -105,13 +105,17 @@ class HandModel:
                                     "limits (continuous, planar, floating): not supported")
         #: Per finger, the indices into ``q[7:]`` of the joints that move its fingertip alone.
         self.finger_joints = self._finger_joints()
+        #: Per joint of ``q[7:]``, whether it twists a finger about its own length (an abduction joint,
+        #: like the Allegro hand's first joints) rather than flexing it (see :meth:`_twisting`).
+        self.twist = self._twisting()
         #: Per joint, the limit that opens the hand and the one that closes it (see :meth:`_open_closed`).
         self.open, self.closed = self._open_closed()
-        #: In the palm link's frame: the centroid of the fingertip centres half closed (where the hand
-        #: holds an object), and the unit mean of the directions in which the open fingers point (from
-        #: each finger's first joint to its fingertip): the way the hand approaches an object.
+        #: In the palm link's frame: the centre of the smallest ball around the fingertip centres half
+        #: closed (where the hand holds an object: between a thumb and the fingers it opposes), and the
+        #: unit mean of the directions in which the open fingers point (from each finger's first joint to
+        #: its fingertip): the way the hand approaches an object.
         half = self.configuration(0.5)
-        centroid = self.fingertip_centres(half).mean(axis=0)
+        centroid = _enclosing_centre(self.fingertip_centres(half))
         palm = self._data.oMf[self._palm].copy()
         self.grasp_centre = palm.rotation.T @ (centroid - palm.translation)
         opened = self.configuration(0.0)
@@ -178,12 +182,14 @@ class HandModel:
 
     def configuration(self, closure: float, wrist: np.ndarray | None = None) -> np.ndarray:
         """The wrist at ``wrist`` (position and quaternion, default the origin, unturned), every finger's
-        joints ``closure`` of the way from open (0) to closed (1), the other joints half way."""
+        flexing joints ``closure`` of the way from open (0) to closed (1), its twisting ones half way, the
+        joints of no finger (a finger without a fingertip link, say) at 0 within their limits (a URDF's
+        straight hand)."""
         q = self.neutral()
         if wrist is not None:
             q[:7] = wrist
-        q[7:] = self.lower + 0.5 * (self.upper - self.lower)
-        between = self.open + closure * (self.closed - self.open)
+        between = np.where(self.twist, self.lower + 0.5 * (self.upper - self.lower),
+                           self.open + closure * (self.closed - self.open))
         for joints in self.finger_joints:
             ids = np.asarray(joints, dtype=int)
             q[7 + ids] = between[ids]
@@ -291,6 +297,28 @@ class HandModel:
             joints.append(tuple(sorted(model.idx_qs[j] - 7 for j in path - shared if j >= 2)))
         return tuple(joints)
 
+    def _twisting(self) -> np.ndarray:
+        """A revolute finger joint twists when, from the neutral configuration, turning it moves its
+        fingertip at under half the rate of a turn about an axis across the joint-to-fingertip line (its
+        axis is near that line: the finger turns about its own length)."""
+        model, q = self.model, self.neutral()
+        twist = np.zeros(len(self.lower), dtype=bool)
+        tips = self.fingertip_centres(q)
+        joints = {model.idx_qs[j] - 7: j for j in range(2, model.njoints)}
+        step = 1e-5
+        for finger, own in enumerate(self.finger_joints):
+            for j in own:
+                joint = joints[j]
+                if "R" not in model.joints[joint].shortname().replace("JointModel", "")[:2]:
+                    continue   # prismatic: it flexes, in the sense here
+                arm = np.linalg.norm(tips[finger] - self._data.oMi[joint].translation)
+                moved = q.copy()
+                moved[7 + j] += step
+                rate = np.linalg.norm(self.fingertip_centres(moved)[finger] - tips[finger]) / step
+                twist[j] = arm > 0 and rate < 0.5 * arm
+                self.fingertip_centres(q)   # the data back at q, for the next joint's origin
+        return twist
+
     def _open_closed(self) -> tuple[np.ndarray, np.ndarray]:
         """Per joint, the limit toward which its fingertip moves away from the others (open) and the one
         toward which it moves nearer (closed), from the neutral configuration (every joint at 0 within its
@@ -309,6 +337,15 @@ class HandModel:
                 if spread(q_more) > spread(q_less):
                     opened[j], closed[j] = self.upper[j], self.lower[j]
         return opened, closed
+
+
+def _enclosing_centre(points: np.ndarray, rounds: int = 2000) -> np.ndarray:
+    """The centre of (nearly) the smallest ball around ``points`` (Badoiu and Clarkson's iteration)."""
+    centre = points.mean(axis=0)
+    for k in range(1, rounds + 1):
+        far = points[np.argmax(np.linalg.norm(points - centre, axis=1))]
+        centre = centre + (far - centre) / (k + 1)
+    return centre
 
 
 def _robot_name(urdf: str) -> str:

@@ -37,6 +37,7 @@ import numpy as np
 import pinocchio as pin
 
 from formclosure_ros.common.budget import Budget
+from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.common.outcomes import PlanStatus, Termination
 from formclosure_ros.common.result import HandPosture, PlanResult
@@ -61,12 +62,14 @@ HAND_PATIENCE = 40
 #: Back-off steps of the open hand over the object's characteristic length and the hand's span, at most,
 #: and halvings of the last.
 BACK_OFF_STEPS, BACK_OFF_HALVINGS = 12, 3
-#: Then the hand is backed off farther by up to this share of its span, at random (fingertips that meet the
-#: object nearer its middle).
-BACK_OFF_EXTRA = 0.3
+#: Then the hand is backed off farther by up to this share of its palm's distance to its grasp centre, at
+#: random (fingertips that meet the object nearer its middle).
+BACK_OFF_EXTRA = 0.8
 #: The pre-grasp's distance back along the approach axis, relative to the hand's span, when the options
 #: give no ``approach_distance``.
 PRE_GRASP_SHARE = 0.25
+#: Seconds the paper's search may take to move a closing's contacts that are not form closure.
+SEARCH_TIME = 0.05
 #: Angle (radians) by which the approach axis is tilted at random off the surface's inward normal, at most.
 TILT = 0.35
 #: The closing goes to at least ``1 - PRESHAPE`` of each joint's way from open to closed (at random).
@@ -121,8 +124,11 @@ class HandGraspSearch:
         if gaps.min() < max(self.min_distance, 2.0 * hand.fingertip_radius):   # fingertips that overlap
             return self._reject("collision")
         epsilon = self._closure(faces, points)
-        if epsilon is None:
-            return self._reject("closure")
+        if epsilon is None:   # the paper's search on these faces, from these points (its Approach 1)
+            points = self._searched(faces, points)
+            epsilon = None if points is None else self._closure(faces, points)
+            if epsilon is None:
+                return self._reject("closure")
         normals = np.asarray(self.obj.faces.normals, dtype=float)[faces]
         q, errors = hand.reach(points + hand.fingertip_radius * normals, closing.q)
         if errors.max() >= REACH_TOLERANCE:
@@ -144,12 +150,16 @@ class HandGraspSearch:
         return None
 
     def _preshape(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        """The closing's start (the hand open) and end (each finger's joints at least ``1 - PRESHAPE`` of
-        the way to closed, at random)."""
+        """The closing's start (the hand open) and end (each finger's flexing joints at least ``1 -
+        PRESHAPE`` of the way to closed, at random; a twisting joint at one random position of the middle
+        half of its range, in both)."""
         hand = self.hand
         start, end = hand.configuration(0.0), hand.configuration(1.0)
         span, moving = hand.closed - hand.open, _moving(hand)
         end[7:] = np.where(moving, hand.open + rng.uniform(1 - PRESHAPE, 1.0, len(span)) * span, end[7:])
+        twists = moving & hand.twist   # a twisting joint holds a random position of its middle half
+        middle, half = 0.5 * (hand.lower + hand.upper), 0.25 * (hand.upper - hand.lower)
+        start[7:][twists] = end[7:][twists] = rng.uniform(middle - half, middle + half)[twists]
         return start, end
 
     def _wrist(self, rng: np.random.Generator, q: np.ndarray) -> np.ndarray | None:
@@ -188,8 +198,19 @@ class HandGraspSearch:
                 else:
                     high = 0.5 * (low + high)
             q[:3] = root - high * step * axis
-        q[:3] -= rng.uniform(0.0, BACK_OFF_EXTRA) * hand.span * axis   # then a little farther, at random
+        # then a little farther, at random
+        q[:3] -= rng.uniform(0.0, BACK_OFF_EXTRA) * np.linalg.norm(hand.grasp_centre) * axis
         return q[:7]
+
+    def _searched(self, faces: np.ndarray, points: np.ndarray) -> np.ndarray | None:
+        """The points where the paper's search (eqs. 9-13) from ``points`` on ``faces`` reaches form
+        closure, one start, within :data:`SEARCH_TIME`; None if it does not."""
+        planner = cached_planner(self.obj, tuple(int(f) for f in faces), self.options)
+        try:
+            result = planner.plan(points, budget=Budget(SEARCH_TIME), restarts=0)
+        except InvalidInputError:
+            return None
+        return np.asarray(result.contact_points) if result.success else None
 
     def _closure(self, faces: np.ndarray, points: np.ndarray) -> float | None:
         """Epsilon of the contacts with their faces' normals, if form closure both so and with the robust
