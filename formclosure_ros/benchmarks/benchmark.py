@@ -11,7 +11,8 @@ Prints, and writes as JSON (default ``benchmark_results.json``):
   solve on a fixed face set, and the peak resident memory of a process that
   loads the largest mesh and plans on it;
 * the comparison suite of :mod:`formclosure_ros.benchmarks.suite` (paper's
-  method, improved method, uniform random sampling).
+  method, improved method, uniform random sampling);
+* then the soups, scenes, quality and hand benchmarks (:mod:`formclosure_ros.benchmarks.hands`).
 
 Times are medians over repeated runs, measured after the mesh is loaded
 unless stated otherwise.  This is a benchmark, not a test: it asserts
@@ -256,13 +257,15 @@ def main(argv=None) -> int:
         from formclosure_ros.benchmarks import pieces_benchmark
         print("\nMeshes of many separate pieces (benchmarks/pieces_benchmark.py)")
         pieces_benchmark.main(["--quick"] if args.quick else [])
-    from formclosure_ros.benchmarks import quality, scenes, soups
+    from formclosure_ros.benchmarks import hands, quality, scenes, soups
     print("\nTriangle soups of several surfaces (benchmarks/soups.py)")
     soups.main(["--quick"] if args.quick else [])
     print("\nObjects resting on a table, a round fingertip and its approach (benchmarks/scenes.py)")
     scenes.main(["--quick"] if args.quick else [])
     print("\nBest epsilon against time, beside uniform sampling over the surface (benchmarks/quality.py)")
     quality.main(["--quick"] if args.quick else [])
+    print("\nHand-feasible grasps of the test hands (benchmarks/hands.py)")
+    hands.main(["--quick"] if args.quick else [])
     Path(args.json).write_text(json.dumps(results, indent=1))
     print(f"\nwritten: {args.json}")
     return 0
