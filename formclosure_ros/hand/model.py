@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 import threading
 import xml.etree.ElementTree as ElementTree
+from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
@@ -30,6 +31,19 @@ MAX_STEPS = 300
 STARTS = 16
 #: Damping of the steps that turn the fingertip links' z axes (in the positions' null space).
 DIRECTION_DAMPING = 0.1
+
+
+@dataclass(frozen=True)
+class LinkShape:
+    """One shape of a link's geometry, placed: ``kind`` ``box`` (``dimensions`` its sides), ``cylinder``
+    (length, radius; along its z axis), ``sphere`` (radius) or ``mesh`` (``dimensions`` the mesh's scale,
+    ``mesh_path`` its file); ``pose`` its ``(4, 4)`` placement in the wrist pose's frame."""
+
+    link: str
+    kind: str
+    dimensions: tuple
+    pose: np.ndarray
+    mesh_path: str = ""
 
 
 class HandModel:
@@ -93,6 +107,7 @@ class HandModel:
         self.urdf = urdf
         self._radii: dict[float, HandModel] = {}
         self._lock = threading.Lock()
+        self._visual: pin.GeometryModel | None = None
         self._local = threading.local()   # Pinocchio data per thread: plans run concurrently
         self._palm = model.getFrameId(self.palm_link)
         #: The URDF's moving joints, in the order of ``q[7:]``, and their limits.
@@ -157,6 +172,42 @@ class HandModel:
                 self._radii[radius] = HandModel(self.urdf, self.fingertip_links, self.fingertip_offset,
                                                 radius, palm, self.package_dirs)
             return self._radii[radius]
+
+    def link_shapes(self, q: np.ndarray) -> list[LinkShape]:
+        """The URDF's visual geometry (its collision geometry where it has none) placed at ``q``, to draw
+        the hand."""
+        with self._lock:
+            if self._visual is None:
+                kinds = (pin.GeometryType.VISUAL, pin.GeometryType.COLLISION)
+                for kind in kinds:
+                    try:
+                        geometry = pin.buildGeomFromUrdfString(self.model, self.urdf, kind,
+                                                               package_dirs=list(self.package_dirs))
+                    except (RuntimeError, ValueError):
+                        continue
+                    if geometry.ngeoms:
+                        break
+                else:
+                    geometry = pin.GeometryModel()
+                self._visual = geometry
+        geometry = self._visual
+        data = geometry.createData()
+        pin.updateGeometryPlacements(self.model, self.model.createData(), geometry, data,
+                                     np.asarray(q, dtype=float))
+        shapes = []
+        for k, g in enumerate(geometry.geometryObjects):
+            shape, pose = g.geometry, data.oMg[k].homogeneous
+            link = self.model.frames[g.parentFrame].name
+            if hasattr(shape, "halfSide"):
+                shapes.append(LinkShape(link, "box", tuple(2 * np.asarray(shape.halfSide)), pose))
+            elif hasattr(shape, "halfLength"):
+                shapes.append(LinkShape(link, "cylinder", (2 * shape.halfLength, shape.radius), pose))
+            elif hasattr(shape, "radius"):
+                shapes.append(LinkShape(link, "sphere", (shape.radius,), pose))
+            elif g.meshPath:
+                shapes.append(LinkShape(link, "mesh", tuple(np.asarray(g.meshScale, dtype=float)), pose,
+                                        g.meshPath))
+        return shapes
 
     def at_limit(self, q: np.ndarray, tol: float = 1e-6) -> bool:
         """Whether a joint of ``q`` is at one of its limits."""

@@ -14,7 +14,9 @@ the markers of the previous plan go), then
   as it comes from);
 * with a scene, ``scene`` (ids from 0): each obstacle's primitives (``CUBE``, ``SPHERE``, ``CYLINDER``,
   a cone as a ``TRIANGLE_LIST``), meshes (``TRIANGLE_LIST``) and planes, and each support plane, as a
-  thin square slab under the plane, 3 characteristic lengths wide, centred under the object.
+  thin square slab under the plane, 3 characteristic lengths wide, centred under the object;
+* with a hand, ``hand`` (ids from 0): its links at the grasp's posture (the URDF's visual geometry,
+  else its collision geometry: ``CUBE``, ``SPHERE``, ``CYLINDER``, ``MESH_RESOURCE``).
 
 Lengths are fractions of the object's characteristic length, so that any object's markers read the same.
 """
@@ -32,6 +34,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from formclosure_ros.common.result import PlanResult
 from formclosure_ros.geometry.mesh import GraspObject
+from formclosure_ros.hand.model import HandModel
 from formclosure_ros.ros.convert import point_msg, quaternion_msg
 from formclosure_ros.ros.placement import Placement
 from formclosure_ros.scene.model import Scene, pose_matrix
@@ -45,7 +48,7 @@ ARROW_LENGTH = 0.15
 #: One colour per finger (matplotlib's tab10), RGB.
 PALETTE = ((0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16), (0.58, 0.4, 0.74),
            (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5), (0.74, 0.74, 0.13), (0.09, 0.75, 0.81))
-NAMESPACES = ('object', 'contacts', 'friction_cones', 'normals', 'labels', 'approaches', 'scene')
+NAMESPACES = ('object', 'contacts', 'friction_cones', 'normals', 'labels', 'approaches', 'scene', 'hand')
 
 _OBJECT_POINTS: 'weakref.WeakKeyDictionary[GraspObject, list]' = weakref.WeakKeyDictionary()
 
@@ -58,9 +61,10 @@ def delete_all(frame_id: str, stamp) -> Marker:
 
 def plan_markers(obj: GraspObject | None, result: PlanResult, placement: Placement, stamp,
                  friction_coefficient: float, cone_edges: int, fingertip_radius: float = 0.0,
-                 approach_distance: float = 0.0, scene: Scene | None = None) -> MarkerArray:
+                 approach_distance: float = 0.0, scene: Scene | None = None,
+                 hand: HandModel | None = None) -> MarkerArray:
     """The markers of a plan's grasp (its best grasp when not form closure; only DELETEALL when it has
-    none or there is no object)."""
+    none or there is no object); with the ``hand`` of a hand grasp, the hand at its posture."""
     frame = placement.frame_id
     markers = [delete_all(frame, stamp)]
     if obj is None:
@@ -115,7 +119,35 @@ def plan_markers(obj: GraspObject | None, result: PlanResult, placement: Placeme
             markers.append(way)
     if scene is not None:
         markers += _scene_markers(scene, obj, placement, marker)
+    if hand is not None and result.hand is not None:
+        markers += _hand_markers(hand, result.hand, placement, marker)
     return MarkerArray(markers=markers)
+
+
+#: Colour of the hand.
+HAND_RGB = (0.75, 0.75, 0.8)
+
+
+def _hand_markers(hand: HandModel, posture, placement: Placement, marker) -> list[Marker]:
+    """The hand's links at the grasp's posture (``hand``, ids from 0), in the answer's frame."""
+    frame = pose_matrix(placement.translation, placement.quaternion)
+    q = np.concatenate([posture.position, posture.orientation, posture.positions])
+    out = []
+    for shape in hand.link_shapes(q):
+        d = shape.dimensions
+        if shape.kind == 'mesh':
+            m = marker('hand', len(out), Marker.MESH_RESOURCE, HAND_RGB, 0.8)
+            m.mesh_resource = 'file://' + shape.mesh_path
+            scale = d
+        else:
+            m = marker('hand', len(out), _PRIMITIVE_MARKERS[shape.kind], HAND_RGB, 0.8)
+            scale = {'box': d, 'sphere': (2 * d[0],) * 3, 'cylinder': (2 * d[1], 2 * d[1], d[0])}[shape.kind]
+        placed = frame @ shape.pose
+        m.pose = Pose(position=point_msg(placed[:3, 3]),
+                      orientation=quaternion_msg(Rotation.from_matrix(placed[:3, :3]).as_quat()))
+        m.scale = Vector3(x=float(scale[0]), y=float(scale[1]), z=float(scale[2]))
+        out.append(m)
+    return out
 
 
 #: Colour of the scene's obstacles and supports.

@@ -74,7 +74,8 @@ class Publishers:
         if self.diagnostics.get_subscription_count() > 0:  # volatile: nobody would get it
             self.diagnostics.publish(diagnostics.result_diagnostics(result, DIAGNOSTIC_NAME, hardware_id,
                                                                     stamp, planning_time))
-        markers_of_plan = (obj, result, placement, stamp, settings.plan, scene)
+        hand = settings.hand() if result.hand is not None else None
+        markers_of_plan = (obj, result, placement, stamp, settings.plan, scene, hand)
         executor = self._node.executor
         with self._markers_lock:
             if self.markers.get_subscription_count() == 0:
@@ -97,13 +98,14 @@ class Publishers:
         self._publish_markers(*pending)
 
     def _publish_markers(self, obj, result: PlanResult, placement: Placement, stamp, plan,
-                         scene: Scene | None = None) -> None:
+                         scene: Scene | None = None, hand=None) -> None:
         if self._plans.stopping:
             return
         try:
             self.markers.publish(markers.plan_markers(obj, result, placement, stamp,
                                                       plan.friction_coefficient, plan.cone_edges,
-                                                      plan.fingertip_radius, plan.approach_distance, scene))
+                                                      plan.fingertip_radius, plan.approach_distance, scene,
+                                                      hand))
         except Exception:  # the context is shutting down
             if self.ok():
                 raise

@@ -52,6 +52,18 @@ def test_a_hand_grasp_answered_in_the_requests_frame(planner_graph, tmp_path):
         assert approach.direction.header.frame_id == 'world' and approach.desired_distance > 0
         v = approach.direction.vector
         assert abs(np.linalg.norm([v.x, v.y, v.z]) - 1.0) < 1e-6
+    # the markers draw the hand at the first grasp's posture: one per link shape of the file, in world
+    assert ros.spin_until(lambda: len(ros.markers) >= 1)
+    drawn = [m for m in ros.markers[-1].markers if m.ns == 'hand']
+    grasp = answer.grasps[0]
+    p, o = grasp.grasp_pose.pose.position, grasp.grasp_pose.pose.orientation
+    q = np.concatenate([[p.x, p.y, p.z, o.x, o.y, o.z, o.w], grasp.grasp_posture.points[0].positions])
+    geometry = pin.buildGeomFromUrdf(model, str(URDF), pin.GeometryType.VISUAL)
+    gdata = geometry.createData()
+    pin.updateGeometryPlacements(model, data, geometry, gdata, q)
+    assert len(drawn) == geometry.ngeoms == 10   # the palm, 9 phalanges (the fingertips have no visual)
+    for m, placed in zip(drawn, gdata.oMg):
+        assert np.allclose([m.pose.position.x, m.pose.position.y, m.pose.position.z], placed.translation)
 
 
 def test_a_hand_that_cannot_be_loaded_is_refused_when_set(ros):
