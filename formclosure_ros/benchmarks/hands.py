@@ -30,7 +30,7 @@ import trimesh
 from formclosure_ros.benchmarks.real_objects import objects
 from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.common.options import PlanOptions
-from formclosure_ros.geometry.mesh import load_object, object_from_mesh
+from formclosure_ros.geometry.mesh import object_from_mesh
 from formclosure_ros.hand.model import HandModel
 from formclosure_ros.planning.request import plan_grasp
 from formclosure_ros.solver.verification import contact_problems
@@ -51,8 +51,8 @@ SAMPLES = 150
 
 
 def _scaled(source, size: float) -> trimesh.Trimesh:
-    obj = load_object(source) if isinstance(source, Path) else object_from_mesh(source)
-    mesh = obj.mesh.copy()
+    """The object's mesh as given (a soup stays a soup), centred, its largest side ``size``."""
+    mesh = trimesh.load(source, force="mesh", process=False) if isinstance(source, Path) else source.copy()
     mesh.apply_translation(-mesh.bounding_box.centroid)
     mesh.apply_scale(size / max(mesh.extents))
     return mesh
@@ -115,11 +115,10 @@ def run(quick: bool = False, extra: tuple | None = None) -> dict:
                               package_dirs=[str(Path(urdf).resolve().parent)])
         for object_name, source in items:
             for share in SIZES[1:2] if quick else SIZES:
-                mesh = _scaled(source, share * hand.span)
-                obj = object_from_mesh(mesh)
                 options = PlanOptions(finger_count=len(links), friction_coefficient=0.5,
                                       fingertip_radius=radius, max_planning_time=TIME_LIMIT)
                 try:
+                    obj = object_from_mesh(_scaled(source, share * hand.span))
                     result = plan_grasp(obj, None, options, hand=hand)
                 except InvalidInputError as exc:
                     rows.append({"hand": name, "object": object_name, "size": share, "error": str(exc)})

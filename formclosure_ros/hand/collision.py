@@ -68,6 +68,25 @@ class HandCollision:
             datas = self._local.datas = (self._hand.model.createData(), self._geometry.createData())
         return datas
 
+    def obstacle_penetrations(self, q: np.ndarray, obstacles) -> dict[str, float]:
+        """Depth (metres) by which each link enters any of ``obstacles`` (:func:`scene_obstacles`) at
+        configuration ``q``, for the links that do."""
+        if not obstacles:
+            return {}
+        model_data, data = self._datas
+        pin.updateGeometryPlacements(self._hand.model, model_data, self._geometry, data,
+                                     np.asarray(q, dtype=float))
+        request = coal.CollisionRequest()
+        request.enable_contact, request.num_max_contacts = True, CONTACTS
+        found: dict[str, float] = {}
+        for i, (link, shape) in enumerate(zip(self.links, self._geometry.geometryObjects)):
+            for geometry, placement in obstacles:
+                result = coal.CollisionResult()
+                if coal.collide(shape.geometry, data.oMg[i], geometry, placement, request, result):
+                    depth = max((-c.penetration_depth for c in result.getContacts()), default=0.0)
+                    found[link] = max(found.get(link, 0.0), depth, 1e-12)
+        return found
+
     def penetrations(self, q: np.ndarray, skip: Sequence[str] = ()) -> dict[str, float]:
         """Depth (metres) by which each link but those in ``skip`` enters the object at configuration
         ``q``, for the links that do: the deepest of coal's contacts with the object's triangles, or
@@ -93,3 +112,30 @@ class HandCollision:
             if depth > 0.0:
                 found[link] = max(found.get(link, 0.0), depth)
         return found
+
+
+def scene_obstacles(scene) -> list[tuple[object, "coal.Transform3s"]]:
+    """The obstacles and supports of a :class:`~formclosure_ros.scene.model.Scene` as coal geometry, placed
+    (a support plane or an obstacle's plane is the half-space under it)."""
+    found = []
+
+    def placed(pose: np.ndarray):
+        return coal.Transform3s(np.asarray(pose[:3, :3], dtype=float), np.asarray(pose[:3, 3], dtype=float))
+    for obstacle in scene.objects:
+        for p in obstacle.primitives:
+            d = p.dimensions
+            shape = {"box": lambda: coal.Box(*d), "sphere": lambda: coal.Sphere(d[0]),
+                     "cylinder": lambda: coal.Cylinder(d[1], d[0]),
+                     "cone": lambda: coal.Cone(d[1], d[0])}[p.kind]()
+            found.append((shape, placed(p.pose)))
+        for mesh in obstacle.meshes:
+            bvh = coal.BVHModelOBBRSS()
+            bvh.beginModel(len(mesh.triangles), len(mesh.vertices))
+            bvh.addVertices(np.ascontiguousarray(mesh.vertices, dtype=float))
+            bvh.addTriangles(np.ascontiguousarray(mesh.triangles, dtype=np.int32))
+            bvh.endModel()
+            found.append((bvh, coal.Transform3s.Identity()))
+    for plane in (*scene.supports, *(p for o in scene.objects for p in o.planes)):
+        found.append((coal.Halfspace(np.asarray(plane.normal, dtype=float), -float(plane.offset)),
+                      coal.Transform3s.Identity()))
+    return found

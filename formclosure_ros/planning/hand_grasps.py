@@ -16,8 +16,9 @@ Each candidate is drawn as a hand would be brought to the object:
    Ferrari-Canny;
 4. **the placement**: damped least squares put each fingertip centre exactly at ``contact + r n``
    (:meth:`HandModel.reach`, joints within their limits), and no link may enter the object deeper than
-   ``MAX_PENETRATION`` (:class:`~formclosure_ros.hand.collision.HandCollision`); the pre-grasp is the
-   open preshape backed off ``approach`` along the axis, clear of the object too.
+   ``MAX_PENETRATION`` (:class:`~formclosure_ros.hand.collision.HandCollision`), nor into the scene's
+   obstacles and supports; the pre-grasp is the open hand backed off ``approach`` along the axis, clear
+   of them too.
 
 Draws go on until the budget or ``HAND_PATIENCE`` draws in a row without a better grasp (after
 ``max_grasps`` were found); the distinct grasps are ranked by epsilon.  Every rejected draw is counted by
@@ -43,11 +44,12 @@ from formclosure_ros.common.outcomes import PlanStatus, Termination
 from formclosure_ros.common.result import HandPosture, PlanResult
 from formclosure_ros.geometry.mesh import GraspObject
 from formclosure_ros.hand.closing import SurfaceDistance, close_fingers
-from formclosure_ros.hand.collision import HandCollision
+from formclosure_ros.hand.collision import HandCollision, scene_obstacles
 from formclosure_ros.hand.model import REACH_TOLERANCE, HandModel
 from formclosure_ros.planning.ranked import distinct, ranked, same_grasp_distance
 from formclosure_ros.planning.robust import robust_mu
 from formclosure_ros.planning.sampling import SurfaceSampler, surface_geometry
+from formclosure_ros.scene.model import Scene
 from formclosure_ros.solver.closure import shared_test
 from formclosure_ros.solver.planner import cached_planner
 from formclosure_ros.solver.quality import ferrari_canny_epsilon
@@ -92,11 +94,13 @@ class HandGraspSearch:
     """Draws of a hand closing on one object (see the module docstring), for one set of options."""
 
     def __init__(self, obj: GraspObject, hand: HandModel, options: PlanOptions,
-                 collision: HandCollision | None = None) -> None:
+                 collision: HandCollision | None = None, scene: Scene | None = None) -> None:
         if options.fingertip_radius != hand.fingertip_radius:
             hand = hand.with_radius(options.fingertip_radius)
         self.obj, self.hand, self.options = obj, hand, options
         self.collision = collision if collision is not None else hand_collision(obj, hand)
+        self.scene = scene
+        self.obstacles = scene_obstacles(scene) if scene is not None and not scene.empty else []
         geometry = surface_geometry(obj)
         self.surface = SurfaceDistance(geometry.triangles)
         self.triangle_face = geometry.face
@@ -133,17 +137,27 @@ class HandGraspSearch:
         q, errors = hand.reach(points + hand.fingertip_radius * normals, closing.q)
         if errors.max() >= REACH_TOLERANCE:
             return self._reject("joint_limits" if hand.at_limit(q) else "reach")
-        deepest = max(self.collision.penetrations(q).values(), default=0.0)
+        deepest = self._deepest(q)
         if deepest > MAX_PENETRATION:
             return self._reject("collision")
         axis = hand.palm_placement(q).rotation @ hand.approach_axis
         pre = start.copy()
         pre[:3] = q[:3] - self.approach * axis
         pre[3:7] = q[3:7]
-        if self.collision.penetrations(pre):
+        if self._deepest(pre) > 0.0:
             return self._reject("approach")
         return _Candidate(tuple(int(f) for f in faces), points, epsilon, q, pre, axis, self.approach,
                           float(deepest))
+
+    def _deepest(self, q: np.ndarray) -> float:
+        """The deepest any link enters the object or the scene at ``q`` (0: none touches), the fingertip
+        spheres in the scene included."""
+        deepest = max(self.collision.penetrations(q).values(), default=0.0)
+        if self.obstacles:
+            deepest = max(deepest, *self.collision.obstacle_penetrations(q, self.obstacles).values(), 0.0)
+            tips = self.scene.distance(self.hand.fingertip_centres(q)) - self.hand.fingertip_radius
+            deepest = max(deepest, -float(tips.min()))
+        return deepest
 
     def _reject(self, reason: str) -> None:
         self.rejected[reason] += 1
@@ -185,7 +199,7 @@ class HandGraspSearch:
         step = (self.length + hand.span) / BACK_OFF_STEPS
         for k in range(BACK_OFF_STEPS + 1):
             q[:3] = root - k * step * axis
-            if not self.collision.penetrations(q):
+            if self._deepest(q) == 0.0:
                 break
         else:
             return None
@@ -193,7 +207,7 @@ class HandGraspSearch:
             low, high = k - 1.0, float(k)
             for _ in range(BACK_OFF_HALVINGS):
                 q[:3] = root - 0.5 * (low + high) * step * axis
-                if self.collision.penetrations(q):
+                if self._deepest(q) > 0.0:
                     low = 0.5 * (low + high)
                 else:
                     high = 0.5 * (low + high)
@@ -272,16 +286,18 @@ def hand_collision(obj: GraspObject, hand: HandModel) -> HandCollision:
 
 
 def plan_with_hand(obj: GraspObject, hand: HandModel, options: PlanOptions, budget: Budget | None = None,
-                   on_grasp: Callable[[PlanResult], None] | None = None) -> PlanResult:
+                   on_grasp: Callable[[PlanResult], None] | None = None, scene: Scene | None = None
+                   ) -> PlanResult:
     """The ranked hand-feasible form-closure grasps of ``hand`` on ``obj`` (see the module docstring).
 
     Each grasp's contacts are in finger order (``face_indices[k]`` is finger ``k``'s face) and carries
     its :class:`~formclosure_ros.common.result.HandPosture`.  The result's ``hand_rejections`` counts the
-    draws rejected, by reason.
+    draws rejected, by reason.  With a ``scene``, no link (and no fingertip sphere) may enter its obstacles
+    or go below its support planes either.
     """
     budget = Budget.of(budget, options.max_planning_time)
     t0 = time.perf_counter()
-    search = HandGraspSearch(obj, hand, options)
+    search = HandGraspSearch(obj, hand, options, scene=scene)
     rng = np.random.default_rng([options.seed, 3])
     distance = same_grasp_distance(options, obj.characteristic_length)
     found: list[PlanResult] = []

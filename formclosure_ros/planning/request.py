@@ -71,8 +71,8 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
         The :class:`~formclosure_ros.hand.model.HandModel` that takes the grasp, or None for point
         fingertips.  With a hand, the contacts are where its fingertips arrive as it closes on the object
         (:mod:`formclosure_ros.planning.hand_grasps`): only hand-feasible grasps are returned, each with
-        its :class:`~formclosure_ros.common.result.HandPosture`, in the hand's finger order.  The faces
-        and the finger count are then the hand's, and a scene is not supported yet.
+        its :class:`~formclosure_ros.common.result.HandPosture`, in the hand's finger order, no link in
+        the object or the scene.  The faces and the finger count are then the hand's.
 
     Returns
     -------
@@ -125,10 +125,7 @@ def _hand_plan(obj, face_indices, options: PlanOptions, initial_points, budget, 
     if not _automatic(face_indices) or initial_points is not None:
         raise InvalidInputError("with a hand the faces are where its fingertips arrive: give no face_indices "
                                 "or initial_points")
-    if scene is not None and not scene.empty:
-        raise InvalidInputError("a hand in a scene is not supported yet: the hand's links are checked "
-                                "against the object only; plan without the scene, or without the hand")
-    return plan_with_hand(obj, hand, options, budget, on_grasp)
+    return plan_with_hand(obj, hand, options, budget, on_grasp, scene)
 
 
 def _admissible_only(result: PlanResult, faces) -> PlanResult:

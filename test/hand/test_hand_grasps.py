@@ -160,13 +160,36 @@ def test_too_small_an_object_is_not_found_with_the_reasons(hands):
     assert sum(result.hand_rejections.values()) > 0 and 'rejected:' in result.message
 
 
-def test_a_hand_with_faces_or_in_a_scene_is_refused(hands):
+def test_a_hand_with_faces_is_refused(hands):
     mesh = OBJECTS['box 6 x 5 x 8 cm']()
     obj = object_from_arrays(mesh.vertices, mesh.faces)
     with pytest.raises(InvalidInputError, match='give no face_indices'):
         plan_grasp(obj, [0, 1, 5], _options(3), hand=hands['three'])
-    with pytest.raises(InvalidInputError, match='not supported yet'):
-        plan_grasp(obj, None, _options(3), hand=hands['three'], scene=Scene().with_support([0, 0, 1, 0.04]))
+
+
+@pytest.mark.parametrize('which', SPECS)
+def test_a_hand_in_a_scene_stays_above_the_table_and_out_of_the_wall(hands, which):
+    """A box 6 x 5 x 8 cm standing on a table (z = -0.04), a wall 2 cm beyond its +x face: every link of
+    every returned grasp and pre-grasp is above the table and outside the wall, by trimesh and the file."""
+    mesh = OBJECTS['box 6 x 5 x 8 cm']()
+    obj = object_from_arrays(mesh.vertices, mesh.faces)
+    wall = trimesh.creation.box(extents=(0.02, 0.4, 0.3),
+                                transform=trimesh.transformations.translation_matrix((0.06, 0.0, 0.1)))
+    scene = Scene.from_dict({'support_planes': [[0, 0, 1, 0.04]], 'collision_objects': [
+        {'id': 'wall', 'pose': {'position': [0.06, 0.0, 0.1]},
+         'primitives': [{'type': 'box', 'dimensions': [0.02, 0.4, 0.3]}]}]})
+    urdf, tips = HANDS / SPECS[which][0], SPECS[which][1]
+    result = plan_grasp(obj, None, _options(len(tips), max_grasps=2, max_planning_time=5.0),
+                        hand=hands[which], scene=scene)
+    assert result.success, result.message
+    for grasp in result.grasps:
+        h = grasp.hand
+        for position, joints in ((h.position, h.positions), (h.pre_grasp_position, h.pre_grasp_positions)):
+            q = np.concatenate([position, h.orientation, joints])
+            for link, points in _link_surfaces(urdf, q).items():
+                assert points[:, 2].min() > -0.04 - 1e-3, f'{link} below the table'
+                assert trimesh.proximity.signed_distance(wall, points).max() <= 1e-3, f'{link} in the wall'
+        assert (grasp.contact_points[:, 2] > -0.04 + RADIUS - 1e-3).all()   # no fingertip on the table
 
 
 def test_plans_in_two_threads_at_once_agree_with_one_alone(hands):
