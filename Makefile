@@ -49,7 +49,7 @@ benchmark: build
 
 # The README's picture, headless (matplotlib's Agg canvas): no ROS, the venv's library.
 figure: venv
-	$(PY) tools/readme_figure.py docs/images/ranked-grasp.png
+	$(PY) tools/readme_figure.py docs/images/ranked-grasp.png docs/images/hand-grasp.png
 
 clean:
 	rm -rf build install log .pytest_cache *.egg-info benchmark_results.json

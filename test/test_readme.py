@@ -147,8 +147,37 @@ def test_the_readme_picture_is_a_verified_grasp_drawn_headless_by_make_figure(tm
     pixels = imread(tmp_path / 'figure.png')
     assert pixels.shape[:2] == (650, 750) and pixels[..., :3].std() > 0.05
     makefile = (ROOT / 'Makefile').read_text()
-    assert re.search(r'^figure: venv\n\t\$\(PY\) tools/readme_figure\.py docs/images/ranked-grasp\.png$',
-                     makefile, flags=re.M)
+    assert re.search(r'^figure: venv\n\t\$\(PY\) tools/readme_figure\.py docs/images/ranked-grasp\.png '
+                     r'docs/images/hand-grasp\.png$', makefile, flags=re.M)
     top = '\n'.join(README.read_text().splitlines()[:20])
     assert '](docs/images/ranked-grasp.png)' in top
     assert (ROOT / 'docs' / 'images' / 'ranked-grasp.png').is_file()
+
+
+def test_the_readme_hand_picture_is_a_hand_grasp_checked_from_the_urdf(tmp_path):
+    """The hand picture of ``make figure``: the four-finger test hand on the can, each fingertip ball on its
+    contact by a Pinocchio model of the file, the closure by the margin LP, the picture not blank and in
+    the README."""
+    import numpy as np
+    import pinocchio as pin
+    from matplotlib.image import imread
+
+    from formclosure_ros.solver.verification import contact_problems
+    spec = importlib.util.spec_from_file_location('readme_figure', ROOT / 'tools' / 'readme_figure.py')
+    figure = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(figure)
+    result, fig = figure.render_hand(tmp_path / 'hand.png')
+    assert result.success and result.hand is not None
+    urdf = ROOT / 'hands' / 'four_finger_hand.urdf'
+    model = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
+    data = model.createData()
+    h = result.hand
+    pin.framesForwardKinematics(model, data, np.concatenate([h.position, h.orientation, h.positions]))
+    centres = np.array([data.oMf[model.getFrameId(link)].translation for link in h.fingers])
+    assert np.abs(np.linalg.norm(centres - result.contact_points, axis=1) - 0.009).max() < 1e-3
+    assert not contact_problems(figure.can(), result.face_indices, result.contact_points, result.torque_scale,
+                                figure.HAND_OPTIONS)
+    pixels = imread(tmp_path / 'hand.png')
+    assert pixels.shape[:2] == (650, 750) and pixels[..., :3].std() > 0.05
+    assert '](docs/images/hand-grasp.png)' in README.read_text()
+    assert (ROOT / 'docs' / 'images' / 'hand-grasp.png').is_file()

@@ -1,6 +1,7 @@
 """The README's picture: the best of three ranked grasps of four fingertips on a bottle standing on a table.
 
-    python tools/readme_figure.py [OUT.png]        (make figure: docs/images/ranked-grasp.png)
+    python tools/readme_figure.py [OUT.png [HAND.png]]
+        (make figure: docs/images/ranked-grasp.png and docs/images/hand-grasp.png)
 
 Headless (matplotlib's Agg canvas, no display). The bottle is a solid of revolution of 20 flat sides,
 22.5 cm tall and 7.4 cm wide, standing on the plane z = 0 (a support: no contact on it or near it);
@@ -28,6 +29,9 @@ PROFILE = ((0.0, 0.0), (0.034, 0.0), (0.037, 0.006), (0.037, 0.13), (0.032, 0.15
            (0.0135, 0.19), (0.0135, 0.215), (0.015, 0.218), (0.015, 0.225), (0.0, 0.225))
 OPTIONS = PlanOptions(finger_count=4, friction_coefficient=0.5, fingertip_radius=0.008, max_grasps=3)
 TABLE = (0.0, 0.0, 1.0, 0.0)  # z >= 0
+HAND_FIGURE = ROOT / "docs" / "images" / "hand-grasp.png"
+HAND_TIPS = ("finger0_tip", "finger1_tip", "finger2_tip", "thumb_tip")
+HAND_OPTIONS = PlanOptions(finger_count=4, friction_coefficient=0.5, fingertip_radius=0.009, max_grasps=3)
 
 
 def bottle() -> GraspObject:
@@ -48,7 +52,31 @@ def render(path: str | pathlib.Path = FIGURE):
     return result, plot_grasp(obj, result, OPTIONS, path, title=title, scene=scene)
 
 
+def can() -> GraspObject:
+    """A can 6.6 cm wide and 11 cm tall (24 flat sides) standing on the plane z = 0."""
+    mesh = trimesh.creation.cylinder(0.033, 0.11, sections=24)
+    mesh.apply_translation((0.0, 0.0, 0.055))
+    return object_from_arrays(mesh.vertices, mesh.faces, name="can")
+
+
+def render_hand(path: str | pathlib.Path = HAND_FIGURE):
+    """The four-finger test hand on a can standing on the table: plan and draw."""
+    from formclosure_ros.hand.model import HandModel
+    hand = HandModel.load(str(ROOT / "hands" / "four_finger_hand.urdf"), HAND_TIPS, fingertip_radius=0.009)
+    obj, scene = can(), Scene().with_support(TABLE)
+    result = plan_grasp(obj, None, HAND_OPTIONS, scene=scene, hand=hand)
+    if not result.success:
+        raise RuntimeError(f"no hand grasp to draw: {result.message}")
+    title = (f"the four-finger test hand's best of {len(result.grasps)} grasps: epsilon {result.epsilon:.3g}"
+             f"\na can of 6.6 x 11 cm on a table, mu = {HAND_OPTIONS.friction_coefficient:g}")
+    return result, plot_grasp(obj, result, HAND_OPTIONS, path, title=title, scene=scene, hand=hand,
+                              view=(25.0, 35.0))
+
+
 if __name__ == "__main__":
     out = sys.argv[1] if len(sys.argv) > 1 else FIGURE
     result, _ = render(out)
     print(f"{out}: {result.message}")
+    if len(sys.argv) > 2:
+        result, _ = render_hand(sys.argv[2])
+        print(f"{sys.argv[2]}: {result.message}")

@@ -169,7 +169,7 @@ def plan(args: argparse.Namespace) -> int:
     if args.plot is not None:
         from formclosure_ros.cli.plotting import plot_plan  # imports matplotlib: only when asked for
         try:
-            plot_plan(obj, result, options, args.plot, scene)
+            plot_plan(obj, result, options, args.plot, scene, hand)
         except OSError as exc:
             raise InvalidInputError(f"cannot write plot file {args.plot}: {exc.strerror or exc}") from None
     if args.json:

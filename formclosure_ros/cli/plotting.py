@@ -21,7 +21,7 @@ CONE_LENGTH = 0.25
 
 
 def plot_plan(obj: GraspObject, result: PlanResult, options: PlanOptions, path: str | os.PathLike,
-              scene=None):
+              scene=None, hand=None):
     """Write a two-panel figure of a plan to ``path`` (PNG); returns the figure.
 
     Left: ``|PO| - |PQ|`` against the iteration, one line per start of each face set, with the zero
@@ -41,6 +41,8 @@ def plot_plan(obj: GraspObject, result: PlanResult, options: PlanOptions, path: 
         Output file.
     scene
         The plan's :class:`~formclosure_ros.scene.model.Scene`, or None.
+    hand
+        The plan's :class:`~formclosure_ros.hand.model.HandModel`, or None.
     """
     from matplotlib.ticker import MaxNLocator
 
@@ -48,7 +50,7 @@ def plot_plan(obj: GraspObject, result: PlanResult, options: PlanOptions, path: 
     ax = fig.add_subplot(1, 2, 1)
     _plot_history(ax, result)
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    draw_grasp(fig.add_subplot(1, 2, 2, projection="3d"), obj, result, options, scene)
+    draw_grasp(fig.add_subplot(1, 2, 2, projection="3d"), obj, result, options, scene, hand)
     name = os.path.basename(obj.path) if obj.path else "mesh"
     fig.suptitle(f"{name}: {result.status.value}, {result.iterations} iteration(s), "
                  f"epsilon = {result.epsilon:.3g}")
@@ -58,12 +60,12 @@ def plot_plan(obj: GraspObject, result: PlanResult, options: PlanOptions, path: 
 
 
 def plot_grasp(obj: GraspObject, result: PlanResult, options: PlanOptions, path: str | os.PathLike,
-               title: str = "", scene=None, view: tuple[float, float] = (22.0, -60.0)):
+               title: str = "", scene=None, view: tuple[float, float] = (22.0, -60.0), hand=None):
     """Write a figure of the grasp alone (:func:`draw_grasp`, seen from ``view``: elevation and azimuth
     in degrees) to ``path`` (PNG); returns the figure."""
     fig = _figure((7.5, 6.5))
     ax = fig.add_subplot(1, 1, 1, projection="3d")
-    draw_grasp(ax, obj, result, options, scene)
+    draw_grasp(ax, obj, result, options, scene, hand)
     ax.view_init(*view)
     if title:
         ax.set_title(title)
@@ -81,9 +83,12 @@ def _figure(size):
     return fig
 
 
-def draw_grasp(ax3, obj: GraspObject, result: PlanResult, options: PlanOptions, scene=None) -> None:
+def draw_grasp(ax3, obj: GraspObject, result: PlanResult, options: PlanOptions, scene=None,
+               hand=None) -> None:
     """The mesh, the chosen faces, the contact points, their linearized friction cones, the fingertips
-    (spheres of ``fingertip_radius``) and their approaches, on a 3D axes with equal scales.
+    (spheres of ``fingertip_radius``) and their approaches, on a 3D axes with equal scales; with the
+    ``hand`` (a :class:`~formclosure_ros.hand.model.HandModel`) of a hand grasp, its links at the grasp's
+    posture.
 
     Each cone edge ``s_jl`` (the force the finger can apply, pointing into the object) is drawn as a
     segment of length ``CONE_LENGTH * characteristic_length`` that *ends* at the contact point, so the
@@ -133,6 +138,12 @@ def draw_grasp(ax3, obj: GraspObject, result: PlanResult, options: PlanOptions, 
             sx, sy, sz = np.asarray(shape.vertices, dtype=float).T
             ax3.plot_trisurf(sx, sy, sz, triangles=shape.faces, color="tab:brown", alpha=0.25,
                              edgecolor="none")
+    if hand is not None and result.hand is not None:
+        for k, shape in enumerate(_hand_meshes(hand, result.hand)):
+            hx, hy, hz = np.asarray(shape.vertices, dtype=float).T
+            ax3.plot_trisurf(hx, hy, hz, triangles=shape.faces, color="tab:cyan", alpha=0.35,
+                             edgecolor="none", label="the hand" if k == 0 else None)
+            extent.append(shape.vertices)
     if len(points):
         ax3.scatter(*points.T, color="tab:red", s=25, depthshade=False, label="contact points")
         ax3.legend(loc="upper left", fontsize=8)
@@ -183,6 +194,27 @@ def _equal_axes(ax, points: np.ndarray) -> None:
     ax.set_ylim(centre[1] - half, centre[1] + half)
     ax.set_zlim(centre[2] - half, centre[2] + half)
     ax.set_box_aspect((1, 1, 1))
+
+
+def _hand_meshes(hand, posture) -> list:
+    """The hand's link shapes at a grasp's posture, as trimesh meshes."""
+    import trimesh
+    q = np.concatenate([posture.position, posture.orientation, posture.positions])
+    out = []
+    for shape in hand.link_shapes(q):
+        d = shape.dimensions
+        if shape.kind == "box":
+            mesh = trimesh.creation.box(extents=d)
+        elif shape.kind == "cylinder":
+            mesh = trimesh.creation.cylinder(radius=d[1], height=d[0], sections=16)
+        elif shape.kind == "sphere":
+            mesh = trimesh.creation.icosphere(1, radius=d[0])
+        else:
+            mesh = trimesh.load(shape.mesh_path, force="mesh")
+            mesh.apply_scale(d)
+        mesh.apply_transform(shape.pose)
+        out.append(mesh)
+    return out
 
 
 def _scene_meshes(scene, obj: GraspObject) -> list:
