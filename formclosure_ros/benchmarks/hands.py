@@ -9,8 +9,8 @@ the hand's span (:attr:`~formclosure_ros.hand.model.HandModel.span`, the open ha
 Per case: whether a grasp was found, the time to the first (``first_grasp``), and the independent check of
 it: a Pinocchio model of the URDF alone puts each fingertip ball touching the object at its contact
 (within 1 mm, by trimesh's closest point), no link's collision geometry (sampled by trimesh) deeper than
-1 mm in the object (trimesh's signed distance; at the grasp and at the pre-grasp), joints within the
-file's limits, and the closure check of
+1 mm in the object (inside by the generalized winding number, as deep as trimesh's distance to the
+surface; at the grasp and at the pre-grasp), joints within the file's limits, and the closure check of
 :func:`~formclosure_ros.solver.verification.contact_problems`.  The targets: a grasp for at least 80% of
 the objects, median first grasp at most 1 s, no false claim.
 """
@@ -33,7 +33,7 @@ from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.geometry.mesh import object_from_mesh
 from formclosure_ros.hand.model import HandModel
 from formclosure_ros.planning.request import plan_grasp
-from formclosure_ros.solver.verification import contact_problems
+from formclosure_ros.solver.verification import contact_problems, winding_number
 
 HANDS_DIR = Path(__file__).resolve().parents[2] / "hands"
 #: The test hands: (name, URDF, fingertip links, fingertip radius).
@@ -85,10 +85,20 @@ def posture_problems(urdf: str, radius: float, posture, contacts: np.ndarray, me
             if points is None:
                 continue
             points = points @ gdata.oMg[k].rotation.T + gdata.oMg[k].translation
-            depth = trimesh.proximity.signed_distance(mesh, points).max()
+            depth = _depth(mesh, points)
             if depth > 1e-3 + 1e-9:
                 problems.append(f"{what}: {model.frames[g.parentFrame].name} {depth:.2e} m inside")
     return problems
+
+
+def _depth(mesh: trimesh.Trimesh, points: np.ndarray) -> float:
+    """The deepest of ``points`` inside the mesh's solid: inside by the generalized winding number (right
+    for soups of open surfaces too, where a ray's sign is not), as deep as its distance to the surface."""
+    inside = winding_number(mesh.vertices, mesh.faces, points) > 0.5
+    if not inside.any():
+        return 0.0
+    _, distance, _ = trimesh.proximity.closest_point(mesh, points[inside])
+    return float(distance.max())
 
 
 def _surface_points(shape, seed: int) -> np.ndarray | None:
@@ -132,7 +142,9 @@ def run(quick: bool = False, extra: tuple | None = None) -> dict:
                 rows.append({"hand": name, "object": object_name, "size": share, "error": None,
                              "found": result.success, "first_grasp_s": result.timings.get("first_grasp"),
                              "epsilon": float(result.epsilon), "false_claim": bool(problems),
-                             "problems": problems, "rejected": dict(result.hand_rejections)})
+                             "problems": problems, "rejected": dict(result.hand_rejections),
+                             "contacts": np.asarray(result.contact_points).tolist(),
+                             "hand_posture": None if result.hand is None else result.hand.to_dict()})
     return {"cases": rows, "summary": {name: summary([r for r in rows if r["hand"] == name])
                                        for name, *_ in hands}}
 

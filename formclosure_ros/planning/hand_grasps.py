@@ -9,7 +9,8 @@ Each candidate is drawn as a hand would be brought to the object:
    the object (and of the scene);
 2. **a closing** from the open hand toward a random closed one
    (:func:`~formclosure_ros.hand.closing.close_fingers`): every finger stops where its fingertip sphere
-   meets the surface; a finger that meets nothing rejects the draw;
+   meets the surface; a finger that meets nothing closes again along another random path (the others
+   stay), up to ``FINGER_RETRIES`` times, and then rejects the draw;
 3. **the contacts**: each fingertip's nearest point of the contact regions, on its face, in finger order
    (two fingers may share a face); form closure by Liu's test (eqs. 5-8) with the faces' normals and
    with the robust cones of contacts near an edge (:mod:`formclosure_ros.planning.robust`), epsilon by
@@ -70,6 +71,8 @@ BACK_OFF_EXTRA = 0.8
 #: The pre-grasp's distance back along the approach axis, relative to the hand's span, when the options
 #: give no ``approach_distance``.
 PRE_GRASP_SHARE = 0.25
+#: Closings again of the fingers that met nothing (each finger's chain is its own: the others stay).
+FINGER_RETRIES = 3
 #: Seconds the paper's search may take to move a closing's contacts that are not form closure.
 SEARCH_TIME = 0.05
 #: Angle (radians) by which the approach axis is tilted at random off the surface's inward normal, at most.
@@ -120,6 +123,15 @@ class HandGraspSearch:
             return self._reject("clearance")
         start[:7] = end[:7] = wrist
         closing = close_fingers(hand, start, end, self.surface)
+        for _ in range(FINGER_RETRIES):   # the fingers that met nothing close again, along other paths
+            if closing.touched.all():
+                break
+            again, other = self._preshape(rng)
+            retry_start, retry_end = closing.q.copy(), closing.q.copy()
+            for k in np.flatnonzero(~closing.touched):
+                ids = 7 + np.asarray(hand.finger_joints[k], dtype=int)
+                retry_start[ids], retry_end[ids] = again[ids], other[ids]
+            closing = close_fingers(hand, retry_start, retry_end, self.surface)
         if not closing.touched.all():
             return self._reject("reach")
         _, points, triangles = self.surface.nearest(hand.fingertip_centres(closing.q))
