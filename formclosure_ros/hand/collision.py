@@ -14,6 +14,7 @@ import pinocchio as pin
 
 from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.geometry.solid import INSIDE, WindingSolid
+from formclosure_ros.hand.closing import SurfaceDistance
 from formclosure_ros.hand.model import HandModel
 
 #: Contacts asked of coal per link (the deepest is the link's penetration).
@@ -57,9 +58,22 @@ class HandCollision:
         self._surface.addTriangles(T)
         self._surface.endModel()
         self._solid = WindingSolid(V, T)
+        self._distance = SurfaceDistance(V[T])
         frames = hand.model.frames
         #: The link of each collision geometry, in the geometry model's order.
         self.links = tuple(frames[g.parentFrame].name for g in self._geometry.geometryObjects)
+        self._samples = [_surface_samples(g.geometry, k)
+                         for k, g in enumerate(self._geometry.geometryObjects)]
+
+    def _sampled_depth(self, i: int, placement) -> float:
+        points = self._samples[i]
+        if points is None:
+            return 0.0
+        points = points @ placement.rotation.T + placement.translation
+        inside = self._solid.winding(points) > INSIDE
+        if not inside.any():
+            return 0.0
+        return float(np.abs(self._distance.nearest(points[inside])[0]).max())
 
     @property
     def _datas(self) -> tuple[pin.Data, pin.GeometryData]:
@@ -87,11 +101,13 @@ class HandCollision:
                     found[link] = max(found.get(link, 0.0), depth, 1e-12)
         return found
 
-    def penetrations(self, q: np.ndarray, skip: Sequence[str] = ()) -> dict[str, float]:
+    def penetrations(self, q: np.ndarray, skip: Sequence[str] = (), exact: bool = True) -> dict[str, float]:
         """Depth (metres) by which each link but those in ``skip`` enters the object at configuration
-        ``q``, for the links that do: the deepest of coal's contacts with the object's triangles, or
-        ``inf`` for a link whose geometry's origin is inside the solid (winding number above 1/2)
-        without touching its surface."""
+        ``q``, for the links that do: for a link that coal finds crossing the object's triangles, the
+        deeper of coal's contacts and of the points sampled over the link's surface that are inside the
+        solid (winding number above 1/2; their distance to the surface); ``inf`` for a link whose
+        geometry's origin is inside the solid without crossing its surface.  Without ``exact``, coal's
+        depth alone (enough to say which links touch)."""
         model_data, data = self._datas
         pin.updateGeometryPlacements(self._hand.model, model_data, self._geometry, data,
                                      np.asarray(q, dtype=float))
@@ -106,12 +122,38 @@ class HandCollision:
                 continue
             result = coal.CollisionResult()
             if coal.collide(shape.geometry, data.oMg[i], self._surface, identity, request, result):
+                # coal's depth is per triangle (a link can leave a triangle sideways while deeper in the
+                # solid): the deepest of points over the link's surface, inside by the winding number
                 depth = max((-c.penetration_depth for c in result.getContacts()), default=0.0)
+                if exact:
+                    depth = max(depth, self._sampled_depth(i, data.oMg[i]))
             else:
                 depth = math.inf if inside[i] else 0.0
             if depth > 0.0:
                 found[link] = max(found.get(link, 0.0), depth)
         return found
+
+
+#: Points sampled per square centimetre of a link's collision geometry, for its depth in the object.
+SAMPLE_DENSITY = 40.0
+
+
+def _surface_samples(shape, seed: int) -> np.ndarray | None:
+    """Points on a collision shape's surface in its own frame (its vertices and an even sampling), or
+    None for a shape of another kind."""
+    import trimesh
+    if hasattr(shape, "halfSide"):
+        mesh = trimesh.creation.box(extents=2 * np.asarray(shape.halfSide))
+    elif hasattr(shape, "halfLength"):
+        mesh = trimesh.creation.cylinder(shape.radius, 2 * shape.halfLength, sections=32)
+    elif hasattr(shape, "radius"):
+        mesh = trimesh.creation.icosphere(3, radius=shape.radius)
+    elif hasattr(shape, "num_vertices") and shape.num_vertices:
+        return np.array([np.asarray(shape.vertices(i), dtype=float) for i in range(shape.num_vertices)])
+    else:
+        return None
+    count = int(min(2000, max(50, SAMPLE_DENSITY * mesh.area * 1e4)))
+    return np.vstack([mesh.vertices, trimesh.sample.sample_surface_even(mesh, count, seed=seed)[0]])
 
 
 def scene_obstacles(scene) -> list[tuple[object, "coal.Transform3s"]]:

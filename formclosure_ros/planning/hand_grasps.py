@@ -156,15 +156,15 @@ class HandGraspSearch:
         pre = start.copy()
         pre[:3] = q[:3] - self.approach * axis
         pre[3:7] = q[3:7]
-        if self._deepest(pre) > 0.0:
+        if self._deepest(pre, exact=False) > 0.0:
             return self._reject("approach")
         return _Candidate(tuple(int(f) for f in faces), points, epsilon, q, pre, axis, self.approach,
                           float(deepest))
 
-    def _deepest(self, q: np.ndarray) -> float:
+    def _deepest(self, q: np.ndarray, exact: bool = True) -> float:
         """The deepest any link enters the object or the scene at ``q`` (0: none touches), the fingertip
-        spheres in the scene included."""
-        deepest = max(self.collision.penetrations(q).values(), default=0.0)
+        spheres in the scene included; without ``exact``, positive exactly when one does."""
+        deepest = max(self.collision.penetrations(q, exact=exact).values(), default=0.0)
         if self.obstacles:
             deepest = max(deepest, *self.collision.obstacle_penetrations(q, self.obstacles).values(), 0.0)
             tips = self.scene.distance(self.hand.fingertip_centres(q)) - self.hand.fingertip_radius
@@ -211,7 +211,7 @@ class HandGraspSearch:
         step = (self.length + hand.span) / BACK_OFF_STEPS
         for k in range(BACK_OFF_STEPS + 1):
             q[:3] = root - k * step * axis
-            if self._deepest(q) == 0.0:
+            if self._deepest(q, exact=False) == 0.0:
                 break
         else:
             return None
@@ -219,7 +219,7 @@ class HandGraspSearch:
             low, high = k - 1.0, float(k)
             for _ in range(BACK_OFF_HALVINGS):
                 q[:3] = root - 0.5 * (low + high) * step * axis
-                if self._deepest(q) > 0.0:
+                if self._deepest(q, exact=False) > 0.0:
                     low = 0.5 * (low + high)
                 else:
                     high = 0.5 * (low + high)

@@ -50,7 +50,9 @@ def test_the_depth_of_a_fingertip_pressing_into_a_face(hand):
 def test_a_palm_in_the_object_and_links_wholly_inside_it(hand):
     cube = _box((0.06, 0.06, 0.06), (0, 0, 0))  # the palm (9 x 9 x 2 cm) crosses its faces
     found = HandCollision(hand, cube.vertices, cube.faces).penetrations(hand.neutral())
-    assert found['palm'] == pytest.approx(0.015, abs=1e-6)  # its half width 4.5 cm, the cube's 3 cm
+    # the deepest point of the palm in the cube: the middle of its faces at z = +-1 cm, 2 cm under the
+    # cube's faces at z = +-3 cm (deeper than coal's 1.5 cm, the shortest move that separates them)
+    assert found['palm'] == pytest.approx(0.02, abs=1e-4)
     room = _box((1.0, 1.0, 1.0), (0, 0, 0))  # the whole hand inside: no surface crossed, every link inside
     inside = HandCollision(hand, room.vertices, room.faces).penetrations(hand.neutral())
     assert set(inside) == set(HandCollision(hand, room.vertices, room.faces).links)
