@@ -52,7 +52,7 @@ from formclosure_ros.planning.robust import robust_mu
 from formclosure_ros.planning.sampling import SurfaceSampler, surface_geometry
 from formclosure_ros.scene.model import Scene
 from formclosure_ros.solver.closure import shared_test
-from formclosure_ros.solver.planner import cached_planner
+from formclosure_ros.solver.planner import IterationCallback, cached_planner
 from formclosure_ros.solver.quality import ferrari_canny_epsilon
 from formclosure_ros.solver.wrenches import edge_wrenches, narrowed_cones
 
@@ -298,14 +298,15 @@ def hand_collision(obj: GraspObject, hand: HandModel) -> HandCollision:
 
 
 def plan_with_hand(obj: GraspObject, hand: HandModel, options: PlanOptions, budget: Budget | None = None,
-                   on_grasp: Callable[[PlanResult], None] | None = None, scene: Scene | None = None
-                   ) -> PlanResult:
+                   on_grasp: Callable[[PlanResult], None] | None = None, scene: Scene | None = None,
+                   callback: IterationCallback | None = None) -> PlanResult:
     """The ranked hand-feasible form-closure grasps of ``hand`` on ``obj`` (see the module docstring).
 
     Each grasp's contacts are in finger order (``face_indices[k]`` is finger ``k``'s face) and carries
     its :class:`~formclosure_ros.common.result.HandPosture`.  The result's ``hand_rejections`` counts the
-    draws rejected, by reason.  With a ``scene``, no link (and no fingertip sphere) may enter its obstacles
-    or go below its support planes either.
+    draws rejected, by reason; ``callback`` is called with the record of each grasp found (``qp_status``
+    ``"hand closing"``), ``on_grasp`` with each that raises the best.  With a ``scene``, no link (and no
+    fingertip sphere) may enter its obstacles or go below its support planes either.
     """
     budget = Budget.of(budget, options.max_planning_time)
     t0 = time.perf_counter()
@@ -332,6 +333,8 @@ def plan_with_hand(obj: GraspObject, hand: HandModel, options: PlanOptions, budg
             best, since = result.epsilon, 0
             if on_grasp is not None:
                 on_grasp(result)
+        if callback is not None:
+            callback(result.history[-1])
     rejected = {k: v for k, v in search.rejected.items() if v}
     reasons = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in rejected.items()) or "none"
     words = (f"{draws} closing(s) of the hand {hand.name!r}, {len(found)} hand-feasible form-closure "

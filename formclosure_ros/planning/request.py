@@ -84,7 +84,8 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
         For unusable faces or initial points (and initial points without faces).
     """
     if hand is not None:
-        result = _hand_plan(obj, face_indices, options, initial_points, budget, on_grasp, scene, hand)
+        result = _hand_plan(obj, face_indices, options, initial_points, budget, callback, on_grasp, scene,
+                            hand)
         return with_object_notes(result, obj)
     fingertip = Fingertip.of(options)
     if not fingertip.active and (scene is None or scene.empty):
@@ -120,12 +121,12 @@ def plan_grasp(obj: GraspObject, face_indices: Sequence[int] | None = None,
     return with_object_notes(result, obj)
 
 
-def _hand_plan(obj, face_indices, options: PlanOptions, initial_points, budget, on_grasp, scene,
+def _hand_plan(obj, face_indices, options: PlanOptions, initial_points, budget, callback, on_grasp, scene,
                hand: HandModel) -> PlanResult:
     if not _automatic(face_indices) or initial_points is not None:
         raise InvalidInputError("with a hand the faces are where its fingertips arrive: give no face_indices "
                                 "or initial_points")
-    return plan_with_hand(obj, hand, options, budget, on_grasp, scene)
+    return plan_with_hand(obj, hand, options, budget, on_grasp, scene, callback)
 
 
 def _admissible_only(result: PlanResult, faces) -> PlanResult:

@@ -74,3 +74,21 @@ def test_a_hand_that_cannot_be_loaded_is_refused_when_set(ros):
     plain = ros.plan()
     assert plain.success and plain.grasps[0].grasp_pose.header.frame_id == ''   # no hand: empty fields
     assert list(plain.grasps[0].grasp_posture.joint_names) == [] and list(plain.rejected_reasons) == []
+
+
+def test_a_hand_goal_gets_feedback_and_a_result_with_the_hands_fields(planner_graph, tmp_path):
+    box = tmp_path / 'box.stl'
+    trimesh.creation.box(extents=(0.06, 0.05, 0.08)).export(box)
+    ros = planner_graph(overrides=[Parameter('hand_description', value=URDF.read_text()),   # the URDF's text
+                                   Parameter('fingertip_links', value=TIPS),
+                                   Parameter('fingertip_radius', value=RADIUS)])
+    feedback = []
+    handle = ros.send_goal(feedback=feedback.append, mesh_path=str(box),
+                           options=_options(friction_coefficient=0.5, max_planning_time=5.0))
+    assert handle.accepted
+    status, result = ros.goal_result(handle)
+    assert result.success, result.message
+    assert list(result.grasps[0].finger_links) == TIPS and result.grasps[0].grasp_pose.header.frame_id
+    assert len(result.grasps[0].grasp_posture.points[0].positions) == 9
+    assert sum(result.rejected_counts) >= 0 and len(result.rejected_reasons) == len(result.rejected_counts)
+    assert any(f.feedback.best_epsilon > 0 for f in feedback)   # the hand's grasps as they are found
