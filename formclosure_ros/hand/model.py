@@ -31,6 +31,8 @@ MAX_STEPS = 300
 STARTS = 16
 #: Damping of the steps that turn the fingertip links' z axes (in the positions' null space).
 DIRECTION_DAMPING = 0.1
+#: A step under this (radians or metres per joint) on the targets ends a descent that turns the axes.
+SETTLED = 1e-4
 
 
 @dataclass(frozen=True)
@@ -305,6 +307,8 @@ class HandModel:
                 AN = A @ free
                 damped = AN @ AN.T + DIRECTION_DAMPING ** 2 * np.eye(len(turn))
                 dv = dv + free @ (AN.T @ np.linalg.solve(damped, turn - A @ dv))
+                if np.linalg.norm(residual, axis=1).max() < REACH_TOLERANCE and np.abs(dv).max() < SETTLED:
+                    break   # on the targets, and the axes turn no more
             q = pin.integrate(model, q, dv)
             q[7:] = np.clip(q[7:], self.lower, self.upper)
         if directions is not None:  # the joint limits may have traded positions for directions: back

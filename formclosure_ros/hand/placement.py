@@ -17,8 +17,9 @@ from formclosure_ros.hand.model import REACH_TOLERANCE, HandModel
 MAX_PENETRATION = 1e-3
 #: Finger-to-contact assignments tried at most (all of them for up to 4 fingers).
 MAX_ASSIGNMENTS = 24
-#: Descents per assignment from random wrists (:meth:`HandModel.reach_anyhow`), after the seeded ones.
-STARTS = 8
+#: Tries (an assignment and a wrist start) descended at most, the most promising first, and the steps of
+#: each descent that also turns the fingertip links toward the normals (then the positions alone finish).
+MAX_TRIES, PLACEMENT_STEPS = 12, 300
 #: Turns of the palm about its own axis in the seeded wrist starts.
 SPINS = 3
 
@@ -46,11 +47,14 @@ class HandPlacement:
 
 
 def place_hand(hand: HandModel, collision: HandCollision, contact_points: np.ndarray, normals: np.ndarray,
-               rng: np.random.Generator, max_penetration: float = MAX_PENETRATION
+               max_penetration: float = MAX_PENETRATION, max_tries: int = MAX_TRIES
                ) -> tuple[HandPlacement | None, dict[str, int]]:
     """The hand on the contacts ``(fingers, 3)`` with outward unit ``normals`` ``(fingers, 3)``, or None;
-    and how many finger-to-contact assignments were rejected, by reason (``reach``: a fingertip not on
-    its contact within the joint limits; ``collision``: a link deeper than ``max_penetration``).
+    and how many tries were rejected, by reason (``reach``: a fingertip not on its contact within the
+    joint limits; ``collision``: a link deeper than ``max_penetration``).
+
+    A try is a finger-to-contact assignment and a seeded wrist start (:func:`_wrist_starts`); the
+    ``max_tries`` whose start puts the fingertips nearest their targets are tried, nearest first.
 
     Each fingertip's centre is put at ``contact + fingertip_radius * normal`` and its link's z axis
     turned along ``-normal`` (the finger comes in along the inward normal)."""
@@ -60,22 +64,25 @@ def place_hand(hand: HandModel, collision: HandCollision, contact_points: np.nda
         raise ValueError(f"{len(points)} contacts for a hand of {hand.fingers} fingers")
     centres = points + hand.fingertip_radius * normals
     rejected = {"reach": 0, "collision": 0}
+    starts = _wrist_starts(hand, centres)
+    tries = []   # (how far the start's fingertips are from the targets, assignment, start)
     for assignment in itertools.islice(itertools.permutations(range(hand.fingers)), MAX_ASSIGNMENTS):
         order = list(assignment)
-        reason = "reach"
-        for q0 in (*_wrist_starts(hand, centres), None):
-            if q0 is None:  # the seeds failed: random wrists
-                q, errors = hand.reach_anyhow(centres[order], rng, starts=STARTS, directions=-normals[order])
-            else:
-                q, errors = hand.reach(centres[order], q0, directions=-normals[order])
-            if errors.max() >= REACH_TOLERANCE:
-                continue
-            deepest = max(collision.penetrations(q).values(), default=0.0)
-            if deepest > max_penetration:
-                reason = "collision"
-                continue
-            return HandPlacement(tuple(assignment), q, errors, float(deepest)), rejected
-        rejected[reason] += 1
+        for q0 in starts:
+            tries.append((float(np.linalg.norm(hand.fingertip_centres(q0) - centres[order], axis=1).sum()),
+                          tuple(assignment), q0))
+    tries.sort(key=lambda t: t[0])
+    for _, assignment, q0 in tries[:max_tries]:
+        order = list(assignment)
+        q, errors = hand.reach(centres[order], q0, steps=PLACEMENT_STEPS, directions=-normals[order])
+        if errors.max() >= REACH_TOLERANCE:
+            rejected["reach"] += 1
+            continue
+        deepest = max(collision.penetrations(q).values(), default=0.0)
+        if deepest > max_penetration:
+            rejected["collision"] += 1
+            continue
+        return HandPlacement(assignment, q, errors, float(deepest)), rejected
     return None, rejected
 
 

@@ -14,12 +14,18 @@ Each candidate is drawn as a hand would be brought to the object:
 3. **the contacts**: each fingertip's nearest point of the contact regions, on its face, in finger order
    (two fingers may share a face); form closure by Liu's test (eqs. 5-8) with the faces' normals and
    with the robust cones of contacts near an edge (:mod:`formclosure_ros.planning.robust`), epsilon by
-   Ferrari-Canny;
+   Ferrari-Canny; contacts that are not get the paper's search on their faces from where they are
+   (eqs. 9-13, its Approach 1) before the draw is dropped;
 4. **the placement**: damped least squares put each fingertip centre exactly at ``contact + r n``
    (:meth:`HandModel.reach`, joints within their limits), and no link may enter the object deeper than
    ``MAX_PENETRATION`` (:class:`~formclosure_ros.hand.collision.HandCollision`), nor into the scene's
    obstacles and supports; the pre-grasp is the open hand backed off ``approach`` along the axis, clear
    of them too.
+
+Once :data:`PLANNED_AFTER` closings are drawn, up to :data:`PLANNED_TIME` of the time goes to grasps of
+point fingertips that the paper's planner found (the request's own plan, without a hand), the hand put on
+it by inverse kinematics (:func:`~formclosure_ros.hand.placement.place_hand`) and checked the same way:
+small objects, which a closing hand sweeps past, are reached so.
 
 Draws go on until the budget or ``HAND_PATIENCE`` draws in a row without a better grasp (after
 ``max_grasps`` were found); the distinct grasps are ranked by epsilon.  Every rejected draw is counted by
@@ -47,6 +53,7 @@ from formclosure_ros.geometry.mesh import GraspObject
 from formclosure_ros.hand.closing import SurfaceDistance, close_fingers
 from formclosure_ros.hand.collision import HandCollision, scene_obstacles
 from formclosure_ros.hand.model import REACH_TOLERANCE, HandModel
+from formclosure_ros.hand.placement import place_hand
 from formclosure_ros.planning.ranked import distinct, ranked, same_grasp_distance
 from formclosure_ros.planning.robust import robust_mu
 from formclosure_ros.planning.sampling import SurfaceSampler, surface_geometry
@@ -71,6 +78,11 @@ BACK_OFF_EXTRA = 0.8
 #: The pre-grasp's distance back along the approach axis, relative to the hand's span, when the options
 #: give no ``approach_distance``.
 PRE_GRASP_SHARE = 0.25
+#: After ``PLANNED_AFTER`` closings, a draw is a grasp of point fingertips planned by the paper's method
+#: (the hand placed on it by inverse kinematics) instead of a closing while the time spent on those (their
+#: plan included) is under ``PLANNED_TIME`` of the time so far: a placement costs tens of closings. At
+#: most ``PLANNED_GRASPS`` of them, planned within ``PLANNED_SHARE`` of the budget left.
+PLANNED_AFTER, PLANNED_TIME, PLANNED_GRASPS, PLANNED_SHARE = 24, 0.3, 10, 0.2
 #: Closings again of the fingers that met nothing (each finger's chain is its own: the others stay).
 FINGER_RETRIES = 3
 #: Seconds the paper's search may take to move a closing's contacts that are not form closure.
@@ -136,8 +148,7 @@ class HandGraspSearch:
             return self._reject("reach")
         _, points, triangles = self.surface.nearest(hand.fingertip_centres(closing.q))
         faces = self.triangle_face[triangles]
-        gaps = np.linalg.norm(points[:, None] - points[None], axis=2)[np.triu_indices(len(points), 1)]
-        if gaps.min() < max(self.min_distance, 2.0 * hand.fingertip_radius):   # fingertips that overlap
+        if self._overlapping(faces, points):
             return self._reject("collision")
         epsilon = self._closure(faces, points)
         if epsilon is None:   # the paper's search on these faces, from these points (its Approach 1)
@@ -160,6 +171,44 @@ class HandGraspSearch:
             return self._reject("approach")
         return _Candidate(tuple(int(f) for f in faces), points, epsilon, q, pre, axis, self.approach,
                           float(deepest))
+
+    def placed(self, faces: np.ndarray, points: np.ndarray) -> _Candidate | None:
+        """The hand placed on a grasp of point contacts (one per finger, from the paper's planner):
+        :func:`~formclosure_ros.hand.placement.place_hand` chooses which finger takes which contact and
+        reaches them; then the same checks as a closing's, and the pre-grasp the open hand backed off
+        along its approach axis."""
+        hand = self.hand
+        normals = np.asarray(self.obj.faces.normals, dtype=float)[faces]
+        placement, rejected = place_hand(hand, self.collision, points, normals, MAX_PENETRATION)
+        if placement is None:
+            return self._reject("collision" if rejected["collision"] else "reach")
+        order = list(placement.contacts)
+        faces, points, q = faces[order], points[order], placement.q
+        if self._overlapping(faces, points):
+            return self._reject("collision")
+        deepest = self._deepest(q)
+        if deepest > MAX_PENETRATION:
+            return self._reject("collision")
+        axis = hand.palm_placement(q).rotation @ hand.approach_axis
+        pre = hand.configuration(0.0, q[:7])
+        pre[:3] = q[:3] - self.approach * axis
+        if self._deepest(pre, exact=False) > 0.0:
+            return self._reject("approach")
+        epsilon = self._closure(faces, points)
+        if epsilon is None:
+            return self._reject("closure")
+        return _Candidate(tuple(int(f) for f in faces), points, epsilon, q, pre, axis, self.approach,
+                          float(deepest))
+
+    def _overlapping(self, faces: np.ndarray, points: np.ndarray) -> bool:
+        """Two contacts closer than ``min_contact_distance``, or two fingertip spheres (on the contacts'
+        outward normals) that overlap."""
+        pairs = np.triu_indices(len(points), 1)
+        if np.linalg.norm(points[:, None] - points[None], axis=2)[pairs].min() < self.min_distance:
+            return True
+        centres = points + self.hand.fingertip_radius * np.asarray(self.obj.faces.normals, dtype=float)[faces]
+        gaps = np.linalg.norm(centres[:, None] - centres[None], axis=2)[pairs]
+        return bool(gaps.min() < 2.0 * self.hand.fingertip_radius * (1.0 - 1e-9))
 
     def _deepest(self, q: np.ndarray, exact: bool = True) -> float:
         """The deepest any link enters the object or the scene at ``q`` (0: none touches), the fingertip
@@ -299,14 +348,18 @@ def hand_collision(obj: GraspObject, hand: HandModel) -> HandCollision:
 
 def plan_with_hand(obj: GraspObject, hand: HandModel, options: PlanOptions, budget: Budget | None = None,
                    on_grasp: Callable[[PlanResult], None] | None = None, scene: Scene | None = None,
-                   callback: IterationCallback | None = None) -> PlanResult:
+                   callback: IterationCallback | None = None,
+                   plan_points: Callable[[PlanOptions, Budget], PlanResult] | None = None) -> PlanResult:
     """The ranked hand-feasible form-closure grasps of ``hand`` on ``obj`` (see the module docstring).
 
     Each grasp's contacts are in finger order (``face_indices[k]`` is finger ``k``'s face) and carries
     its :class:`~formclosure_ros.common.result.HandPosture`.  The result's ``hand_rejections`` counts the
     draws rejected, by reason; ``callback`` is called with the record of each grasp found (``qp_status``
-    ``"hand closing"``), ``on_grasp`` with each that raises the best.  With a ``scene``, no link (and no
-    fingertip sphere) may enter its obstacles or go below its support planes either.
+    ``"hand closing"``), ``on_grasp`` with each that raises the best.  ``plan_points(options, budget)``
+    plans grasps of point fingertips on the object (the request's planner): after :data:`PLANNED_AFTER`
+    draws, some place the hand on one of them instead of closing it (:data:`PLANNED_TIME`).  With a
+    ``scene``, no link (and no fingertip sphere) may enter its obstacles or go below its support planes
+    either.
     """
     budget = Budget.of(budget, options.max_planning_time)
     t0 = time.perf_counter()
@@ -315,12 +368,22 @@ def plan_with_hand(obj: GraspObject, hand: HandModel, options: PlanOptions, budg
     distance = same_grasp_distance(options, obj.characteristic_length)
     found: list[PlanResult] = []
     best, since, draws, first = 0.0, 0, 0, None
+    planned: list | None = None   # point grasps of the paper's planner, made when first wanted
+    placing = 0.0                 # the time spent on them
     while not budget.expired():
         if len(found) >= options.max_grasps and since >= HAND_PATIENCE:
             break
         draws += 1
         since += 1
-        candidate = search.draw(rng)
+        elapsed = time.perf_counter() - t0
+        if draws > PLANNED_AFTER and planned != [] and placing < PLANNED_TIME * elapsed:
+            t1 = time.perf_counter()
+            if planned is None:
+                planned = _point_grasps(plan_points, hand, options, budget) if plan_points else []
+            candidate = search.placed(*planned.pop(0)) if planned else None
+            placing += time.perf_counter() - t1
+        else:
+            candidate = search.draw(rng)
         if candidate is None:
             continue
         result = _as_result(obj, options, candidate, search.posture(candidate))
@@ -351,6 +414,17 @@ def plan_with_hand(obj: GraspObject, hand: HandModel, options: PlanOptions, budg
     base = dataclasses.replace(top, timings=timings, hand_rejections=rejected, detail=words,
                                starts_used=draws)
     return ranked(base, found, options.max_grasps, budget)
+
+
+def _point_grasps(plan_points: Callable[[PlanOptions, Budget], PlanResult], hand: HandModel,
+                  options: PlanOptions, budget: Budget) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Up to :data:`PLANNED_GRASPS` ranked grasps of point fingertips (one per finger, the fingertip's
+    radius) by ``plan_points``, within :data:`PLANNED_SHARE` of what is left of ``budget``: their faces
+    and points."""
+    points_only = dataclasses.replace(options, finger_count=hand.fingers, max_grasps=PLANNED_GRASPS,
+                                      ascent_patience=0)
+    result = plan_points(points_only, budget.share(PLANNED_SHARE))
+    return [(np.asarray(g.face_indices), np.asarray(g.contact_points)) for g in result.grasps]
 
 
 def _as_result(obj: GraspObject, options: PlanOptions, candidate: _Candidate,

@@ -126,7 +126,10 @@ def _hand_plan(obj, face_indices, options: PlanOptions, initial_points, budget, 
     if not _automatic(face_indices) or initial_points is not None:
         raise InvalidInputError("with a hand the faces are where its fingertips arrive: give no face_indices "
                                 "or initial_points")
-    return plan_with_hand(obj, hand, options, budget, on_grasp, scene, callback)
+
+    def plan_points(points_only: PlanOptions, share: Budget) -> PlanResult:
+        return plan_grasp(obj, None, points_only, budget=share, scene=scene)
+    return plan_with_hand(obj, hand, options, budget, on_grasp, scene, callback, plan_points)
 
 
 def _admissible_only(result: PlanResult, faces) -> PlanResult:

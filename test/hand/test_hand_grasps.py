@@ -152,10 +152,10 @@ def test_without_a_hand_the_json_has_no_hand_fields():
     assert 'hand' not in d and 'grasp_pose' not in d['grasps'][0]
 
 
-def test_too_small_an_object_is_not_found_with_the_reasons(hands):
-    pea = trimesh.creation.icosphere(1, radius=0.004)
-    result = plan_grasp(object_from_arrays(pea.vertices, pea.faces), None,
-                        _options(3, max_planning_time=0.5), hand=hands['three'])
+def test_an_object_far_larger_than_the_hand_is_not_found_with_the_reasons(hands):
+    crate = trimesh.creation.box(extents=(1.0, 0.8, 0.6))
+    result = plan_grasp(object_from_arrays(crate.vertices, crate.faces), None,
+                        _options(3, max_planning_time=1.0), hand=hands['three'])
     assert not result.success and result.termination == 'time_limit'
     assert sum(result.hand_rejections.values()) > 0 and 'rejected:' in result.message
 

@@ -12,7 +12,7 @@ from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.geometry.mesh import object_from_arrays
 from formclosure_ros.hand.collision import HandCollision
 from formclosure_ros.hand.model import HandModel
-from formclosure_ros.hand.placement import MAX_PENETRATION, place_hand
+from formclosure_ros.hand.placement import MAX_PENETRATION, MAX_TRIES, place_hand
 from formclosure_ros.planning.request import plan_grasp
 
 HANDS = pathlib.Path(__file__).resolve().parents[2] / 'hands'
@@ -57,26 +57,26 @@ def test_the_three_finger_hand_on_ranked_grasps_of_objects_its_size(name, mesh):
     options = PlanOptions(finger_count=3, friction_coefficient=0.5, fingertip_radius=RADIUS, max_grasps=10,
                           ascent_patience=0)
     grasps = plan_grasp(obj, None, options).grasps
-    rng = np.random.default_rng(0)
     placed, rejected = 0, {'reach': 0, 'collision': 0}
     for grasp in grasps:
         normals = np.array([obj.faces[i].normal for i in grasp.face_indices])
-        placement, why = place_hand(hand, collision, grasp.contact_points, normals, rng)
+        placement, why = place_hand(hand, collision, grasp.contact_points, normals)
         for reason, count in why.items():
             rejected[reason] += count
         if placement is None:
-            assert sum(why.values()) == 6  # every assignment of 3 fingers to 3 contacts tried, and said
+            assert sum(why.values()) == MAX_TRIES  # every try said
             continue
         placed += 1
         assert sorted(placement.contacts) == [0, 1, 2] and placement.penetration <= MAX_PENETRATION
         assert (placement.q[7:] >= hand.lower).all() and (placement.q[7:] <= hand.upper).all()
         assert _independent_problems(placement.q, placement, grasp.contact_points, normals, obj.mesh) == []
-    assert placed >= 5, (name, rejected)  # 7 of 10 each when written (a 3 cm cylinder's: 1 of 10)
+    # 4 of 10 on the box and 5 of 10 on the sphere with MAX_TRIES 12 and a link's depth that of its deepest
+    # point (7 of 10 each when every assignment was tried and coal's per-triangle depth was the depth)
+    assert placed >= 4, (name, rejected)
 
 
 def test_a_grasp_of_another_finger_count_is_refused():
     hand = HandModel.load(str(URDF), TIPS, fingertip_radius=RADIUS)
     box = trimesh.creation.box(extents=(0.06, 0.05, 0.08))
     with pytest.raises(ValueError, match='4 contacts for a hand of 3 fingers'):
-        place_hand(hand, HandCollision(hand, box.vertices, box.faces), np.zeros((4, 3)), np.zeros((4, 3)),
-                   np.random.default_rng(0))
+        place_hand(hand, HandCollision(hand, box.vertices, box.faces), np.zeros((4, 3)), np.zeros((4, 3)))
