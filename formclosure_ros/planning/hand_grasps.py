@@ -50,6 +50,7 @@ from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.common.outcomes import PlanStatus, Termination
 from formclosure_ros.common.result import HandPosture, PlanResult
 from formclosure_ros.geometry.mesh import GraspObject
+from formclosure_ros.geometry.solid import INSIDE, PROBE, WindingSolid
 from formclosure_ros.hand.closing import SurfaceDistance, close_fingers
 from formclosure_ros.hand.collision import HandCollision, scene_obstacles
 from formclosure_ros.hand.model import REACH_TOLERANCE, HandModel
@@ -66,7 +67,7 @@ from formclosure_ros.solver.wrenches import edge_wrenches, narrowed_cones
 #: Deepest a link may enter the object (metres).
 MAX_PENETRATION = 1e-3
 #: Why a draw was rejected, in the order a reply lists them.
-REASONS = ("clearance", "reach", "joint_limits", "closure", "collision", "approach")
+REASONS = ("clearance", "reach", "joint_limits", "surface", "closure", "collision", "approach")
 #: Draws in a row without a better grasp that end the search once ``max_grasps`` grasps were found.
 HAND_PATIENCE = 40
 #: Back-off steps of the open hand over the object's characteristic length and the hand's span, at most,
@@ -124,6 +125,9 @@ class HandGraspSearch:
         self.length = obj.characteristic_length
         self.approach = options.approach_distance or PRE_GRASP_SHARE * hand.span
         self.min_distance = options.min_contact_distance * self.length
+        bounds = obj.report is None or obj.report.bounds_solid   # an open surface bounds no solid
+        self.solid = WindingSolid(np.asarray(obj.mesh.vertices, dtype=float),
+                                  np.asarray(obj.mesh.faces)) if bounds else None
         self.rejected = dict.fromkeys(REASONS, 0)
 
     def draw(self, rng: np.random.Generator) -> _Candidate | None:
@@ -150,6 +154,8 @@ class HandGraspSearch:
         faces = self.triangle_face[triangles]
         if self._overlapping(faces, points):
             return self._reject("collision")
+        if not self._on_surface(faces, points):
+            return self._reject("surface")
         epsilon = self._closure(faces, points)
         if epsilon is None:   # the paper's search on these faces, from these points (its Approach 1)
             points = self._searched(faces, points)
@@ -186,6 +192,8 @@ class HandGraspSearch:
         faces, points, q = faces[order], points[order], placement.q
         if self._overlapping(faces, points):
             return self._reject("collision")
+        if not self._on_surface(faces, points):
+            return self._reject("surface")
         deepest = self._deepest(q)
         if deepest > MAX_PENETRATION:
             return self._reject("collision")
@@ -199,6 +207,18 @@ class HandGraspSearch:
             return self._reject("closure")
         return _Candidate(tuple(int(f) for f in faces), points, epsilon, q, pre, axis, self.approach,
                           float(deepest))
+
+    def _on_surface(self, faces: np.ndarray, points: np.ndarray) -> bool:
+        """Whether a fingertip can touch each contact: just outside it along its face's normal (at
+        ``PROBE`` of the object's size) the winding number is below 1/2, just inside above (not in a seam
+        between touching pieces, nor on an internal sheet); always, for an open surface."""
+        if self.solid is None:
+            return True
+        normals = np.asarray(self.obj.faces.normals, dtype=float)[faces]
+        step = PROBE * self.length
+        winding = self.solid.winding(np.vstack([points + step * normals, points - step * normals]))
+        outside, inside = winding[:len(points)], winding[len(points):]
+        return bool((outside < INSIDE).all() and (inside > INSIDE).all())
 
     def _overlapping(self, faces: np.ndarray, points: np.ndarray) -> bool:
         """Two contacts closer than ``min_contact_distance``, or two fingertip spheres (on the contacts'

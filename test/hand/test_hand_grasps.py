@@ -141,7 +141,7 @@ def test_the_json_of_a_hand_grasp_has_moveits_fields(hands):
     assert len(grasp['pre_grasp_posture']['positions']) == len(hands['three'].joint_names)
     assert grasp['fingers'] == list(SPECS['three'][1])
     assert set(grasp['pre_grasp_approach']) == {'direction', 'desired_distance', 'min_distance'}
-    reasons = {'clearance', 'reach', 'joint_limits', 'closure', 'collision', 'approach'}
+    reasons = {'clearance', 'reach', 'joint_limits', 'surface', 'closure', 'collision', 'approach'}
     assert set(d['hand_rejections']) <= reasons
     assert d['hand']['grasp_pose'] == grasp['grasp_pose']
 
