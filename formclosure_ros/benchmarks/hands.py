@@ -31,6 +31,7 @@ from formclosure_ros.benchmarks.real_objects import objects
 from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.geometry.mesh import object_from_mesh
+from formclosure_ros.hand.collision import surface_samples
 from formclosure_ros.hand.model import HandModel
 from formclosure_ros.planning.request import plan_grasp
 from formclosure_ros.solver.verification import contact_problems, winding_number
@@ -46,8 +47,6 @@ TEST_HANDS = (
 #: The objects' largest side, as shares of the hand's span.
 SIZES = (0.4, 0.8, 1.2)
 TIME_LIMIT = 5.0
-#: Points sampled on each link's collision geometry for the check.
-SAMPLES = 150
 
 
 def _scaled(source, size: float) -> trimesh.Trimesh:
@@ -81,7 +80,7 @@ def posture_problems(urdf: str, radius: float, posture, contacts: np.ndarray, me
             if off.max() > 1e-3 or np.abs(distance - radius).max() > 1e-3:
                 problems.append(f"a fingertip ball touches {off.max():.2e} m off its contact")
         for k, g in enumerate(geometry.geometryObjects):
-            points = _surface_points(g.geometry, k)
+            points = surface_samples(g.geometry, k)
             if points is None:
                 continue
             points = points @ gdata.oMg[k].rotation.T + gdata.oMg[k].translation
@@ -99,20 +98,6 @@ def _depth(mesh: trimesh.Trimesh, points: np.ndarray) -> float:
         return 0.0
     _, distance, _ = trimesh.proximity.closest_point(mesh, points[inside])
     return float(distance.max())
-
-
-def _surface_points(shape, seed: int) -> np.ndarray | None:
-    if hasattr(shape, "halfSide"):
-        mesh = trimesh.creation.box(extents=2 * np.asarray(shape.halfSide))
-    elif hasattr(shape, "halfLength"):
-        mesh = trimesh.creation.cylinder(shape.radius, 2 * shape.halfLength, sections=24)
-    elif hasattr(shape, "radius"):
-        mesh = trimesh.creation.icosphere(2, radius=shape.radius)
-    elif hasattr(shape, "num_vertices") and shape.num_vertices:
-        return np.array([shape.vertices(i) for i in range(shape.num_vertices)])
-    else:
-        return None
-    return np.vstack([mesh.vertices, trimesh.sample.sample_surface_even(mesh, SAMPLES, seed=seed)[0]])
 
 
 def run(quick: bool = False, extra: tuple | None = None) -> dict:

@@ -62,7 +62,7 @@ class HandCollision:
         frames = hand.model.frames
         #: The link of each collision geometry, in the geometry model's order.
         self.links = tuple(frames[g.parentFrame].name for g in self._geometry.geometryObjects)
-        self._samples = [_surface_samples(g.geometry, k)
+        self._samples = [surface_samples(g.geometry, k)
                          for k, g in enumerate(self._geometry.geometryObjects)]
 
     def _sampled_depth(self, i: int, placement) -> float:
@@ -138,7 +138,7 @@ class HandCollision:
 SAMPLE_DENSITY = 40.0
 
 
-def _surface_samples(shape, seed: int) -> np.ndarray | None:
+def surface_samples(shape, seed: int) -> np.ndarray | None:
     """Points on a collision shape's surface in its own frame (its vertices and an even sampling), or
     None for a shape of another kind."""
     import trimesh
