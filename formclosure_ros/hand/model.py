@@ -62,7 +62,8 @@ class HandModel:
     fingertip_radius
         The sphere's radius (metres, >= 0).
     palm_link
-        The link the wrist pose is reported for (default the URDF's root link).
+        The link whose frame the approach axis and the grasp centre are in (default the URDF's root
+        link); a grasp's wrist pose is always the root link's.
 
     Raises
     ------

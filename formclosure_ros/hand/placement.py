@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from formclosure_ros.common.budget import Budget
 from formclosure_ros.hand.collision import HandCollision
 from formclosure_ros.hand.model import REACH_TOLERANCE, HandModel
 
@@ -47,14 +48,15 @@ class HandPlacement:
 
 
 def place_hand(hand: HandModel, collision: HandCollision, contact_points: np.ndarray, normals: np.ndarray,
-               max_penetration: float = MAX_PENETRATION, max_tries: int = MAX_TRIES
-               ) -> tuple[HandPlacement | None, dict[str, int]]:
+               max_penetration: float = MAX_PENETRATION, max_tries: int = MAX_TRIES,
+               budget: Budget | None = None) -> tuple[HandPlacement | None, dict[str, int]]:
     """The hand on the contacts ``(fingers, 3)`` with outward unit ``normals`` ``(fingers, 3)``, or None;
     and how many tries were rejected, by reason (``reach``: a fingertip not on its contact within the
     joint limits; ``collision``: a link deeper than ``max_penetration``).
 
     A try is a finger-to-contact assignment and a seeded wrist start (:func:`_wrist_starts`); the
-    ``max_tries`` whose start puts the fingertips nearest their targets are tried, nearest first.
+    ``max_tries`` whose start puts the fingertips nearest their targets are tried, nearest first, while
+    the ``budget`` (if any) lasts.
 
     Each fingertip's centre is put at ``contact + fingertip_radius * normal`` and its link's z axis
     turned along ``-normal`` (the finger comes in along the inward normal)."""
@@ -73,6 +75,8 @@ def place_hand(hand: HandModel, collision: HandCollision, contact_points: np.nda
                           tuple(assignment), q0))
     tries.sort(key=lambda t: t[0])
     for _, assignment, q0 in tries[:max_tries]:
+        if budget is not None and budget.expired():
+            break
         order = list(assignment)
         q, errors = hand.reach(centres[order], q0, steps=PLACEMENT_STEPS, directions=-normals[order])
         if errors.max() >= REACH_TOLERANCE:

@@ -159,6 +159,9 @@ class HandGraspSearch:
         epsilon = self._closure(faces, points)
         if epsilon is None:   # the paper's search on these faces, from these points (its Approach 1)
             points = self._searched(faces, points)
+            if points is not None and (self._overlapping(faces, points)
+                                       or not self._on_surface(faces, points)):
+                points = None   # moved where the closing's checks no longer hold
             epsilon = None if points is None else self._closure(faces, points)
             if epsilon is None:
                 return self._reject("closure")
@@ -178,14 +181,16 @@ class HandGraspSearch:
         return _Candidate(tuple(int(f) for f in faces), points, epsilon, q, pre, axis, self.approach,
                           float(deepest))
 
-    def placed(self, faces: np.ndarray, points: np.ndarray) -> _Candidate | None:
+    def placed(self, faces: np.ndarray, points: np.ndarray,
+               budget: Budget | None = None) -> _Candidate | None:
         """The hand placed on a grasp of point contacts (one per finger, from the paper's planner):
         :func:`~formclosure_ros.hand.placement.place_hand` chooses which finger takes which contact and
         reaches them; then the same checks as a closing's, and the pre-grasp the open hand backed off
         along its approach axis."""
         hand = self.hand
         normals = np.asarray(self.obj.faces.normals, dtype=float)[faces]
-        placement, rejected = place_hand(hand, self.collision, points, normals, MAX_PENETRATION)
+        placement, rejected = place_hand(hand, self.collision, points, normals, MAX_PENETRATION,
+                                         budget=budget)
         if placement is None:
             return self._reject("collision" if rejected["collision"] else "reach")
         order = list(placement.contacts)
@@ -400,7 +405,7 @@ def plan_with_hand(obj: GraspObject, hand: HandModel, options: PlanOptions, budg
             t1 = time.perf_counter()
             if planned is None:
                 planned = _point_grasps(plan_points, hand, options, budget) if plan_points else []
-            candidate = search.placed(*planned.pop(0)) if planned else None
+            candidate = search.placed(*planned.pop(0), budget=budget) if planned else None
             placing += time.perf_counter() - t1
         else:
             candidate = search.draw(rng)
@@ -422,6 +427,9 @@ def plan_with_hand(obj: GraspObject, hand: HandModel, options: PlanOptions, budg
     reasons = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in rejected.items()) or "none"
     words = (f"{draws} closing(s) of the hand {hand.name!r}, {len(found)} hand-feasible form-closure "
              f"grasp(s); rejected: {reasons}")
+    if options.fingertip_radius == 0.0:
+        words += ("; fingertip_radius is 0: the fingertips are points, and a fingertip link's own geometry "
+                  "then enters the object (give the radius of the hand's fingertip balls)")
     timings = {"hand": time.perf_counter() - t0, "solve": time.perf_counter() - t0}
     if first is not None:
         timings["first_grasp"] = first

@@ -131,11 +131,23 @@ class NodeSettings:
         if len(self.fingertip_offset) != 3:
             raise InvalidInputError(f'fingertip_offset must be 3 numbers, got {list(self.fingertip_offset)}')
         return _hand(self.hand_description, self.fingertip_links, tuple(self.fingertip_offset),
-                     self.palm_link).with_radius(self.plan.fingertip_radius)
+                     self.palm_link, _modified(self.hand_description)).with_radius(self.plan.fingertip_radius)
+
+
+def _modified(description: str) -> int | None:
+    """When the file a hand description names was last changed (None for the URDF's text, or no file):
+    part of the cache's key, so that an edited file is read again."""
+    if description.lstrip().startswith('<'):
+        return None
+    from formclosure_ros.ros.meshes import resolve_mesh_uri
+    try:
+        return os.stat(resolve_mesh_uri(description)).st_mtime_ns
+    except (InvalidInputError, OSError):
+        return None
 
 
 @functools.lru_cache(maxsize=4)
-def _hand(description: str, links: tuple, offset: tuple, palm: str):
+def _hand(description: str, links: tuple, offset: tuple, palm: str, modified: int | None):
     from formclosure_ros.hand.model import HandModel
     from formclosure_ros.ros.meshes import resolve_mesh_uri
     if not links:
@@ -282,7 +294,7 @@ class NodeParameters:
                 changes[name] = ()
         try:
             candidate = settings_with(self.settings(), changes)
-            if not self._declaring:
+            if not self._declaring and candidate.hand_description and candidate.fingertip_links:
                 candidate.hand()   # a hand that cannot be loaded is refused when set
         except (InvalidInputError, TypeError, ValueError) as exc:  # never let a set take the node down
             return SetParametersResult(successful=False, reason=f'{", ".join(changes)}: {exc}')

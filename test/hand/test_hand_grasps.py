@@ -17,6 +17,7 @@ from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.common.options import PlanOptions
 from formclosure_ros.geometry.mesh import object_from_arrays
 from formclosure_ros.hand.model import HandModel
+from formclosure_ros.planning import hand_grasps
 from formclosure_ros.planning.request import plan_grasp
 from formclosure_ros.scene.model import Scene
 from formclosure_ros.solver.verification import contact_problems
@@ -192,8 +193,11 @@ def test_a_hand_in_a_scene_stays_above_the_table_and_out_of_the_wall(hands, whic
         assert (grasp.contact_points[:, 2] > -0.04 + RADIUS - 1e-3).all()   # no fingertip on the table
 
 
-def test_plans_in_two_threads_at_once_agree_with_one_alone(hands):
-    """The hand's Pinocchio data is per thread: two plans at once give each what it gives alone."""
+def test_plans_in_two_threads_at_once_agree_with_one_alone(hands, monkeypatch):
+    """The hand's Pinocchio data is per thread: two plans at once give each what it gives alone (the plan's
+    two uses of the clock, the placements' share of the time and the search's time limit, made moot)."""
+    monkeypatch.setattr(hand_grasps, 'PLANNED_AFTER', 10 ** 9)
+    monkeypatch.setattr(hand_grasps, 'SEARCH_TIME', 60.0)
     mesh = OBJECTS['cylinder 6 cm wide, 9 cm long']()
     obj = object_from_arrays(mesh.vertices, mesh.faces)
     options = _options(3, max_planning_time=30.0, max_grasps=1)
@@ -209,3 +213,11 @@ def test_plans_in_two_threads_at_once_agree_with_one_alone(hands):
         t.join()
     assert np.array_equal(found[0].contact_points, alone.contact_points)
     assert np.array_equal(found[0].hand.positions, alone.hand.positions)
+
+
+def test_point_fingertips_on_a_hand_are_said_to_be_a_likely_mistake():
+    hand = HandModel.load(str(HANDS / SPECS['three'][0]), SPECS['three'][1])   # radius 0
+    mesh = OBJECTS['box 6 x 5 x 8 cm']()
+    options = PlanOptions(finger_count=3, friction_coefficient=0.5, max_planning_time=0.3)
+    result = plan_grasp(object_from_arrays(mesh.vertices, mesh.faces), None, options, hand=hand)
+    assert 'fingertip_radius is 0' in result.message

@@ -10,7 +10,7 @@ import trimesh
 from geometry_msgs.msg import Pose, PoseStamped
 from rclpy.parameter import Parameter
 
-from node_testing import xyz
+from node_testing import INVALID_REQUEST, xyz
 
 URDF = pathlib.Path(__file__).resolve().parents[2] / 'hands' / 'three_finger_hand.urdf'
 TIPS = ['finger0_tip', 'finger1_tip', 'finger2_tip']
@@ -66,11 +66,30 @@ def test_a_hand_grasp_answered_in_the_requests_frame(planner_graph, tmp_path):
         assert np.allclose([m.pose.position.x, m.pose.position.y, m.pose.position.z], placed.translation)
 
 
-def test_a_hand_that_cannot_be_loaded_is_refused_when_set(ros):
-    assert ros.set_parameter('fingertip_links', TIPS).successful is False   # no hand_description yet
-    result = ros.set_parameter('hand_description', str(URDF))
-    assert not result.successful and 'fingertip_links' in result.reason
+def test_a_hand_set_one_parameter_at_a_time_on_and_off_and_a_bad_one_refused(ros, tmp_path):
+    """As ``ros2 param set`` does it, one parameter at a time: a hand that cannot be loaded is refused
+    when set (the old value kept); half a hand is accepted and each request is answered with the
+    reason; an edited URDF file is read again."""
+    assert ros.set_parameter('fingertip_links', ['nope', 'finger1_tip', 'finger2_tip']).successful
+    half = ros.plan()
+    assert half.status == INVALID_REQUEST and 'need hand_description' in half.message
+    refused = ros.set_parameter('hand_description', str(URDF))
+    assert not refused.successful and "no link 'nope'" in refused.reason
     assert ros.get_parameter('hand_description') == ''
+    copy = tmp_path / 'hand.urdf'
+    copy.write_text(URDF.read_text())
+    assert ros.set_parameter('fingertip_links', TIPS).successful
+    assert ros.set_parameter('hand_description', str(copy)).successful
+    assert ros.set_parameter('fingertip_radius', RADIUS).successful
+    box = tmp_path / 'box.stl'
+    trimesh.creation.box(extents=(0.06, 0.05, 0.08)).export(box)
+    on = ros.plan(mesh_path=str(box), options=_options(friction_coefficient=0.5, max_planning_time=5.0))
+    assert on.success and list(on.grasps[0].finger_links) == TIPS
+    copy.write_text(URDF.read_text().replace('finger0_tip', 'finger0_end'))   # the file edited
+    edited = ros.plan(mesh_path=str(box))
+    assert edited.status == INVALID_REQUEST and "no link 'finger0_tip'" in edited.message
+    assert ros.set_parameter('hand_description', '').successful    # off again, in either order
+    assert ros.set_parameter('fingertip_links', []).successful
     plain = ros.plan()
     assert plain.success and plain.grasps[0].grasp_pose.header.frame_id == ''   # no hand: empty fields
     assert list(plain.grasps[0].grasp_posture.joint_names) == [] and list(plain.rejected_reasons) == []
