@@ -31,6 +31,8 @@ MAX_STEPS = 300
 STARTS = 16
 #: Damping of the steps that turn the fingertip links' z axes (in the positions' null space).
 DIRECTION_DAMPING = 0.1
+#: Fingertip radii whose hands :meth:`HandModel.with_radius` keeps at most.
+RADII = 8
 #: A step under this (radians or metres per joint) on the targets ends a descent that turns the axes.
 SETTLED = 1e-4
 
@@ -171,6 +173,8 @@ class HandModel:
             return self
         with self._lock:
             if radius not in self._radii:
+                if len(self._radii) >= RADII:   # bounded: the oldest goes
+                    del self._radii[next(iter(self._radii))]
                 palm = self.palm_link if self.palm_link != self.root_link else None
                 self._radii[radius] = HandModel(self.urdf, self.fingertip_links, self.fingertip_offset,
                                                 radius, palm, self.package_dirs)

@@ -361,10 +361,11 @@ _COLLISIONS_LOCK = threading.Lock()
 
 
 def hand_collision(obj: GraspObject, hand: HandModel) -> HandCollision:
-    """The hand's collision geometry against ``obj``, built once per object and hand."""
+    """The hand's collision geometry against ``obj``, built once per object and hand (the same for every
+    fingertip radius: the radius is not in the kinematics or the geometry)."""
     with _COLLISIONS_LOCK:
         per_object = _COLLISIONS.setdefault(obj, {})
-        key = id(hand.model)
+        key = (hand.urdf, hand.fingertip_links, hand.fingertip_offset, hand.package_dirs)
         if key not in per_object:
             collision = HandCollision(hand, obj.mesh.vertices, obj.mesh.faces, hand.package_dirs)
             per_object[key] = (hand, collision)
