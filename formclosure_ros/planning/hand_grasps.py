@@ -22,7 +22,7 @@ Each candidate is drawn as a hand would be brought to the object:
    obstacles and supports; the pre-grasp is the open hand backed off ``approach`` along the axis, clear
    of them too.
 
-Once :data:`PLANNED_AFTER` closings are drawn, up to :data:`PLANNED_TIME` of the time goes to grasps of
+Once :data:`PLANNED_AFTER` closings are drawn, up to :data:`PLANNED_TIME` of the work goes to grasps of
 point fingertips that the paper's planner found (the request's own plan, without a hand), the hand put on
 it by inverse kinematics (:func:`~formclosure_ros.hand.placement.place_hand`) and checked the same way:
 small objects, which a closing hand sweeps past, are reached so.
@@ -80,10 +80,13 @@ BACK_OFF_EXTRA = 0.8
 #: give no ``approach_distance``.
 PRE_GRASP_SHARE = 0.25
 #: After ``PLANNED_AFTER`` closings, a draw is a grasp of point fingertips planned by the paper's method
-#: (the hand placed on it by inverse kinematics) instead of a closing while the time spent on those (their
-#: plan included) is under ``PLANNED_TIME`` of the time so far: a placement costs tens of closings. At
-#: most ``PLANNED_GRASPS`` of them, planned within ``PLANNED_SHARE`` of the budget left.
+#: (the hand placed on it by inverse kinematics) instead of a closing while those have cost under
+#: ``PLANNED_TIME`` of the work so far, counted in closings and not by the clock, so that the same request
+#: gives the same answer: a placement's try (one descent) costs ``TRY_COST`` closings, their plan
+#: ``PLAN_COST`` (as measured on the test hands). At most ``PLANNED_GRASPS`` of them, planned within
+#: ``PLANNED_SHARE`` of the budget left.
 PLANNED_AFTER, PLANNED_TIME, PLANNED_GRASPS, PLANNED_SHARE = 24, 0.3, 10, 0.2
+TRY_COST, PLAN_COST = 6, 25
 #: Closings again of the fingers that met nothing (each finger's chain is its own: the others stay).
 FINGER_RETRIES = 3
 #: Seconds the paper's search may take to move a closing's contacts that are not form closure.
@@ -129,6 +132,8 @@ class HandGraspSearch:
         self.solid = WindingSolid(np.asarray(obj.mesh.vertices, dtype=float),
                                   np.asarray(obj.mesh.faces)) if bounds else None
         self.rejected = dict.fromkeys(REASONS, 0)
+        #: Descents the placements on point grasps made (their cost).
+        self.tries = 0
 
     def draw(self, rng: np.random.Generator) -> _Candidate | None:
         """One draw: a hand-feasible form-closure grasp, or None (the reason counted in ``rejected``)."""
@@ -191,6 +196,7 @@ class HandGraspSearch:
         normals = np.asarray(self.obj.faces.normals, dtype=float)[faces]
         placement, rejected = place_hand(hand, self.collision, points, normals, MAX_PENETRATION,
                                          budget=budget)
+        self.tries += sum(rejected.values()) + (placement is not None)
         if placement is None:
             return self._reject("collision" if rejected["collision"] else "reach")
         order = list(placement.contacts)
@@ -395,19 +401,22 @@ def plan_with_hand(obj: GraspObject, hand: HandModel, options: PlanOptions, budg
     found: list[PlanResult] = []
     best, since, draws, first = 0.0, 0, 0, None
     planned: list | None = None   # point grasps of the paper's planner, made when first wanted
-    placing = 0.0                 # the time spent on them
+    placing = 0                   # their cost, in closings (see PLANNED_TIME)
+    placements = 0
     while not budget.expired():
         if len(found) >= options.max_grasps and since >= HAND_PATIENCE:
             break
         draws += 1
         since += 1
-        elapsed = time.perf_counter() - t0
-        if draws > PLANNED_AFTER and planned != [] and placing < PLANNED_TIME * elapsed:
-            t1 = time.perf_counter()
+        closings = draws - placements
+        if draws > PLANNED_AFTER and planned != [] and placing < PLANNED_TIME * (placing + closings):
             if planned is None:
                 planned = _point_grasps(plan_points, hand, options, budget) if plan_points else []
+                placing += PLAN_COST
+            tries = search.tries
             candidate = search.placed(*planned.pop(0), budget=budget) if planned else None
-            placing += time.perf_counter() - t1
+            placing += TRY_COST * (search.tries - tries)
+            placements += 1
         else:
             candidate = search.draw(rng)
         if candidate is None:
