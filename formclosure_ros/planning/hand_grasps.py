@@ -126,6 +126,7 @@ class HandGraspSearch:
         self.sampler = SurfaceSampler(obj, options)
         self.test = shared_test(options.boundary_tol)
         self.length = obj.characteristic_length
+        self.normals = np.asarray(obj.faces.normals, dtype=float)
         self.approach = options.approach_distance or PRE_GRASP_SHARE * hand.span
         self.min_distance = options.min_contact_distance * self.length
         bounds = obj.report is None or obj.report.bounds_solid   # an open surface bounds no solid
@@ -157,34 +158,24 @@ class HandGraspSearch:
             return self._reject("reach")
         _, points, triangles = self.surface.nearest(hand.fingertip_centres(closing.q))
         faces = self.triangle_face[triangles]
-        if self._overlapping(faces, points):
-            return self._reject("collision")
-        if not self._on_surface(faces, points):
-            return self._reject("surface")
+        unfit = self._unfit(faces, points)
+        if unfit:
+            return self._reject(unfit)
         epsilon = self._closure(faces, points)
         if epsilon is None:   # the paper's search on these faces, from these points (its Approach 1)
             points = self._searched(faces, points)
-            if points is not None and (self._overlapping(faces, points)
-                                       or not self._on_surface(faces, points)):
+            if points is not None and self._unfit(faces, points):
                 points = None   # moved where the closing's checks no longer hold
             epsilon = None if points is None else self._closure(faces, points)
             if epsilon is None:
                 return self._reject("closure")
-        normals = np.asarray(self.obj.faces.normals, dtype=float)[faces]
-        q, errors = hand.reach(points + hand.fingertip_radius * normals, closing.q)
+        q, errors = hand.reach(points + hand.fingertip_radius * self.normals[faces], closing.q)
         if errors.max() >= REACH_TOLERANCE:
             return self._reject("joint_limits" if hand.at_limit(q) else "reach")
-        deepest = self._deepest(q)
-        if deepest > MAX_PENETRATION:
-            return self._reject("collision")
-        axis = hand.palm_placement(q).rotation @ hand.approach_axis
-        pre = start.copy()
-        pre[:3] = q[:3] - self.approach * axis
-        pre[3:7] = q[3:7]
-        if self._deepest(pre, exact=False) > 0.0:
-            return self._reject("approach")
-        return _Candidate(tuple(int(f) for f in faces), points, epsilon, q, pre, axis, self.approach,
-                          float(deepest))
+        clear = self._clear(q, start)
+        if isinstance(clear, str):
+            return self._reject(clear)
+        return _Candidate(tuple(int(f) for f in faces), points, epsilon, q, *clear)
 
     def placed(self, faces: np.ndarray, points: np.ndarray,
                budget: Budget | None = None) -> _Candidate | None:
@@ -193,31 +184,45 @@ class HandGraspSearch:
         reaches them; then the same checks as a closing's, and the pre-grasp the open hand backed off
         along its approach axis."""
         hand = self.hand
-        normals = np.asarray(self.obj.faces.normals, dtype=float)[faces]
-        placement, rejected = place_hand(hand, self.collision, points, normals, MAX_PENETRATION,
+        placement, rejected = place_hand(hand, self.collision, points, self.normals[faces], MAX_PENETRATION,
                                          budget=budget)
         self.tries += sum(rejected.values()) + (placement is not None)
         if placement is None:
             return self._reject("collision" if rejected["collision"] else "reach")
         order = list(placement.contacts)
         faces, points, q = faces[order], points[order], placement.q
-        if self._overlapping(faces, points):
-            return self._reject("collision")
-        if not self._on_surface(faces, points):
-            return self._reject("surface")
-        deepest = self._deepest(q)
-        if deepest > MAX_PENETRATION:
-            return self._reject("collision")
-        axis = hand.palm_placement(q).rotation @ hand.approach_axis
-        pre = hand.configuration(0.0, q[:7])
-        pre[:3] = q[:3] - self.approach * axis
-        if self._deepest(pre, exact=False) > 0.0:
-            return self._reject("approach")
+        unfit = self._unfit(faces, points)
+        if unfit:
+            return self._reject(unfit)
+        clear = self._clear(q, hand.configuration(0.0))
+        if isinstance(clear, str):
+            return self._reject(clear)
         epsilon = self._closure(faces, points)
         if epsilon is None:
             return self._reject("closure")
-        return _Candidate(tuple(int(f) for f in faces), points, epsilon, q, pre, axis, self.approach,
-                          float(deepest))
+        return _Candidate(tuple(int(f) for f in faces), points, epsilon, q, *clear)
+
+    def _unfit(self, faces: np.ndarray, points: np.ndarray) -> str:
+        """Why no fingertips can take these contacts ("collision": too close or overlapping spheres;
+        "surface": where no fingertip can touch), or "" when they can."""
+        if self._overlapping(faces, points):
+            return "collision"
+        return "" if self._on_surface(faces, points) else "surface"
+
+    def _clear(self, q: np.ndarray, opened: np.ndarray) -> tuple | str:
+        """``(pre_grasp, direction, distance, penetration)`` of the candidate at ``q``, the pre-grasp
+        ``opened``'s joints with the wrist backed off along the approach axis; or why not ("collision":
+        a link too deep at ``q``; "approach": the pre-grasp touches the object or scene)."""
+        deepest = self._deepest(q)
+        if deepest > MAX_PENETRATION:
+            return "collision"
+        axis = self.hand.palm_placement(q).rotation @ self.hand.approach_axis
+        pre = opened.copy()
+        pre[:3] = q[:3] - self.approach * axis
+        pre[3:7] = q[3:7]
+        if self._deepest(pre, exact=False) > 0.0:
+            return "approach"
+        return pre, axis, self.approach, float(deepest)
 
     def _on_surface(self, faces: np.ndarray, points: np.ndarray) -> bool:
         """Whether a fingertip can touch each contact: just outside it along its face's normal (at
@@ -225,7 +230,7 @@ class HandGraspSearch:
         between touching pieces, nor on an internal sheet); always, for an open surface."""
         if self.solid is None:
             return True
-        normals = np.asarray(self.obj.faces.normals, dtype=float)[faces]
+        normals = self.normals[faces]
         step = PROBE * self.length
         winding = self.solid.winding(np.vstack([points + step * normals, points - step * normals]))
         outside, inside = winding[:len(points)], winding[len(points):]
@@ -237,7 +242,7 @@ class HandGraspSearch:
         pairs = np.triu_indices(len(points), 1)
         if np.linalg.norm(points[:, None] - points[None], axis=2)[pairs].min() < self.min_distance:
             return True
-        centres = points + self.hand.fingertip_radius * np.asarray(self.obj.faces.normals, dtype=float)[faces]
+        centres = points + self.hand.fingertip_radius * self.normals[faces]
         gaps = np.linalg.norm(centres[:, None] - centres[None], axis=2)[pairs]
         return bool(gaps.min() < 2.0 * self.hand.fingertip_radius * (1.0 - 1e-9))
 
@@ -274,11 +279,11 @@ class HandGraspSearch:
         hand = self.hand
         faces, points = self.sampler.draw(rng, 1, 1)
         face, point = int(faces[0, 0]), points[0, 0]
-        inward = -np.asarray(self.obj.faces.normals[face], dtype=float)
+        inward = -self.normals[face]
         axis = _tilted(inward, rng.uniform(0.0, TILT), rng)
         share = rng.uniform()   # the hand's axis: between its fingers' and the palm-to-grasp-centre direction
-        centre = hand.grasp_centre / np.linalg.norm(hand.grasp_centre)
-        toward = share * hand.approach_axis + (1 - share) * centre
+        to_centre = hand.grasp_centre / np.linalg.norm(hand.grasp_centre)
+        toward = share * hand.approach_axis + (1 - share) * to_centre
         turn = pin.Quaternion.FromTwoVectors(toward / np.linalg.norm(toward), axis).matrix()
         turn = pin.AngleAxis(rng.uniform(0, 2 * np.pi), axis).matrix() @ turn
         centre = point + rng.uniform(0.2, 1.0) * (self.obj.center_of_mass - point)
@@ -328,7 +333,7 @@ class HandGraspSearch:
         if (mu <= 0.0).any():
             return None
         if (mu < self.options.friction_coefficient).any():
-            normals = np.asarray(self.obj.faces.normals, dtype=float)[faces]
+            normals = self.normals[faces]
             edges = narrowed_cones(self.sampler.edges[faces], -normals, mu, self.options.friction_coefficient)
             if not self.test(edge_wrenches(edges, points, self.sampler.center,
                                            self.sampler.torque_scale)).form_closure:
