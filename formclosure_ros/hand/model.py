@@ -274,8 +274,7 @@ class HandModel:
 
     def wrist_pose(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Position and unit quaternion ``(x, y, z, w)`` of the palm link at ``q``."""
-        pin.framesForwardKinematics(self.model, self._data, np.asarray(q, dtype=float))
-        placement = self._data.oMf[self._palm]
+        placement = self.palm_placement(q)
         return placement.translation.copy(), pin.Quaternion(placement.rotation).coeffs().copy()
 
     def reach(self, targets: np.ndarray, q0: np.ndarray | None = None, steps: int = MAX_STEPS,
