@@ -25,6 +25,7 @@ from formclosure_ros.common.exceptions import InvalidInputError
 from formclosure_ros.common.options import (PLAN_OPTIONS, Floats, Option, PlanOptions, Strings,
                                             declared_options, markdown_table, option)
 from formclosure_ros.geometry.mesh import check_scale
+from formclosure_ros.ros.meshes import resolve_mesh_uri
 from formclosure_ros.ros.placement import check_frame_id
 from formclosure_ros.solver.planner import check_finger_count
 
@@ -139,7 +140,6 @@ def _modified(description: str) -> int | None:
     part of the cache's key, so that an edited file is read again."""
     if description.lstrip().startswith('<'):
         return None
-    from formclosure_ros.ros.meshes import resolve_mesh_uri
     try:
         return os.stat(resolve_mesh_uri(description)).st_mtime_ns
     except (InvalidInputError, OSError):
@@ -148,8 +148,7 @@ def _modified(description: str) -> int | None:
 
 @functools.lru_cache(maxsize=4)
 def _hand(description: str, links: tuple, offset: tuple, palm: str, modified: int | None):
-    from formclosure_ros.hand.model import HandModel
-    from formclosure_ros.ros.meshes import resolve_mesh_uri
+    from formclosure_ros.hand.model import HandModel   # Pinocchio: imported only with a hand
     if not links:
         raise InvalidInputError('hand_description needs fingertip_links: one link per finger, in finger '
                                 'order')
